@@ -1,0 +1,57 @@
+"""The exception family of the framework: every failure says what failed and where to look."""
+
+from __future__ import annotations
+
+__all__ = ["CosimError", "SceneError", "MeshError", "ConvergenceError", "SolverError", "FoamNotFoundError"]
+
+
+class CosimError(Exception):
+    """Base class of all errors raised by the framework."""
+
+
+class SceneError(CosimError, ValueError):
+    """Bad input: a scene field or command-line argument. The message names the field."""
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}")
+
+
+class MeshError(CosimError):
+    """A mesh could not be built or failed its quality checks."""
+
+    def __init__(self, message: str, log: str | None = None):
+        self.log = log
+        super().__init__(message + (f" (log: {log})" if log else ""))
+
+
+class ConvergenceError(CosimError):
+    """An iterative solver did not converge; carries the state it reached."""
+
+    def __init__(self, message: str, *, reached: dict | None = None, log: str | None = None):
+        self.reached = reached or {}
+        self.log = log
+        super().__init__(message + (f" (log: {log})" if log else ""))
+
+
+class SolverError(CosimError):
+    """An external solver (OpenFOAM application) failed, crashed or timed out."""
+
+    def __init__(self, message: str, *, log: str | None = None, tail: str = ""):
+        self.log = log
+        self.tail = tail
+        text = message
+        if log:
+            text += f" (log: {log})"
+        if tail:
+            text += "\n--- last lines of the log ---\n" + tail
+        super().__init__(text)
+
+
+class FoamNotFoundError(SolverError):
+    """OpenFOAM is not installed or not usable on this machine."""
+
+    INSTALL = "sudo apt-get update && sudo apt-get install -y openfoam"
+
+    def __init__(self, detail: str):
+        super().__init__(f"OpenFOAM not usable: {detail}. Install it with: {self.INSTALL}")
