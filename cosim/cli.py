@@ -1,0 +1,243 @@
+"""The ``cosim`` command line: run, plan, swell, flow, doctor.
+
+Exit codes: 0 success; 2 bad input (one line naming the field, nothing written); 3 a solver failed
+(what failed and where its log is; finished stages are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from .errors import CosimError, SceneError
+from .scene import MESH_LEVELS, Scene, load_scene
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_INPUT, EXIT_SOLVER = 0, 2, 3
+
+
+class _InputError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, no usage dump
+        raise _InputError(f"{self.prog}: {message}")
+
+
+def _scene_with_overrides(args: argparse.Namespace) -> Scene:
+    scene = load_scene(getattr(args, "scene", None))
+    level = getattr(args, "mesh", None)
+    if level:
+        scene = scene.replace("mesh", level=level, fluid_level="", solid_level="")
+    return scene
+
+
+def _finite_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name}: must be finite, got {text!r}")
+        return value
+
+    return parse
+
+
+def _cmd_plan(args) -> int:
+    from .plan import make_plan
+
+    plan = make_plan(_scene_with_overrides(args))
+    if args.json:
+        print(json.dumps(plan.to_dict(), indent=2))
+        return EXIT_OK
+    print(f"scene '{plan.scene_name}': OpenFOAM {'needed' if plan.needs_openfoam else 'not needed'}")
+    for s in plan.stages:
+        print(f"stage {s.index}  pH {s.pH:g}  solvers: {', '.join(s.solvers) or 'none'}  fsi: {s.fsi}")
+        for r in s.reasons:
+            print(f"    - {r}")
+    return EXIT_OK
+
+
+def _cmd_run(args) -> int:
+    from .progress import Reporter
+    from .runner import run_scene
+
+    scene = _scene_with_overrides(args)
+    out = Path(args.out or f"runs/{scene.name}")
+    if args.resume and args.fresh:
+        raise _InputError("cosim run: --resume and --fresh exclude each other")
+    outcome = run_scene(scene, out, resume=args.resume, fresh=args.fresh, reporter=Reporter(quiet=args.quiet))
+    if not args.quiet:
+        _print_table(outcome.results)
+        print(f"results: {out / 'results.json'}  ({outcome.reused_stages} stage(s) reused)")
+    if outcome.error is not None:
+        print(f"cosim: solver failed: {outcome.error}", file=sys.stderr)
+        print(f"cosim: finished stages are kept in {out}; rerun with --resume to continue", file=sys.stderr)
+        return EXIT_SOLVER
+    return EXIT_OK
+
+
+def _print_table(results: dict) -> None:
+    cols = [("pH", "pH", "{:.2f}"), ("r no-FSI mm", "radius_no_fsi_mm", "{:.4f}"),
+            ("r FSI mm", "radius_fsi_mm", "{:.4f}"), ("FAR %", "far", "{:.1%}"),
+            ("Q no-FSI m3/s", "flow_rate_no_fsi_m3s", "{:.3e}"), ("Q FSI m3/s", "flow_rate_fsi_m3s", "{:.3e}"),
+            ("Umax FSI m/s", "max_velocity_fsi_ms", "{:.3f}"), ("iters", "coupling_iterations", "{}"),
+            ("closed", "valve_closed", "{}"), ("time s", "wall_time_s", "{:.1f}")]
+    print("  ".join(f"{title:>13}" for title, _, _ in cols))
+    for row in results["stages"]:
+        cells = ["-" if row.get(key) is None else fmt.format(row[key]) for _, key, fmt in cols]
+        print("  ".join(f"{c:>13}" for c in cells))
+
+
+def _cmd_swell(args) -> int:
+    from solid import swell_table
+
+    from .runner import _material
+
+    scene = _scene_with_overrides(args)
+    core = args.core or scene.gel.core
+    geo = scene.geometry
+    for i, pH in enumerate(args.ph):
+        if not 0.0 <= pH <= 14.0:
+            raise SceneError(f"--ph[{i}]", f"pH {pH!r} is outside [0, 14]")
+    rows = swell_table(
+        _material(scene), list(args.ph), core=core, core_radius=geo.core_radius_mm * 1e-3,
+        gel_radius=geo.gel_radius_mm * 1e-3, reference_pH=scene.gel.reference_pH, level=scene.mesh.solid,
+    )
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print(f"{'pH':>6}  {'stretch':>9}  {'outer radius mm':>15}   (core: {core})")
+        for r in rows:
+            print(f"{r['pH']:6.2f}  {r['stretch']:9.5f}  {r['outer_radius_mm']:15.5f}")
+    return EXIT_OK
+
+
+def _cmd_flow(args) -> int:
+    import tempfile
+
+    from .foam import FluidSolver, sphere_profile
+
+    scene = _scene_with_overrides(args)
+    geo, fl = scene.geometry, scene.fluid
+    a = args.gel_radius_mm if args.gel_radius_mm is not None else geo.gel_radius_mm
+    if not 0.0 < a < geo.pipe_radius_mm:
+        raise SceneError("--gel-radius-mm", f"{a!r} must be in (0, pipe radius {geo.pipe_radius_mm} mm)")
+    p_in = args.inlet_pa if args.inlet_pa is not None else fl.inlet_pressure_pa
+    if not p_in > fl.outlet_pressure_pa:
+        raise SceneError("--inlet-pa", f"{p_in!r} Pa must exceed the outlet pressure {fl.outlet_pressure_pa} Pa")
+    model = args.model or fl.model
+    case = Path(args.case) if args.case else Path(tempfile.mkdtemp(prefix="cosim-flow-"))
+    fs = FluidSolver(
+        case, pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,
+        downstream=geo.downstream_mm * 1e-3, inlet_pressure_pa=p_in, outlet_pressure_pa=fl.outlet_pressure_pa,
+        density=fl.density, viscosity=fl.viscosity_pa_s, model=model, inlet=fl.inlet, level=scene.mesh.fluid,
+    )
+    res = fs.solve(sphere_profile(a * 1e-3), warm_start=False)
+    out = {
+        "gel_radius_mm": a,
+        "flow_rate_m3s": res.flow_rate_m3s,
+        "drag_n": res.drag_n,
+        "max_velocity_ms": res.max_velocity_ms,
+        "reynolds": res.reynolds,
+        "model": res.model,
+        "model_reason": getattr(res, "model_reason", ""),
+        "cells": res.cells,
+        "iterations": res.iterations,
+        "converged": res.converged,
+        "case": str(case),
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        for k, v in out.items():
+            print(f"{k:>16}: {v}")
+    return EXIT_OK if res.converged else EXIT_SOLVER
+
+
+def _cmd_doctor(args) -> int:
+    from .foam import find_openfoam
+
+    try:
+        inst = find_openfoam()
+    except CosimError as exc:
+        print(f"OpenFOAM: not found. {exc}")
+        print("Swelling-only scenes (effects.flow = false) still run without it.")
+        return EXIT_SOLVER
+    print(f"OpenFOAM: {getattr(inst, 'version', '?')} at {getattr(inst, 'project_dir', '?')}")
+    return EXIT_OK
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="cosim", description="Fluid-structure co-simulation of a pH-sensitive hydrogel valve")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    def scene_args(sp, mesh=True):
+        sp.add_argument("scene", nargs="?", default=None, help="scene TOML file (default: the paper's valve)")
+        if mesh:
+            sp.add_argument("--mesh", choices=MESH_LEVELS, help="mesh level for gel and fluid")
+
+    r = sub.add_parser("run", help="run a scene's stages into a resumable output directory")
+    scene_args(r)
+    r.add_argument("--out", help="output directory (default runs/<scene name>)")
+    r.add_argument("--resume", action="store_true", help="reuse finished stages whose inputs match")
+    r.add_argument("--fresh", action="store_true", help="delete the output directory of another run first")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.set_defaults(func=_cmd_run)
+
+    pl = sub.add_parser("plan", help="show which effects and solvers each stage runs, and why")
+    scene_args(pl)
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=_cmd_plan)
+
+    s = sub.add_parser("swell", help="gel swelling only (no OpenFOAM)")
+    s.add_argument("--ph", type=_finite_float("--ph"), nargs="+", required=True)
+    s.add_argument("--core", choices=("bonded", "none"))
+    s.add_argument("--scene", default=None)
+    s.add_argument("--mesh", choices=MESH_LEVELS)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_swell)
+
+    f = sub.add_parser("flow", help="flow past a rigid sphere on the axis (OpenFOAM)")
+    f.add_argument("--gel-radius-mm", type=_finite_float("--gel-radius-mm"))
+    f.add_argument("--inlet-pa", type=_finite_float("--inlet-pa"))
+    f.add_argument("--model", choices=("auto", "laminar", "kOmegaSST"))
+    f.add_argument("--mesh", choices=MESH_LEVELS)
+    f.add_argument("--scene", default=None)
+    f.add_argument("--case", help="case directory to keep (default: a temporary one)")
+    f.add_argument("--json", action="store_true")
+    f.set_defaults(func=_cmd_flow)
+
+    d = sub.add_parser("doctor", help="find OpenFOAM and print its version, or how to install it")
+    d.set_defaults(func=_cmd_doctor)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return EXIT_INPUT
+        return args.func(args)
+    except (_InputError, SceneError) as exc:
+        print(f"cosim: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except CosimError as exc:
+        print(f"cosim: solver failed: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    except KeyboardInterrupt:
+        print("cosim: interrupted; finished stages are kept (rerun with --resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

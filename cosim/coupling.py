@@ -1,0 +1,252 @@
+"""The steady partitioned coupling loop and its fixed-point accelerators.
+
+The loop never touches OpenFOAM files or scikit-fem internals: it sees two participants behind small
+interfaces, so it can be tested with an analytic fake fluid. The interface unknown is the gel's outer
+profile (an (n, 2) array of (x, r) points, m). One coupling iteration, in the canonical order:
+
+    checkpoint -> fluid reads the profile and returns loads -> gel solves under those loads ->
+    new profile (displacement) -> convergence test -> accelerate and iterate, or commit / roll back.
+
+Accelerators: constant under-relaxation, Aitken's dynamic relaxation, and IQN-ILS (interface
+quasi-Newton with an inverse Jacobian from least squares, QR1 filtering; Degroote et al. 2009).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.linalg
+
+from .errors import ConvergenceError
+
+__all__ = [
+    "SolidParticipant",
+    "FluidParticipant",
+    "Accelerator",
+    "ConstantRelaxation",
+    "Aitken",
+    "IQNILS",
+    "make_accelerator",
+    "CouplingResult",
+    "couple",
+]
+
+
+class SolidParticipant(Protocol):
+    """The gel side: takes fluid loads, returns the deformed interface profile."""
+
+    def interface(self) -> np.ndarray: ...
+    def solve(self, load: Any) -> np.ndarray: ...
+    def get_state(self) -> Any: ...
+    def set_state(self, state: Any) -> None: ...
+
+
+class FluidParticipant(Protocol):
+    """The fluid side: takes an interface profile, returns loads (an object with a scalar ``force``, N)."""
+
+    def solve(self, profile: np.ndarray) -> Any: ...
+    def get_state(self) -> Any: ...
+    def set_state(self, state: Any) -> None: ...
+
+
+class Accelerator:
+    """Turns the last iterate x and the solid's answer x~ = S(F(x)) into the next iterate."""
+
+    name = "base"
+
+    def reset(self) -> None:
+        """Forget the history (start of a new coupled problem)."""
+
+    def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class ConstantRelaxation(Accelerator):
+    """x_{k+1} = x_k + omega (x~_k - x_k)."""
+
+    name = "constant"
+
+    def __init__(self, omega: float = 0.5):
+        if not 0.0 < omega <= 1.0:
+            raise ValueError(f"relaxation omega={omega!r} must be in (0, 1]")
+        self.omega = omega
+
+    def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
+        return x + self.omega * (x_tilde - x)
+
+
+class Aitken(Accelerator):
+    """Aitken's dynamic relaxation: omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2."""
+
+    name = "aitken"
+
+    def __init__(self, omega0: float = 0.5, omega_max: float = 1.0):
+        self.omega0 = omega0
+        self.omega_max = omega_max
+        self.reset()
+
+    def reset(self) -> None:
+        self.omega = self.omega0
+        self._r_prev: np.ndarray | None = None
+
+    def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
+        r = x_tilde - x
+        if self._r_prev is not None:
+            dr = r - self._r_prev
+            denom = float(dr @ dr)
+            if denom > 0.0:
+                omega = -self.omega * float(self._r_prev @ dr) / denom
+                self.omega = float(np.clip(omega, -self.omega_max, self.omega_max))
+                if abs(self.omega) < 1e-3:
+                    self.omega = math.copysign(1e-3, self.omega or 1.0)
+        self._r_prev = r.copy()
+        return x + self.omega * r
+
+
+class IQNILS(Accelerator):
+    """Interface quasi-Newton, inverse Jacobian from least squares (IQN-ILS) with a QR1 filter.
+
+    With V = [dr_i] and W = [dx~_i] from the iterations so far, solve min |V a + r_k| and set
+    x_{k+1} = x~_k + W a. The first iteration (no history) is a constant relaxation with omega0.
+    Columns whose R diagonal falls below ``eps`` times |R| are dropped (QR1 filter).
+    """
+
+    name = "iqn-ils"
+
+    def __init__(self, omega0: float = 0.5, eps: float = 1e-8, max_columns: int = 50):
+        self.omega0 = omega0
+        self.eps = eps
+        self.max_columns = max_columns
+        self.reset()
+
+    def reset(self) -> None:
+        self._V: list[np.ndarray] = []
+        self._W: list[np.ndarray] = []
+        self._r_prev: np.ndarray | None = None
+        self._xt_prev: np.ndarray | None = None
+        self.columns_used = 0
+
+    def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
+        r = x_tilde - x
+        if self._r_prev is not None:
+            self._V.insert(0, r - self._r_prev)
+            self._W.insert(0, x_tilde - self._xt_prev)
+            del self._V[self.max_columns :], self._W[self.max_columns :]
+        self._r_prev, self._xt_prev = r.copy(), x_tilde.copy()
+        if not self._V:
+            self.columns_used = 0
+            return x + self.omega0 * r
+        V = np.column_stack(self._V)
+        W = np.column_stack(self._W)
+        keep = list(range(V.shape[1]))
+        while True:
+            Q, R = np.linalg.qr(V[:, keep], mode="reduced")
+            diag = np.abs(np.diag(R))
+            bad = np.nonzero(diag < self.eps * np.linalg.norm(R))[0]
+            if bad.size == 0 or len(keep) == 1:
+                break
+            del keep[int(bad[0])]
+        self.columns_used = len(keep)
+        if np.abs(np.diag(R)).min() == 0.0:
+            return x + self.omega0 * r
+        alpha = scipy.linalg.solve_triangular(R, -Q.T @ r)
+        return x_tilde + W[:, keep] @ alpha
+
+
+def make_accelerator(name: str, relaxation: float = 0.5) -> Accelerator:
+    """Accelerator by scene name: "constant", "aitken" or "iqn-ils"."""
+    if name == "constant":
+        return ConstantRelaxation(relaxation)
+    if name == "aitken":
+        return Aitken(relaxation)
+    if name == "iqn-ils":
+        return IQNILS(relaxation)
+    raise ValueError(f"unknown acceleration {name!r}; allowed: constant, aitken, iqn-ils")
+
+
+@dataclass
+class CouplingResult:
+    """Outcome of one coupled solve: the committed interface, the last load and the history."""
+
+    converged: bool
+    iterations: int
+    profile: np.ndarray
+    load: Any
+    history: list[dict] = field(default_factory=list)
+    message: str = ""
+
+
+def couple(
+    solid: SolidParticipant,
+    fluid: FluidParticipant,
+    accelerator: Accelerator,
+    *,
+    tolerance: float = 1e-4,
+    max_iterations: int = 30,
+    reference: np.ndarray | None = None,
+    length_scale: float = 1e-3,
+    on_iteration: Callable[[dict], None] | None = None,
+    raise_on_failure: bool = False,
+) -> CouplingResult:
+    """Iterate fluid -> solid to a steady fixed point of the interface profile.
+
+    Converged when the relative interface residual |x~ - x| / |x~ - reference| and the relative change of
+    the fluid force both fall below ``tolerance``. ``reference`` is the unloaded profile (default: the
+    solid's interface at entry); the denominator has a floor of 1e-3 * length_scale per point so that a
+    vanishing load does not make the test unreachable. On failure both participants are rolled back to the
+    checkpoint taken at entry, so nothing half-done is committed.
+    """
+    checkpoint = (copy.deepcopy(solid.get_state()), copy.deepcopy(fluid.get_state()))
+    accelerator.reset()
+    x = np.asarray(solid.interface(), dtype=float).copy()
+    shape = x.shape
+    ref = (x if reference is None else np.asarray(reference, dtype=float)).ravel().copy()
+    floor = 1e-3 * length_scale * math.sqrt(x.size / 2)
+    history: list[dict] = []
+    force_prev: float | None = None
+    load = None
+    try:
+        for k in range(1, max_iterations + 1):
+            load = fluid.solve(x.reshape(shape))
+            x_tilde = np.asarray(solid.solve(load), dtype=float).ravel()
+            if not np.all(np.isfinite(x_tilde)):
+                raise ConvergenceError(f"coupling iteration {k}: the gel returned a non-finite interface")
+            force = float(getattr(load, "force", 0.0))
+            r = x_tilde - x.ravel()
+            res = float(np.linalg.norm(r) / max(np.linalg.norm(x_tilde - ref), floor))
+            dforce = math.inf if force_prev is None else abs(force - force_prev) / max(abs(force), 1e-30)
+            if force_prev is not None and abs(force) < 1e-30 and abs(force_prev) < 1e-30:
+                dforce = 0.0
+            entry = {
+                "iteration": k,
+                "residual": res,
+                "force_change": dforce,
+                "force": force,
+                "max_displacement": float(np.abs(x_tilde - ref).max()),
+            }
+            history.append(entry)
+            if on_iteration is not None:
+                on_iteration(entry)
+            if res < tolerance and dforce < tolerance:
+                return CouplingResult(True, k, x_tilde.reshape(shape), load, history, "converged")
+            force_prev = force
+            x = accelerator.next(x.ravel(), x_tilde).reshape(shape)
+    except Exception:
+        solid.set_state(checkpoint[0])
+        fluid.set_state(checkpoint[1])
+        raise
+    message = (
+        f"coupling not converged after {max_iterations} iterations: residual {history[-1]['residual']:.3g}, "
+        f"force change {history[-1]['force_change']:.3g} (tolerance {tolerance:g}); "
+        "try more iterations, a smaller relaxation or acceleration = 'iqn-ils'"
+    )
+    solid.set_state(checkpoint[0])
+    fluid.set_state(checkpoint[1])
+    if raise_on_failure:
+        raise ConvergenceError(message, reached=history[-1])
+    return CouplingResult(False, max_iterations, x.reshape(shape), load, history, message)

@@ -1,0 +1,176 @@
+"""Adapters that put the gel solver and the OpenFOAM driver behind the coupling loop's interfaces.
+
+Load transfer lives here and only here: the fluid's patch pressure (and wall shear, when the scene asks)
+becomes a ``solid.SurfaceLoad`` over the polar angle about the core centre, relative to the scene's
+pressure reference; the gel's deformed profile goes back to the fluid mesher as ordered (x, r) points.
+The wedge-to-360-degree factor is handled once, inside the fluid driver (all its results are 360 deg).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import ConvergenceError
+
+__all__ = [
+    "FlowLoad",
+    "GelParticipant",
+    "FluidParticipant",
+    "surface_load_from_flow",
+    "blocked_load",
+    "gap_of",
+]
+
+
+@dataclass
+class FlowLoad:
+    """What the fluid hands to the gel in one coupling iteration."""
+
+    force: float  # axial force on the gel, N (360 deg)
+    flow: Any  # cosim.foam.FlowResult, or None for a blocked (closed) valve
+    closed: bool
+    contact_theta: float | None = None
+
+
+def gap_of(profile: np.ndarray, pipe_radius: float) -> float:
+    """Smallest distance between the gel profile and the pipe wall, m (negative when penetrating)."""
+    return float(pipe_radius - np.max(profile[:, 1]))
+
+
+def _reference_pressure(theta: np.ndarray, p: np.ndarray, area: np.ndarray | None, mode: str, p_out: float):
+    if mode == "outlet":
+        return p_out
+    if mode == "mean":
+        w = area if area is not None else np.ones_like(p)
+        return float(np.sum(p * w) / np.sum(w))
+    raise ValueError(f"pressure_reference {mode!r}; allowed: outlet, mean")
+
+
+def surface_load_from_flow(flow: Any, *, pressure_reference: str, outlet_pressure_pa: float, wall_shear: bool):
+    """The gel's SurfaceLoad from a FlowResult's surface arrays (pressures in Pa, relative to the reference)."""
+    from solid import SurfaceLoad
+
+    s = flow.surface
+    theta = np.asarray(s["theta"], dtype=float)
+    order = np.argsort(theta)
+    theta = theta[order]
+    p = np.asarray(s["pressure_pa"], dtype=float)[order]
+    area = np.asarray(s["area_m2"], dtype=float)[order] if "area_m2" in s else None
+    p_ref = _reference_pressure(theta, p, area, pressure_reference, outlet_pressure_pa)
+    shear = np.asarray(s["shear_pa"], dtype=float)[order] if wall_shear and "shear_pa" in s else None
+    return SurfaceLoad(theta=theta, pressure_pa=p - p_ref, shear_pa=shear)
+
+
+def blocked_load(
+    profile: np.ndarray, *, inlet_pressure_pa: float, outlet_pressure_pa: float, pressure_reference: str
+):
+    """Closed valve: the upstream pressure on the upstream side of the contact, the downstream one behind it."""
+    from solid import SurfaceLoad
+
+    theta_nodes = np.arctan2(profile[:, 1], profile[:, 0])
+    theta_c = float(theta_nodes[np.argmax(profile[:, 1])])
+    theta = np.linspace(0.0, np.pi, 721)
+    width = np.pi / 360.0
+    s = np.clip((theta - theta_c) / width + 0.5, 0.0, 1.0)
+    p = outlet_pressure_pa + (inlet_pressure_pa - outlet_pressure_pa) * s
+    # surface-area weight of a sphere-like surface ~ sin(theta) for the "mean" reference
+    area = np.sin(theta) + 1e-12
+    p_ref = _reference_pressure(theta, p, area, pressure_reference, outlet_pressure_pa)
+    return SurfaceLoad(theta=theta, pressure_pa=p - p_ref, shear_pa=None), theta_c
+
+
+class FluidParticipant:
+    """OpenFOAM behind the coupling interface; a gap below ``closure_gap`` counts as a blocked valve.
+
+    Caches the last solve: the first FSI iteration sees the no-FSI profile, whose flow is already known.
+    """
+
+    def __init__(self, fluid_solver: Any, *, pipe_radius: float, closure_gap: float,
+                 inlet_pressure_pa: float, outlet_pressure_pa: float, pressure_reference: str):
+        self.fluid = fluid_solver
+        self.pipe_radius = pipe_radius
+        self.closure_gap = closure_gap
+        self.p_in = inlet_pressure_pa
+        self.p_out = outlet_pressure_pa
+        self.pressure_reference = pressure_reference
+        self.solves = 0
+        self.iterations = 0
+        self._last: tuple[np.ndarray, FlowLoad] | None = None
+
+    def seed(self, profile: np.ndarray, load: FlowLoad) -> None:
+        """Remember an already computed solve (the no-FSI flow) for its profile."""
+        self._last = (np.array(profile, copy=True), load)
+
+    def solve(self, profile: np.ndarray) -> FlowLoad:
+        profile = np.asarray(profile, dtype=float)
+        if self._last is not None and self._last[0].shape == profile.shape and np.array_equal(self._last[0], profile):
+            return self._last[1]
+        if gap_of(profile, self.pipe_radius) <= self.closure_gap:
+            _, theta_c = blocked_load(profile, inlet_pressure_pa=self.p_in, outlet_pressure_pa=self.p_out,
+                                      pressure_reference=self.pressure_reference)
+            area = np.pi * self.pipe_radius**2
+            load = FlowLoad(force=(self.p_in - self.p_out) * area, flow=None, closed=True, contact_theta=theta_c)
+        else:
+            flow = self.fluid.solve(profile, warm_start=True)
+            self.solves += 1
+            self.iterations += int(getattr(flow, "iterations", 0) or 0)
+            if not flow.converged:
+                raise ConvergenceError(
+                    f"flow solve inside the coupling loop did not converge (gap {gap_of(profile, self.pipe_radius) * 1e3:.4f} mm)",
+                    log=str(getattr(flow, "log", "")) or None,
+                )
+            load = FlowLoad(force=float(flow.drag_n), flow=flow, closed=False)
+        self._last = (profile.copy(), load)
+        return load
+
+    def get_state(self) -> Any:
+        return copy.copy(self._last)
+
+    def set_state(self, state: Any) -> None:
+        self._last = state
+
+
+class GelParticipant:
+    """The scikit-fem gel solver at a fixed pH behind the coupling interface."""
+
+    def __init__(self, solver: Any, pH: float, *, pressure_reference: str, inlet_pressure_pa: float,
+                 outlet_pressure_pa: float, wall_shear: bool):
+        self.solver = solver
+        self.pH = pH
+        self.pressure_reference = pressure_reference
+        self.p_in = inlet_pressure_pa
+        self.p_out = outlet_pressure_pa
+        self.wall_shear = wall_shear
+        self.newton_iterations = 0
+
+    def load_for(self, load: FlowLoad, profile: np.ndarray):
+        if load.closed:
+            surface_load, _ = blocked_load(profile, inlet_pressure_pa=self.p_in, outlet_pressure_pa=self.p_out,
+                                           pressure_reference=self.pressure_reference)
+            return surface_load
+        return surface_load_from_flow(load.flow, pressure_reference=self.pressure_reference,
+                                      outlet_pressure_pa=self.p_out, wall_shear=self.wall_shear)
+
+    def interface(self) -> np.ndarray:
+        return np.asarray(self.solver.surface_points(), dtype=float)
+
+    def solve(self, load: FlowLoad) -> np.ndarray:
+        surface_load = self.load_for(load, self.interface())
+        info = self.solver.solve(self.pH, load=surface_load)
+        self.newton_iterations += int(getattr(info, "newton_iterations", 0) or 0)
+        if not info.converged:
+            raise ConvergenceError(
+                f"gel solver did not converge at pH {self.pH:g} under the fluid load "
+                f"(residual {getattr(info, 'residual', float('nan')):.3g})"
+            )
+        return self.interface()
+
+    def get_state(self) -> Any:
+        return self.solver.get_state()
+
+    def set_state(self, state: Any) -> None:
+        self.solver.set_state(state)

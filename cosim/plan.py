@@ -1,0 +1,165 @@
+"""The effect planner: the single place that decides, per stage, which effects run and which solvers start.
+
+A swelling-only scene plans the gel solver alone, so no OpenFOAM case is written and no OpenFOAM process
+starts. ``fsi = "auto"`` and ``model = "auto"`` are resolved here from cheap estimates, and the plan
+records which estimate decided.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from .scene import Scene
+
+__all__ = ["Plan", "StagePlan", "make_plan", "estimate_reynolds", "RE_LAMINAR_MAX", "FSI_STRAIN_LEVELS"]
+
+# Steady laminar simpleFoam converges on the stage-1 geometry at 20 Pa (gap Re ~ 2e2) and does not at
+# 2000 Pa (gap Re ~ 2e3, physics.md section 4): below this gap Reynolds number laminar is chosen.
+RE_LAMINAR_MAX = 500.0
+# Load-to-stiffness ratio dp / G below which the gel's response to the flow is neglected ("none"),
+# below which one pass fluid -> gel suffices ("one-way"), and above which the loop iterates ("two-way").
+FSI_STRAIN_LEVELS = (1e-3, 1e-2)
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    """What one pH stage will compute, and why."""
+
+    index: int
+    pH: float
+    swelling: bool
+    flow: bool
+    fsi: str
+    flow_model: str | None
+    contact: bool
+    wall_shear: bool
+    solvers: tuple[str, ...]
+    estimated_radius_mm: float | None
+    reynolds_estimate: float | None
+    strain_estimate: float | None
+    may_close: bool
+    reasons: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The resolved plan of a scene: one StagePlan per pH stage."""
+
+    scene_name: str
+    stages: tuple[StagePlan, ...]
+
+    @property
+    def needs_openfoam(self) -> bool:
+        return any("openfoam" in s.solvers for s in self.stages)
+
+    def to_dict(self) -> dict:
+        return {
+            "scene": self.scene_name,
+            "needs_openfoam": self.needs_openfoam,
+            "stages": [asdict(s) for s in self.stages],
+        }
+
+
+def estimate_reynolds(gap_m: float, dp_pa: float, density: float, viscosity: float) -> float:
+    """Gap Reynolds number with the Bernoulli speed sqrt(2 dp / rho) and hydraulic diameter 2 * gap."""
+    speed = math.sqrt(2.0 * max(dp_pa, 0.0) / density)
+    return density * speed * 2.0 * max(gap_m, 0.0) / viscosity
+
+
+def _free_radius_mm(scene: Scene, pH: float) -> float:
+    from solid import GelMaterial, free_swelling_stretch
+
+    g = scene.gel
+    mat = GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
+    lam = free_swelling_stretch(mat, [g.reference_pH, pH])
+    return float(scene.geometry.gel_radius_mm * lam[1] / lam[0])
+
+
+def make_plan(scene: Scene) -> Plan:
+    """Resolve every effect of every stage of ``scene``."""
+    eff, fl, geo = scene.effects, scene.fluid, scene.geometry
+    dp = fl.inlet_pressure_pa - fl.outlet_pressure_pa
+    stages = []
+    for i, pH in enumerate(scene.stages.pH):
+        reasons: list[str] = []
+        radius = _free_radius_mm(scene, pH) if eff.swelling else geo.gel_radius_mm
+        if eff.swelling:
+            reasons.append(f"swelling: gel solver, pH {scene.gel.reference_pH:g} -> {pH:g}")
+        else:
+            reasons.append("swelling off: the gel keeps its reference shape (rigid)")
+        may_close = radius >= 0.98 * geo.pipe_radius_mm
+        solvers = ["gel"] if eff.swelling else []
+        re = strain = None
+        model = None
+        fsi = "none"
+        if eff.flow:
+            solvers.append("openfoam")
+            gap_m = max(geo.pipe_radius_mm - radius, 0.02 * geo.pipe_radius_mm) * 1e-3
+            re = estimate_reynolds(gap_m, dp, fl.density, fl.viscosity_pa_s)
+            if fl.model == "auto":
+                model = "laminar" if re < RE_LAMINAR_MAX else "kOmegaSST"
+                reasons.append(
+                    f"flow model auto -> {model}: gap Re ~ {re:.3g} "
+                    f"({'<' if re < RE_LAMINAR_MAX else '>='} {RE_LAMINAR_MAX:g})"
+                )
+            else:
+                model = fl.model
+                reasons.append(f"flow model {model} (set by the scene; gap Re ~ {re:.3g})")
+            fsi = eff.fsi
+            if eff.swelling:
+                # shear modulus of the swollen network: G = NkT / lambda (lambda from the dry state)
+                stretch = radius / geo.gel_radius_mm * _lambda0(scene)
+                shear_modulus = scene.gel.Nv * scene.gel.kT_over_v_pa / stretch
+                strain = dp / shear_modulus
+            if fsi == "auto":
+                if strain is None:
+                    fsi = "none"
+                    reasons.append("fsi auto -> none: the gel is rigid without swelling")
+                else:
+                    lo, hi = FSI_STRAIN_LEVELS
+                    fsi = "none" if strain < lo else ("one-way" if strain < hi else "two-way")
+                    reasons.append(f"fsi auto -> {fsi}: load/stiffness dp/G ~ {strain:.3g} (levels {lo:g}, {hi:g})")
+            else:
+                reasons.append(f"fsi {fsi} (set by the scene)")
+            if may_close:
+                reasons.append(
+                    f"estimated radius {radius:.3f} mm near the pipe ({geo.pipe_radius_mm:g} mm): the valve may "
+                    "close; then contact is enforced and no CFD runs for the blocked stage"
+                )
+        else:
+            reasons.append("flow off: no OpenFOAM case is written and no OpenFOAM process starts")
+        contact = eff.contact and eff.swelling and radius >= 0.9 * geo.pipe_radius_mm
+        if eff.contact and not contact:
+            reasons.append("contact inactive: the gel stays clear of the wall")
+        elif contact:
+            reasons.append("contact active: the gel can reach the pipe wall")
+        if eff.wall_shear and eff.flow:
+            reasons.append("wall shear transferred to the gel (asked by the scene)")
+        stages.append(
+            StagePlan(
+                index=i + 1,
+                pH=pH,
+                swelling=eff.swelling,
+                flow=eff.flow,
+                fsi=fsi,
+                flow_model=model,
+                contact=contact,
+                wall_shear=eff.wall_shear and eff.flow and fsi != "none",
+                solvers=tuple(solvers),
+                estimated_radius_mm=radius,
+                reynolds_estimate=re,
+                strain_estimate=strain,
+                may_close=may_close,
+                reasons=tuple(reasons),
+            )
+        )
+    return Plan(scene_name=scene.name, stages=tuple(stages))
+
+
+def _lambda0(scene: Scene) -> float:
+    from solid import GelMaterial, free_swelling_stretch
+
+    g = scene.gel
+    mat = GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
+    return float(free_swelling_stretch(mat, [g.reference_pH])[0])

@@ -1,0 +1,397 @@
+"""The batch driver: runs a scene's plan stage by stage into a resumable output directory.
+
+Per pH stage (each step only when the plan asks for it):
+  1. swell the gel (continuation from the previous stage's state)       -> radius without FSI
+  2. if the gel reaches the wall: the valve is closed, no CFD runs
+  3. mesh the flow around the swollen shape and solve it (rigid gel)    -> the paper's "without FSI"
+  4. couple gel and flow to a steady fixed point                        -> "with FSI"
+The stage's results, its status and the gel state are written atomically before the next stage starts.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import casedir
+from .coupling import couple, make_accelerator
+from .errors import ConvergenceError, CosimError, SolverError
+from .participants import FlowLoad, FluidParticipant, GelParticipant, gap_of
+from .plan import Plan, StagePlan, make_plan
+from .progress import Reporter
+from .scene import Scene, scene_to_toml
+
+__all__ = ["run_scene", "RunOutcome", "RESULT_FIELDS", "CLOSURE_GAP_FRACTION", "flow_area_reduction"]
+
+# A gap below this fraction of the pipe radius counts as a closed valve: no CFD, blocked-flow loads.
+CLOSURE_GAP_FRACTION = 0.01
+_FORMAT = 1
+
+RESULT_FIELDS = (
+    "stage",
+    "pH",
+    "radius_no_fsi_mm",
+    "radius_fsi_mm",
+    "far",
+    "max_velocity_no_fsi_ms",
+    "max_velocity_fsi_ms",
+    "flow_rate_no_fsi_m3s",
+    "flow_rate_fsi_m3s",
+    "drag_no_fsi_n",
+    "drag_fsi_n",
+    "coupling_iterations",
+    "fluid_solves",
+    "fluid_iterations",
+    "converged",
+    "valve_closed_no_fsi",
+    "valve_closed",
+    "fsi",
+    "flow_model",
+    "pressure_reference",
+    "stretch_outer",
+    "wall_time_s",
+)
+
+
+def flow_area_reduction(pipe_radius: float, r_no_fsi: float, r_fsi: float) -> float:
+    """FAR = (A_noFSI - A_FSI) / A_noFSI with A = pi (R_pipe^2 - r_eff^2), clipped to [.., 1] at closure."""
+    a_no = math.pi * (pipe_radius**2 - min(r_no_fsi, pipe_radius) ** 2)
+    a_fsi = math.pi * (pipe_radius**2 - min(r_fsi, pipe_radius) ** 2)
+    if a_no <= 0.0:
+        return 1.0
+    return (a_no - a_fsi) / a_no
+
+
+@dataclass
+class RunOutcome:
+    """The results of a run and where they were written."""
+
+    out: Path
+    results: dict
+    reused_stages: int
+    error: CosimError | None = None
+
+
+def _material(scene: Scene):
+    from solid import GelMaterial
+
+    g = scene.gel
+    return GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
+
+
+def _gel_solver(scene: Scene, contact: bool):
+    from solid import GelShellSolver
+
+    geo = scene.geometry
+    return GelShellSolver(
+        _material(scene),
+        core_radius=geo.core_radius_mm * 1e-3,
+        gel_radius=geo.gel_radius_mm * 1e-3,
+        reference_pH=scene.gel.reference_pH,
+        core=scene.gel.core,
+        level=scene.mesh.solid,
+        pipe_radius=geo.pipe_radius_mm * 1e-3 if contact else None,
+    )
+
+
+def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
+    from .foam import FluidSolver
+
+    geo, fl = scene.geometry, scene.fluid
+    return FluidSolver(
+        case_dir,
+        pipe_radius=geo.pipe_radius_mm * 1e-3,
+        upstream=geo.upstream_mm * 1e-3,
+        downstream=geo.downstream_mm * 1e-3,
+        inlet_pressure_pa=fl.inlet_pressure_pa,
+        outlet_pressure_pa=fl.outlet_pressure_pa,
+        density=fl.density,
+        viscosity=fl.viscosity_pa_s,
+        model=model,
+        inlet=fl.inlet,
+        level=scene.mesh.fluid,
+        tolerance=min(1e-5, scene.coupling.tolerance * 1e-2),
+        progress=reporter,
+    )
+
+
+def _rigid_profile(scene: Scene, n: int = 121) -> np.ndarray:
+    a = scene.geometry.gel_radius_mm * 1e-3
+    t = np.linspace(np.pi, 0.0, n)
+    return np.column_stack([a * np.cos(t), a * np.sin(t)])
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe value: numpy scalars to Python, non-finite floats to None (never NaN in an output)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _empty_row(stage: StagePlan, scene: Scene) -> dict:
+    row: dict[str, Any] = {k: None for k in RESULT_FIELDS}
+    row.update(
+        stage=stage.index,
+        pH=stage.pH,
+        fsi=stage.fsi,
+        flow_model=stage.flow_model,
+        pressure_reference=scene.effects.pressure_reference if stage.fsi != "none" else None,
+        coupling_iterations=0,
+        fluid_solves=0,
+        fluid_iterations=0,
+        converged=True,
+        valve_closed_no_fsi=False,
+        valve_closed=False,
+    )
+    return row
+
+
+def _stage_inputs(scene: Scene, stage: StagePlan) -> dict:
+    d = scene.to_dict()
+    d.pop("name")
+    d["stages"] = None  # a stage depends on its own pH and its predecessors, not on later stages
+    return {"scene": d, "pH": stage.pH, "plan": stage.fsi, "model": stage.flow_model, "format": _FORMAT}
+
+
+def _write_results(out: Path, scene: Scene, plan: Plan, rows: list[dict], extra: dict) -> dict:
+    results = {
+        "scene": scene.name,
+        "pressure_reference": scene.effects.pressure_reference,
+        "mesh_level": {"fluid": scene.mesh.fluid, "solid": scene.mesh.solid},
+        "needs_openfoam": plan.needs_openfoam,
+        "stages": [{k: _clean(r.get(k)) for k in RESULT_FIELDS} for r in rows],
+        **extra,
+    }
+    casedir.atomic_write_text(out / "results.json", json.dumps(results, indent=2, allow_nan=False))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(RESULT_FIELDS), lineterminator="\n")
+    writer.writeheader()
+    for r in results["stages"]:
+        writer.writerow({k: ("" if v is None else v) for k, v in r.items()})
+    casedir.atomic_write_text(out / "results.csv", buf.getvalue())
+    return results
+
+
+def run_scene(
+    scene: Scene,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    fresh: bool = False,
+    reporter: Reporter | None = None,
+) -> RunOutcome:
+    """Run every stage of ``scene`` into ``out``; returns the results (also written to ``out``).
+
+    A solver failure stops the run after writing what is finished; the outcome then carries the error
+    (the CLI turns it into exit code 3) and the finished stages stay reusable with ``resume``.
+    """
+    reporter = reporter or Reporter(quiet=True)
+    out = Path(out)
+    plan = make_plan(scene)
+    casedir.prepare_output(out, scene.name, scene_to_toml(scene), fresh=fresh)
+    casedir.atomic_write_text(out / "plan.json", json.dumps(plan.to_dict(), indent=2))
+    rows: list[dict] = []
+    reused = 0
+    solver = None
+    prev_key = ""
+    prev_fluid_case: Path | None = None
+    error: CosimError | None = None
+    reporter.start(len(plan.stages), f"scene '{scene.name}'")
+    try:
+        for stage in plan.stages:
+            sdir = out / casedir.stage_dir_name(stage.index, stage.pH)
+            key = casedir.stage_key(_stage_inputs(scene, stage), prev_key)
+            status = casedir.read_status(sdir) if resume else None
+            state_file = sdir / "solid_state.pkl"
+            if status and status.get("status") == "done" and status.get("key") == key:
+                try:
+                    row = dict(status["results"])
+                    state = casedir.load_pickle(state_file) if stage.swelling else None
+                except Exception as exc:  # truncated or corrupted files: rerun the stage
+                    reporter.line(f"stage {stage.index}: saved files unreadable ({exc}); rerunning it")
+                else:
+                    if stage.swelling:
+                        solver = solver or _gel_solver(scene, any(s.contact for s in plan.stages))
+                        solver.set_state(state)
+                    rows.append(row)
+                    reused += 1
+                    prev_key = key
+                    if (sdir / "fluid").is_dir():
+                        prev_fluid_case = sdir / "fluid"
+                    reporter.advance(f"stage {stage.index} pH {stage.pH:g}: reused")
+                    continue
+            sdir.mkdir(parents=True, exist_ok=True)
+            casedir.write_status(sdir, {"key": key, "status": "running", "results": None})
+            if stage.swelling and solver is None:
+                solver = _gel_solver(scene, any(s.contact for s in plan.stages))
+            row = _run_stage(scene, stage, sdir, solver, prev_fluid_case, reporter)
+            if stage.swelling:
+                casedir.save_pickle(state_file, solver.get_state())
+            casedir.write_status(sdir, {"key": key, "status": "done", "results": {k: _clean(v) for k, v in row.items()}})
+            rows.append(row)
+            prev_key = key
+            if (sdir / "fluid").is_dir():
+                prev_fluid_case = sdir / "fluid"
+            _write_results(out, scene, plan, rows, {"complete": False})
+            reporter.advance(
+                f"stage {stage.index} pH {stage.pH:g}: r = {_fmt(row['radius_no_fsi_mm'])} mm"
+                f" (FSI {_fmt(row['radius_fsi_mm'])} mm), {row['wall_time_s']:.1f} s"
+            )
+    except CosimError as exc:
+        error = exc
+        reporter.line(f"stopped: {exc}")
+    finally:
+        reporter.close()
+    results = _write_results(out, scene, plan, rows, {"complete": error is None})
+    return RunOutcome(out=out, results=results, reused_stages=reused, error=error)
+
+
+def _fmt(v: Any) -> str:
+    return "-" if v is None else f"{v:.4f}"
+
+
+def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_fluid_case: Path | None,
+               reporter: Reporter) -> dict:
+    t0 = time.monotonic()
+    geo, fl, eff = scene.geometry, scene.fluid, scene.effects
+    pipe = geo.pipe_radius_mm * 1e-3
+    row = _empty_row(stage, scene)
+    closure_gap = CLOSURE_GAP_FRACTION * pipe
+
+    if stage.swelling:
+        reporter.line(f"stage {stage.index} pH {stage.pH:g}: swelling the gel")
+        info = solver.solve(stage.pH, load=None)
+        if not info.converged:
+            raise ConvergenceError(f"gel swelling did not converge at pH {stage.pH:g}", reached={"pH": info.pH})
+        profile = np.asarray(solver.surface_points(), dtype=float)
+        row["radius_no_fsi_mm"] = solver.effective_radius() * 1e3
+        row["stretch_outer"] = _hoop_stretch(solver)
+        solver.write_vtu(str(sdir / "gel_no_fsi.vtu"))
+    else:
+        profile = _rigid_profile(scene)
+        row["radius_no_fsi_mm"] = geo.gel_radius_mm
+    unloaded_state = solver.get_state() if stage.swelling else None
+
+    if not stage.flow:
+        row["wall_time_s"] = time.monotonic() - t0
+        return row
+
+    closed = gap_of(profile, pipe) <= closure_gap
+    fluid_solver = None
+    if closed:
+        row.update(valve_closed_no_fsi=True, valve_closed=True, flow_rate_no_fsi_m3s=0.0,
+                   max_velocity_no_fsi_ms=0.0)
+        reporter.line(f"stage {stage.index}: the swollen gel reaches the wall; valve closed, no CFD")
+        first_load = FlowLoad(force=(fl.inlet_pressure_pa - fl.outlet_pressure_pa) * math.pi * pipe**2,
+                              flow=None, closed=True)
+    else:
+        fluid_solver = _fluid_solver(scene, sdir / "fluid", stage.flow_model, reporter)
+        if prev_fluid_case is not None and hasattr(fluid_solver, "warm_start_from"):
+            fluid_solver.warm_start_from(prev_fluid_case)
+        reporter.line(f"stage {stage.index}: flow past the swollen gel ({stage.flow_model})")
+        flow = fluid_solver.solve(profile, warm_start=True)
+        if not flow.converged:
+            raise ConvergenceError(f"stage {stage.index}: flow without FSI did not converge", log=str(flow.log))
+        row.update(
+            flow_rate_no_fsi_m3s=flow.flow_rate_m3s,
+            max_velocity_no_fsi_ms=flow.max_velocity_ms,
+            drag_no_fsi_n=flow.drag_n,
+            fluid_solves=1,
+            fluid_iterations=int(flow.iterations),
+        )
+        first_load = FlowLoad(force=float(flow.drag_n), flow=flow, closed=False)
+
+    if stage.fsi == "none" or not stage.swelling:
+        row["radius_fsi_mm"] = None
+        row["wall_time_s"] = time.monotonic() - t0
+        return row
+
+    fluid_part = FluidParticipant(
+        fluid_solver, pipe_radius=pipe, closure_gap=closure_gap, inlet_pressure_pa=fl.inlet_pressure_pa,
+        outlet_pressure_pa=fl.outlet_pressure_pa, pressure_reference=eff.pressure_reference,
+    )
+    if fluid_solver is None:
+        fluid_part.fluid = _LazyFluid(lambda: _fluid_solver(scene, sdir / "fluid", stage.flow_model, reporter))
+    fluid_part.seed(profile, first_load)
+    gel_part = GelParticipant(
+        solver, stage.pH, pressure_reference=eff.pressure_reference, inlet_pressure_pa=fl.inlet_pressure_pa,
+        outlet_pressure_pa=fl.outlet_pressure_pa, wall_shear=stage.wall_shear,
+    )
+    if stage.fsi == "one-way":
+        final_profile = gel_part.solve(first_load)
+        result_load, iterations, converged = first_load, 1, True
+    else:
+        acc = make_accelerator(scene.coupling.acceleration, scene.coupling.relaxation)
+
+        def log_iteration(entry: dict) -> None:
+            reporter.line(
+                f"stage {stage.index} coupling {entry['iteration']}: residual {entry['residual']:.2e}, "
+                f"force change {entry['force_change']:.2e}, max displacement {entry['max_displacement'] * 1e6:.2f} um"
+            )
+
+        res = couple(gel_part, fluid_part, acc, tolerance=scene.coupling.tolerance,
+                     max_iterations=scene.coupling.max_iterations, reference=profile,
+                     length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration)
+        casedir.atomic_write_text(sdir / "coupling_history.json", json.dumps(res.history, indent=2))
+        if not res.converged:
+            reporter.line(f"stage {stage.index}: {res.message}")
+            # keep the last iterate for the report; the gel state was rolled back by the loop
+            final_profile, result_load, iterations, converged = res.profile, res.load, res.iterations, False
+        else:
+            final_profile, result_load, iterations, converged = res.profile, res.load, res.iterations, True
+    final_profile = np.asarray(final_profile, dtype=float)
+    row["radius_fsi_mm"] = float(np.max(final_profile[:, 1])) * 1e3
+    row["far"] = flow_area_reduction(pipe, row["radius_no_fsi_mm"] * 1e-3, row["radius_fsi_mm"] * 1e-3)
+    row["coupling_iterations"] = iterations
+    row["converged"] = converged
+    row["fluid_solves"] = fluid_part.solves + row["fluid_solves"]
+    row["fluid_iterations"] = fluid_part.iterations + row["fluid_iterations"]
+    if result_load.closed or gap_of(final_profile, pipe) <= closure_gap:
+        row.update(valve_closed=True, flow_rate_fsi_m3s=0.0, max_velocity_fsi_ms=0.0, far=1.0,
+                   drag_fsi_n=result_load.force)
+    else:
+        flow = result_load.flow
+        row.update(flow_rate_fsi_m3s=flow.flow_rate_m3s, max_velocity_fsi_ms=flow.max_velocity_ms,
+                   drag_fsi_n=flow.drag_n)
+    if converged:
+        solver.write_vtu(str(sdir / "gel_fsi.vtu"))
+    np.savetxt(sdir / "profile_no_fsi.csv", profile, delimiter=",", header="x_m,r_m", comments="")
+    np.savetxt(sdir / "profile_fsi.csv", final_profile, delimiter=",", header="x_m,r_m", comments="")
+    # continuation to the next stage starts from the traction-free state at this pH
+    solver.set_state(unloaded_state)
+    row["wall_time_s"] = time.monotonic() - t0
+    return row
+
+
+def _hoop_stretch(solver: Any) -> float | None:
+    for name in ("outer_hoop_stretch", "outer_radius_hoop_stretch", "hoop_stretch"):
+        fn = getattr(solver, name, None)
+        if callable(fn):
+            return float(fn())
+    return None
+
+
+class _LazyFluid:
+    """Builds the OpenFOAM driver only if a coupling iterate reopens a closed valve."""
+
+    def __init__(self, factory):
+        self._factory = factory
+        self._solver = None
+
+    def solve(self, profile, warm_start=True):
+        if self._solver is None:
+            self._solver = self._factory()
+        result = self._solver.solve(profile, warm_start=warm_start)
+        if not result.converged:
+            raise SolverError("flow solve inside the coupling loop did not converge", log=str(result.log))
+        return result
