@@ -97,16 +97,16 @@ def _print_table(results: dict) -> None:
 
 
 def _cmd_swell(args) -> int:
+    for i, pH in enumerate(args.ph):
+        if not 0.0 <= pH <= 14.0:
+            raise SceneError(f"--ph[{i}]", f"pH {pH!r} is outside [0, 14]")
+    scene = _scene_with_overrides(args)
+    core = args.core or scene.gel.core
+    geo = scene.geometry
     from solid import swell_table
 
     from .runner import _material
 
-    scene = _scene_with_overrides(args)
-    core = args.core or scene.gel.core
-    geo = scene.geometry
-    for i, pH in enumerate(args.ph):
-        if not 0.0 <= pH <= 14.0:
-            raise SceneError(f"--ph[{i}]", f"pH {pH!r} is outside [0, 14]")
     rows = swell_table(
         _material(scene), list(args.ph), core=core, core_radius=geo.core_radius_mm * 1e-3,
         gel_radius=geo.gel_radius_mm * 1e-3, reference_pH=scene.gel.reference_pH, level=scene.mesh.solid,
@@ -123,8 +123,6 @@ def _cmd_swell(args) -> int:
 def _cmd_flow(args) -> int:
     import tempfile
 
-    from .foam import FluidSolver, sphere_profile
-
     scene = _scene_with_overrides(args)
     geo, fl = scene.geometry, scene.fluid
     a = args.gel_radius_mm if args.gel_radius_mm is not None else geo.gel_radius_mm
@@ -134,6 +132,8 @@ def _cmd_flow(args) -> int:
     if not p_in > fl.outlet_pressure_pa:
         raise SceneError("--inlet-pa", f"{p_in!r} Pa must exceed the outlet pressure {fl.outlet_pressure_pa} Pa")
     model = args.model or fl.model
+    from .foam import FluidSolver, sphere_profile
+
     case = Path(args.case) if args.case else Path(tempfile.mkdtemp(prefix="cosim-flow-"))
     fs = FluidSolver(
         case, pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,

@@ -1,0 +1,189 @@
+"""The coupling loop against analytic fake participants (no OpenFOAM, no gel solver)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from cosim.coupling import IQNILS, Aitken, ConstantRelaxation, couple, make_accelerator
+
+
+class FakeLoad:
+    def __init__(self, values: np.ndarray):
+        self.values = values
+        self.force = float(values.sum())
+
+
+class LinearFluid:
+    """Load L = A (x - x0) + b: a fluid whose pressure grows as the interface moves."""
+
+    def __init__(self, A, b, x0):
+        self.A, self.b, self.x0 = A, b, x0
+        self.calls = 0
+        self.state = {"calls": 0}
+
+    def solve(self, profile):
+        self.calls += 1
+        self.state["calls"] += 1
+        return FakeLoad(self.A @ (profile.ravel() - self.x0) + self.b)
+
+    def get_state(self):
+        return self.state
+
+    def set_state(self, state):
+        self.state = state
+
+
+class LinearSolid:
+    """Interface x~ = x0 + C L; its state is a mutable dict (the checkpoint must deep-copy it)."""
+
+    def __init__(self, C, x0, n):
+        self.C, self.x0, self.n = C, x0, n
+        self.state = {"x": x0.copy(), "solves": 0}
+
+    def interface(self):
+        return self.state["x"].reshape(self.n, 2)
+
+    def solve(self, load):
+        self.state["x"] = self.x0 + self.C @ load.values
+        self.state["solves"] += 1
+        return self.interface()
+
+    def get_state(self):
+        return self.state
+
+    def set_state(self, state):
+        self.state = state
+
+
+def _problem(eigs, seed=0, n=8):
+    rng = np.random.default_rng(seed)
+    m = 2 * n
+    Q, _ = np.linalg.qr(rng.normal(size=(m, m)))
+    lam = np.concatenate([eigs, np.linspace(0.0, 0.05, m - len(eigs))])
+    M = Q @ np.diag(lam) @ Q.T
+    x0 = np.tile([1e-3, 0.5e-3], n) + 1e-4 * rng.normal(size=m)
+    b = 1e-5 * rng.normal(size=m)
+    exact = x0 + np.linalg.solve(np.eye(m) - M, b)
+    return LinearFluid(M, b, x0), LinearSolid(np.eye(m), x0, n), exact
+
+
+@pytest.mark.parametrize(
+    "acc, max_it",
+    [(ConstantRelaxation(0.25), 200), (Aitken(0.25), 60), (IQNILS(0.25), 20)],
+    ids=["constant", "aitken", "iqn-ils"],
+)
+def test_linear_fixed_point_reached(acc, max_it):
+    """Strongly coupled linear problem (an eigenvalue of -2.5: plain iteration diverges)."""
+    fluid, solid, exact = _problem([-2.5, -1.2, 0.4])
+    res = couple(solid, fluid, acc, tolerance=1e-8, max_iterations=max_it, reference=solid.x0)
+    assert res.converged, res.message
+    # the relative-residual criterion at 1e-8 bounds the error by ~1e-8 / (1 - rho): allow 1e-6 of |x - x0|
+    err = np.linalg.norm(res.profile.ravel() - exact) / np.linalg.norm(exact - solid.x0)
+    assert err < 1e-6
+
+
+def test_iqn_ils_needs_fewest_iterations():
+    its = {}
+    for name in ("constant", "aitken", "iqn-ils"):
+        fluid, solid, _ = _problem([-2.5, -1.2, 0.4])
+        res = couple(solid, fluid, make_accelerator(name, 0.25), tolerance=1e-6, max_iterations=300,
+                     reference=solid.x0)
+        assert res.converged
+        its[name] = res.iterations
+    assert its["iqn-ils"] < its["aitken"] < its["constant"]
+    # on a linear problem IQN-ILS is a Krylov method: at most rank(M) + 2 iterations (16 + 2 here)
+    assert its["iqn-ils"] <= 18
+
+
+def test_plain_iteration_diverges_and_rolls_back():
+    """omega = 1 on the strongly coupled problem diverges; the loop reports it and restores the checkpoint."""
+    fluid, solid, _ = _problem([-2.5])
+    before = {"x": solid.state["x"].copy(), "solves": solid.state["solves"]}
+    res = couple(solid, fluid, ConstantRelaxation(1.0), tolerance=1e-8, max_iterations=15, reference=solid.x0)
+    assert not res.converged
+    assert "not converged" in res.message
+    # the checkpoint was a deep copy: the solid's mutable state is back to the entry values
+    assert solid.state["solves"] == before["solves"]
+    np.testing.assert_array_equal(solid.state["x"], before["x"])
+    assert fluid.state["calls"] == 0
+
+
+def test_checkpoint_is_a_deep_copy():
+    fluid, solid, _ = _problem([-0.5])
+    entry_state = solid.get_state()
+    entry_x = entry_state["x"].copy()
+    res = couple(solid, fluid, IQNILS(0.5), tolerance=1e-2, max_iterations=1, reference=solid.x0)
+    assert not res.converged  # one iteration cannot meet the force test
+    # the loop mutated the live dict in place; what it restored is an independent copy of the entry values
+    assert solid.state is not entry_state
+    np.testing.assert_array_equal(solid.state["x"], entry_x)
+
+
+class GapFluid:
+    """Nonlinear fake: pressure on the gel grows like 1 / gap as the outer radius approaches the wall."""
+
+    def __init__(self, R=1.7e-3, dp=2000.0):
+        self.R, self.dp = R, dp
+
+    def solve(self, profile):
+        r = profile[:, 1]
+        gap = self.R - r.max()
+        p = self.dp * (1.0 + 2e-4 / gap) * np.sin(np.linspace(0, np.pi, len(r)))
+        return FakeLoad(p)
+
+    def get_state(self):
+        return None
+
+    def set_state(self, state):
+        pass
+
+
+class SpringSolid:
+    """Each surface point moves radially by compliance * load (a soft spring bed)."""
+
+    def __init__(self, n=21, a=1.5e-3, compliance=1e-8):
+        t = np.linspace(np.pi, 0, n)
+        self.ref = np.column_stack([a * np.cos(t), a * np.sin(t)])
+        self.compliance = compliance
+        self.x = self.ref.copy()
+
+    def interface(self):
+        return self.x.copy()
+
+    def solve(self, load):
+        self.x = self.ref.copy()
+        self.x[:, 1] += self.compliance * load.values
+        return self.x.copy()
+
+    def get_state(self):
+        return self.x.copy()
+
+    def set_state(self, s):
+        self.x = s.copy()
+
+
+def test_nonlinear_all_accelerators_agree_with_root_finder():
+    solid0, fluid = SpringSolid(), GapFluid()
+
+    def g(rmax_change):  # scalar fixed point for the equator displacement
+        x = solid0.ref.copy()
+        x[:, 1] += rmax_change * np.sin(np.linspace(0, np.pi, len(x)))
+        return solid0.compliance * fluid.solve(x).values.max() - rmax_change
+
+    d_exact = scipy.optimize.brentq(g, 0.0, 1e-4, xtol=1e-15)
+    for name in ("constant", "aitken", "iqn-ils"):
+        solid = SpringSolid()
+        res = couple(solid, fluid, make_accelerator(name, 0.5), tolerance=1e-9, max_iterations=200,
+                     reference=solid.ref)
+        assert res.converged, (name, res.message)
+        d = res.profile[:, 1].max() - solid.ref[:, 1].max()
+        assert abs(d - d_exact) < 1e-6 * d_exact, name
+
+
+def test_bad_relaxation_rejected():
+    with pytest.raises(ValueError, match="relaxation"):
+        ConstantRelaxation(0.0)
+    with pytest.raises(ValueError, match="acceleration"):
+        make_accelerator("newton")
