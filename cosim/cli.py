@@ -162,6 +162,17 @@ def _cmd_flow(args) -> int:
     return EXIT_OK if res.converged else EXIT_SOLVER
 
 
+def _cmd_report(args) -> int:
+    from .report import make_figures
+
+    out = Path(args.out)
+    if not (out / "results.json").is_file():
+        raise SceneError("OUT", f"{out} has no results.json; run `cosim run --out {out}` first")
+    for path in make_figures(out, args.figures):
+        print(path)
+    return EXIT_OK
+
+
 def _cmd_doctor(args) -> int:
     from .foam import find_openfoam
 
@@ -214,6 +225,11 @@ def _build_parser() -> argparse.ArgumentParser:
     f.add_argument("--case", help="case directory to keep (default: a temporary one)")
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=_cmd_flow)
+
+    rp = sub.add_parser("report", help="figures (PNG) from a run directory")
+    rp.add_argument("out", metavar="OUT")
+    rp.add_argument("--figures", help="directory for the PNG files (default OUT/figures)")
+    rp.set_defaults(func=_cmd_report)
 
     d = sub.add_parser("doctor", help="find OpenFOAM and print its version, or how to install it")
     d.set_defaults(func=_cmd_doctor)

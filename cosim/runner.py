@@ -252,8 +252,74 @@ def run_scene(
         reporter.line(f"stopped: {exc}")
     finally:
         reporter.close()
-    results = _write_results(out, scene, plan, rows, {"complete": error is None})
+    extra = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm}
+    if error is None and rows and scene.effects.swelling and scene.effects.flow:
+        extra["closure"] = _closure(scene, rows, solver, reporter)
+    results = _write_results(out, scene, plan, rows, extra)
+    if error is None:
+        try:
+            from .report import make_figures
+
+            make_figures(out)
+        except Exception as exc:  # figures are a convenience; never lose results over them
+            reporter.line(f"figures not written: {exc}")
     return RunOutcome(out=out, results=results, reused_stages=reused, error=error)
+
+
+def _closure(scene: Scene, rows: list[dict], solver: Any, reporter: Reporter) -> dict:
+    """pH at which the valve closes: without FSI by bisection on the gel alone, with FSI by extrapolation."""
+    from .report import closure_estimate
+
+    pipe_mm = scene.geometry.pipe_radius_mm
+    info: dict[str, Any] = {
+        "pH_fsi_extrapolated": closure_estimate([r["pH"] for r in rows], [r["radius_fsi_mm"] for r in rows], pipe_mm),
+        "pH_no_fsi_extrapolated": closure_estimate(
+            [r["pH"] for r in rows], [r["radius_no_fsi_mm"] for r in rows], pipe_mm
+        ),
+        "method_fsi": "quadratic extrapolation of the FSI gap over the last three stages (as the paper does)",
+    }
+    closed = [r["pH"] for r in rows if r.get("valve_closed")]
+    info["first_closed_stage_pH"] = closed[0] if closed else None
+    try:
+        info["pH_no_fsi"] = _closure_no_fsi(scene, solver, rows[-1]["pH"])
+        info["method_no_fsi"] = "bisection on pH with the gel solver alone (no contact) for r_eff = pipe radius"
+        reporter.line(f"valve closes without FSI at pH {info['pH_no_fsi']:.3f}")
+    except CosimError as exc:
+        info["pH_no_fsi"] = None
+        info["method_no_fsi"] = f"not found: {exc}"
+    return info
+
+
+def _closure_no_fsi(scene: Scene, solver: Any, start_pH: float, tol: float = 1e-3) -> float | None:
+    pipe = scene.geometry.pipe_radius_mm * 1e-3
+    gel = _gel_solver(scene, contact=False)
+    if solver is not None:
+        gel.set_state(solver.get_state())
+    lo = start_pH
+    gel.solve(lo)
+    if gel.effective_radius() >= pipe:
+        return lo
+    lo_state = gel.get_state()
+    hi = None
+    p = lo
+    while p < 14.0:
+        p = min(p + 0.25, 14.0)
+        gel.solve(p)
+        if gel.effective_radius() >= pipe:
+            hi = p
+            break
+        lo, lo_state = p, gel.get_state()
+    if hi is None:
+        return None
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        gel.set_state(lo_state)
+        gel.solve(mid)
+        if gel.effective_radius() >= pipe:
+            hi = mid
+        else:
+            lo, lo_state = mid, gel.get_state()
+    return 0.5 * (lo + hi)
 
 
 def _fmt(v: Any) -> str:
@@ -310,6 +376,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             fluid_iterations=int(flow.iterations),
         )
         first_load = FlowLoad(force=float(flow.drag_n), flow=flow, closed=False)
+        _save_surface(sdir / "surface_no_fsi.csv", flow)
 
     if stage.fsi == "none" or not stage.swelling:
         row["radius_fsi_mm"] = None
@@ -363,6 +430,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         flow = result_load.flow
         row.update(flow_rate_fsi_m3s=flow.flow_rate_m3s, max_velocity_fsi_ms=flow.max_velocity_ms,
                    drag_fsi_n=flow.drag_n)
+        _save_surface(sdir / "surface_fsi.csv", flow)
     if converged:
         solver.write_vtu(str(sdir / "gel_fsi.vtu"))
     np.savetxt(sdir / "profile_no_fsi.csv", profile, delimiter=",", header="x_m,r_m", comments="")
@@ -371,6 +439,16 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
     solver.set_state(unloaded_state)
     row["wall_time_s"] = time.monotonic() - t0
     return row
+
+
+def _save_surface(path: Path, flow: Any) -> None:
+    """The gel-surface pressure and shear of a flow solve, one row per fluid face (for figures)."""
+    s = flow.surface
+    cols = [k for k in ("theta", "x", "r", "pressure_pa", "shear_pa", "area_m2") if k in s]
+    data = np.column_stack([np.asarray(s[k], dtype=float) for k in cols])
+    buf = io.StringIO()
+    np.savetxt(buf, data, delimiter=",", header=",".join(cols), comments="")
+    casedir.atomic_write_text(path, buf.getvalue())
 
 
 def _hoop_stretch(solver: Any) -> float | None:

@@ -1,0 +1,212 @@
+"""Figures and the paper comparison from a finished (or partial) run directory.
+
+Reads only what the runner wrote (results.json, per-stage profile and surface CSVs), so it can be
+rerun at any time: ``cosim report OUT`` or ``python -m cosim.report OUT``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["paper_table", "make_figures", "paper_comparison_markdown", "closure_estimate"]
+
+_PAPER_CSV = """stage,pH,radius_no_fsi_mm,radius_fsi_mm,velocity_no_fsi,velocity_fsi,far_percent
+1,4.15,1.100,1.125,1.30,1.15,3.3
+2,4.55,1.200,1.235,1.25,1.05,5.9
+3,4.80,1.300,1.335,1.05,0.80,7.7
+4,5.05,1.400,1.450,0.80,0.55,15.3
+5,5.30,1.500,1.554,0.50,0.25,25.8
+6,5.60,1.600,1.647,0.20,0.00,46.2
+"""
+
+
+def paper_table() -> list[dict]:
+    """The source paper's Table 1 (velocities are maximum flow speeds, m/s)."""
+    rows = list(csv.DictReader(_PAPER_CSV.splitlines()))
+    return [{k: float(v) for k, v in r.items()} for r in rows]
+
+
+def closure_estimate(pH: list[float], radius_mm: list[float | None], pipe_radius_mm: float) -> float | None:
+    """pH where the effective radius reaches the pipe, extrapolating the last three stages' gap quadratically.
+
+    The paper extrapolates FAR -> 1 the same way (about pH 6.18 with FSI). Returns None when fewer than three
+    stages have a radius or the fit has no root above the last stage.
+    """
+    pts = [(p, r) for p, r in zip(pH, radius_mm, strict=True) if r is not None]
+    if len(pts) < 3:
+        return None
+    p, r = map(np.asarray, zip(*pts[-3:], strict=True))
+    gap = pipe_radius_mm - r
+    if np.any(gap <= 0):
+        return float(p[np.argmax(gap <= 0)])
+    coef = np.polyfit(p, gap, 2)
+    roots = [z.real for z in np.roots(coef) if abs(z.imag) < 1e-12 and z.real > p[-1]]
+    return float(min(roots)) if roots else None
+
+
+def _load(out: Path) -> dict:
+    return json.loads((Path(out) / "results.json").read_text())
+
+
+def _stage_dirs(out: Path) -> list[Path]:
+    return sorted(p for p in Path(out).glob("stage-*") if p.is_dir())
+
+
+def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swelling=None) -> list[Path]:
+    """Write the study's PNG figures into ``figdir`` (default OUT/figures); returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    figdir = Path(figdir) if figdir else out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    res = _load(out)
+    st = res["stages"]
+    paper = paper_table()
+    pH = [s["pH"] for s in st]
+    written: list[Path] = []
+
+    def save(fig, name):
+        path = figdir / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=130)
+        plt.close(fig)
+        written.append(path)
+
+    if free_swelling is not None:
+        ph_grid, radius_grid = free_swelling
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot(ph_grid, radius_grid, "-", label="free swelling (no core)")
+        ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", label="bonded shell (FE), stages")
+        ax.plot([r["pH"] for r in paper], [r["radius_no_fsi_mm"] for r in paper], "kx", label="paper, no FSI")
+        ax.set(xlabel="pH", ylabel="gel outer radius (mm)", title="Free swelling of the gel")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        save(fig, "free_swelling.png")
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o-", label="this work, no FSI")
+    ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", label=f"this work, FSI ({res['pressure_reference']} ref.)")
+    ax.plot([r["pH"] for r in paper], [r["radius_no_fsi_mm"] for r in paper], "k--x", label="paper, no FSI")
+    ax.plot([r["pH"] for r in paper], [r["radius_fsi_mm"] for r in paper], "k:+", label="paper, FSI")
+    ax.set(xlabel="pH", ylabel="effective radius (mm)", title="Effective gel radius")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save(fig, "effective_radius.png")
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(pH, [None if s["far"] is None else 100 * s["far"] for s in st], "s-", label="this work")
+    ax.plot([r["pH"] for r in paper], [r["far_percent"] for r in paper], "k--x", label="paper")
+    closure = res.get("closure", {})
+    if closure.get("pH_fsi_extrapolated"):
+        ax.axvline(closure["pH_fsi_extrapolated"], color="C1", ls=":",
+                   label=f"closure with FSI ~ pH {closure['pH_fsi_extrapolated']:.2f}")
+    if closure.get("pH_no_fsi"):
+        ax.axvline(closure["pH_no_fsi"], color="C0", ls=":", label=f"closure without FSI pH {closure['pH_no_fsi']:.2f}")
+    ax.set(xlabel="pH", ylabel="FAR (%)", title="Flow-area reduction by FSI")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save(fig, "far.png")
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(pH, [s["max_velocity_no_fsi_ms"] for s in st], "o-", label="this work, no FSI")
+    ax.plot(pH, [s["max_velocity_fsi_ms"] for s in st], "s-", label="this work, FSI")
+    ax.plot([r["pH"] for r in paper], [r["velocity_no_fsi"] for r in paper], "k--x", label="paper, no FSI")
+    ax.plot([r["pH"] for r in paper], [r["velocity_fsi"] for r in paper], "k:+", label="paper, FSI")
+    ax.set(xlabel="pH", ylabel="maximum speed (m/s)", title="Maximum flow speed")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save(fig, "max_velocity.png")
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(pH, [_ml_min(s["flow_rate_no_fsi_m3s"]) for s in st], "o-", label="no FSI (rigid swollen gel)")
+    ax.plot(pH, [_ml_min(s["flow_rate_fsi_m3s"]) for s in st], "s-", label="with FSI")
+    ax.set(xlabel="pH", ylabel="flow rate (ml/min)", title="Valve characteristic: flow rate against pH")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save(fig, "flow_rate.png")
+
+    dirs = _stage_dirs(out)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for d in dirs:
+        for name, ls in (("surface_no_fsi.csv", "--"), ("surface_fsi.csv", "-")):
+            f = d / name
+            if f.exists():
+                data = np.genfromtxt(f, delimiter=",", names=True)
+                if data.size:
+                    ax.plot(np.degrees(data["theta"]), data["pressure_pa"], ls,
+                            label=f"{d.name.split('-')[-1]} {'FSI' if ls == '-' else 'no FSI'}")
+    ax.set(xlabel="polar angle from the downstream pole (deg)", ylabel="static pressure (Pa, gauge)",
+           title="Pressure along the gel surface")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    save(fig, "surface_pressure.png")
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    pipe = res.get("pipe_radius_mm")
+    for i, d in enumerate(dirs):
+        for name, ls in (("profile_no_fsi.csv", "--"), ("profile_fsi.csv", "-")):
+            f = d / name
+            if f.exists():
+                xy = np.genfromtxt(f, delimiter=",", skip_header=1) * 1e3
+                ax.plot(xy[:, 0], xy[:, 1], ls, color=f"C{i}", label=d.name.split("-")[-1] if ls == "-" else None)
+    if pipe:
+        ax.axhline(pipe, color="k", lw=2)
+    ax.set_aspect("equal")
+    ax.set(xlabel="x (mm, flow ->)", ylabel="r (mm)", title="Gel outlines (dashed: no FSI, solid: FSI)")
+    ax.legend(fontsize=7)
+    save(fig, "gel_outlines.png")
+    return written
+
+
+def _ml_min(q):
+    return None if q is None else q * 6e7
+
+
+def _f(v, fmt):
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+
+
+def paper_comparison_markdown(runs: dict[str, dict]) -> str:
+    """Markdown table: the paper's Table 1 beside this work's results (one column group per run)."""
+    paper = paper_table()
+    lines = []
+    header = "| pH | paper r no-FSI | paper r FSI | paper FAR % | paper Umax no/FSI |"
+    sep = "| --- | --- | --- | --- | --- |"
+    for label in runs:
+        header += f" {label}: r no-FSI | r FSI | FAR % | Umax no/FSI |"
+        sep += " --- | --- | --- | --- |"
+    lines += [header, sep]
+    for i, p in enumerate(paper):
+        line = (f"| {p['pH']:.2f} | {p['radius_no_fsi_mm']:.3f} | {p['radius_fsi_mm']:.3f} | {p['far_percent']:.1f} "
+                f"| {p['velocity_no_fsi']:.2f} / {p['velocity_fsi']:.2f} |")
+        for res in runs.values():
+            s = res["stages"][i] if i < len(res["stages"]) else {}
+            far = s.get("far")
+            line += (f" {_f(s.get('radius_no_fsi_mm'), '.3f')} | {_f(s.get('radius_fsi_mm'), '.3f')} | "
+                     f"{_f(None if far is None else 100 * far, '.1f')} | {_f(s.get('max_velocity_no_fsi_ms'), '.2f')}"
+                     f" / {_f(s.get('max_velocity_fsi_ms'), '.2f')} |")
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="cosim-report")
+    ap.add_argument("out")
+    args = ap.parse_args(argv)
+    for p in make_figures(args.out):
+        print(p)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
