@@ -162,6 +162,22 @@ def _cmd_flow(args) -> int:
     return EXIT_OK if res.converged else EXIT_SOLVER
 
 
+def _cmd_sweep(args) -> int:
+    from .progress import Reporter
+    from .sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    if args.jobs < 1:
+        raise SceneError("--jobs", f"must be at least 1, got {args.jobs}")
+    out = Path(args.out or f"runs/{sweep.name}")
+    rep = Reporter(quiet=args.quiet)
+    rep.line(f"sweep '{sweep.name}': {len(sweep.scenes)} scene(s) on "
+             + (f"scheduler {args.scheduler}" if args.scheduler else f"{args.jobs} local worker(s)"))
+    rows = run_sweep(sweep, out, jobs=args.jobs, scheduler=args.scheduler, resume=not args.fresh, progress=rep)
+    print(f"summary: {out / 'sweep_summary.csv'} ({len(rows)} stage rows)")
+    return EXIT_SOLVER if any(r.get("error") for r in rows) else EXIT_OK
+
+
 def _cmd_report(args) -> int:
     from .report import make_figures
 
@@ -225,6 +241,15 @@ def _build_parser() -> argparse.ArgumentParser:
     f.add_argument("--case", help="case directory to keep (default: a temporary one)")
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=_cmd_flow)
+
+    sw = sub.add_parser("sweep", help="run a parameter sweep (scenes in parallel on Dask)")
+    sw.add_argument("sweep", help="sweep TOML file")
+    sw.add_argument("--out", help="output directory (default runs/<sweep name>)")
+    sw.add_argument("--jobs", type=int, default=1, help="local Dask workers (default 1: serial)")
+    sw.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)")
+    sw.add_argument("--fresh", action="store_true", help="rerun finished stages instead of reusing them")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=_cmd_sweep)
 
     rp = sub.add_parser("report", help="figures (PNG) from a run directory")
     rp.add_argument("out", metavar="OUT")
