@@ -9,6 +9,7 @@ The wedge-to-360-degree factor is handled once, inside the fluid driver (all its
 from __future__ import annotations
 
 import copy
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,6 +100,7 @@ class FluidParticipant:
         self.pressure_reference = pressure_reference
         self.solves = 0
         self.iterations = 0
+        self.wall_time_s = 0.0
         self._last: tuple[np.ndarray, FlowLoad] | None = None
 
     def seed(self, profile: np.ndarray, load: FlowLoad) -> None:
@@ -118,6 +120,7 @@ class FluidParticipant:
             flow = self.fluid.solve(profile, warm_start=True)
             self.solves += 1
             self.iterations += int(getattr(flow, "iterations", 0) or 0)
+            self.wall_time_s += float(getattr(flow, "wall_time_s", 0.0) or 0.0)
             if not flow.converged:
                 raise ConvergenceError(
                     f"flow solve inside the coupling loop did not converge (gap {gap_of(profile, self.pipe_radius) * 1e3:.4f} mm)",
@@ -146,6 +149,7 @@ class GelParticipant:
         self.p_out = outlet_pressure_pa
         self.wall_shear = wall_shear
         self.newton_iterations = 0
+        self.wall_time_s = 0.0
 
     def load_for(self, load: FlowLoad, profile: np.ndarray):
         if load.closed:
@@ -159,8 +163,10 @@ class GelParticipant:
         return np.asarray(self.solver.surface_points(), dtype=float)
 
     def solve(self, load: FlowLoad) -> np.ndarray:
+        t0 = time.perf_counter()
         surface_load = self.load_for(load, self.interface())
         info = self.solver.solve(self.pH, load=surface_load)
+        self.wall_time_s += time.perf_counter() - t0
         self.newton_iterations += int(getattr(info, "newton_iterations", 0) or 0)
         if not info.converged:
             raise ConvergenceError(

@@ -57,6 +57,8 @@ RESULT_FIELDS = (
     "flow_model",
     "pressure_reference",
     "stretch_outer",
+    "fluid_time_s",
+    "solid_time_s",
     "wall_time_s",
 )
 
@@ -336,7 +338,9 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
 
     if stage.swelling:
         reporter.line(f"stage {stage.index} pH {stage.pH:g}: swelling the gel")
+        ts = time.monotonic()
         info = solver.solve(stage.pH, load=None)
+        row["solid_time_s"] = time.monotonic() - ts
         if not info.converged:
             raise ConvergenceError(f"gel swelling did not converge at pH {stage.pH:g}", reached={"pH": info.pH})
         profile = np.asarray(solver.surface_points(), dtype=float)
@@ -374,6 +378,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             drag_no_fsi_n=flow.drag_n,
             fluid_solves=1,
             fluid_iterations=int(flow.iterations),
+            fluid_time_s=float(flow.wall_time_s),
         )
         first_load = FlowLoad(force=float(flow.drag_n), flow=flow, closed=False)
         _save_surface(sdir / "surface_no_fsi.csv", flow)
@@ -423,6 +428,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
     row["converged"] = converged
     row["fluid_solves"] = fluid_part.solves + row["fluid_solves"]
     row["fluid_iterations"] = fluid_part.iterations + row["fluid_iterations"]
+    row["fluid_time_s"] = fluid_part.wall_time_s + (row["fluid_time_s"] or 0.0)
+    row["solid_time_s"] = gel_part.wall_time_s + (row["solid_time_s"] or 0.0)
     if result_load.closed or gap_of(final_profile, pipe) <= closure_gap:
         row.update(valve_closed=True, flow_rate_fsi_m3s=0.0, max_velocity_fsi_ms=0.0, far=1.0,
                    drag_fsi_n=result_load.force)

@@ -1,0 +1,114 @@
+"""Coupling benchmark: constant relaxation (0.5), Aitken and IQN-ILS side by side on the paper's stages.
+
+Writes benchmarks/coupling.csv with, per accelerator and stage: coupling iterations, fluid solves and
+iterations, wall time, the time in the fluid solver and in the gel solver, and the time of one cold fluid
+solve of the same (no-FSI) geometry for comparison.
+
+    python scripts/bench_coupling.py --mesh coarse [--stages 1 6] [--out benchmarks/coupling.csv]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim.plan import make_plan
+from cosim.progress import Reporter
+from cosim.runner import _fluid_solver, run_scene
+from cosim.scene import default_scene
+
+ACCELERATORS = ("constant", "aitken", "iqn-ils")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mesh", default="coarse")
+    ap.add_argument("--stages", type=int, nargs="*", help="1-based stage numbers (default: all six)")
+    ap.add_argument("--tolerance", type=float, default=1e-4)
+    ap.add_argument("--reference", default="outlet", choices=("outlet", "mean"))
+    ap.add_argument("--out", default="benchmarks/coupling.csv")
+    ap.add_argument("--work", default=None, help="directory for the runs (default: a temporary one)")
+    args = ap.parse_args(argv)
+
+    base = default_scene().replace("mesh", level=args.mesh)
+    pHs = base.stages.pH
+    if args.stages:
+        pHs = tuple(pHs[i - 1] for i in args.stages)
+    base = base.replace("stages", pH=list(pHs))
+    base = base.replace("effects", pressure_reference=args.reference)
+    work = Path(args.work or tempfile.mkdtemp(prefix="bench-coupling-"))
+    rep = Reporter()
+    rows = []
+    for acc in ACCELERATORS:
+        scene = base.replace("coupling", acceleration=acc, relaxation=0.5, tolerance=args.tolerance, max_iterations=40)
+        scene = parse_named(scene, f"bench-{acc}")
+        t0 = time.perf_counter()
+        outcome = run_scene(scene, work / acc, fresh=True, reporter=rep)
+        rep.line(f"{acc}: {time.perf_counter() - t0:.1f} s")
+        if outcome.error:
+            rep.line(f"{acc}: stopped with {outcome.error}")
+        for st in outcome.results["stages"]:
+            rows.append({"accelerator": acc, **{k: st[k] for k in (
+                "stage", "pH", "coupling_iterations", "converged", "fluid_solves", "fluid_iterations",
+                "wall_time_s", "fluid_time_s", "solid_time_s", "radius_fsi_mm", "far", "valve_closed")}})
+    # one cold fluid solve of each stage's no-FSI geometry (same mesh level and model)
+    cold = {}
+    iqn_dirs = sorted((work / "iqn-ils").glob("stage-*"))
+    models = {s.index: s.flow_model for s in make_plan(base).stages}
+    for d in iqn_dirs:
+        prof = d / "profile_no_fsi.csv"
+        if not prof.exists():
+            continue
+        stage = int(d.name.split("-")[1])
+        profile = np.genfromtxt(prof, delimiter=",", skip_header=1)
+        fs = _fluid_solver(base, work / "cold" / d.name, models[stage], Reporter(quiet=True))
+        t0 = time.perf_counter()
+        res = fs.solve(profile, warm_start=False)
+        cold[stage] = (time.perf_counter() - t0, res.iterations)
+        rep.line(f"cold fluid solve, stage {stage}: {cold[stage][0]:.1f} s, {res.iterations} iterations")
+    for r in rows:
+        t, it = cold.get(r["stage"], (None, None))
+        r["cold_fluid_solve_s"] = t
+        r["cold_fluid_iterations"] = it
+        r["stage_over_cold"] = None if not t else r["wall_time_s"] / t
+        ft = r["fluid_time_s"] or 0.0
+        r["non_fluid_fraction"] = None if not r["wall_time_s"] else 1.0 - ft / r["wall_time_s"]
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    cols = ["accelerator", "stage", "pH", "coupling_iterations", "converged", "fluid_iterations", "wall_time_s",
+            "cold_fluid_solve_s", "stage_over_cold", "non_fluid_fraction"]
+    print("  ".join(f"{c:>14}" for c in cols))
+    for r in rows:
+        print("  ".join(f"{_fmt(r[c]):>14}" for c in cols))
+    print(f"written {out} (runs in {work})")
+    return 0
+
+
+def parse_named(scene, name):
+    from cosim.scene import parse_scene
+
+    d = scene.to_dict()
+    d["name"] = name
+    return parse_scene(d)
+
+
+def _fmt(v):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return str(v)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
