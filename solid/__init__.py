@@ -1,0 +1,19 @@
+"""scikit-fem solver for the gel coat of the hydrogel valve: material, 1D reference, axisymmetric FE."""
+
+from .fem import ContactInfo, GelConvergenceError, GelShellSolver, SolidState, SolveInfo, SurfaceLoad, swell_table
+from .material import GelMaterial, free_swelling_stretch
+from .reference import CoreShellSolution, core_shell_reference
+
+__all__ = [
+    "ContactInfo",
+    "CoreShellSolution",
+    "GelConvergenceError",
+    "GelMaterial",
+    "GelShellSolver",
+    "SolidState",
+    "SolveInfo",
+    "SurfaceLoad",
+    "core_shell_reference",
+    "free_swelling_stretch",
+    "swell_table",
+]

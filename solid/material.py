@@ -89,9 +89,7 @@ class GelMaterial:
         dn = 4.0 * (n_h0 + n_p0) * np.sinh(0.5 * y) ** 2
         return {"eta": np.exp(y), "alpha": alpha, "internal_pH": pH - y / np.log(10.0), "dn": dn}
 
-    def osmotic(
-        self, J: ArrayLike, pH: ArrayLike, y0: ArrayLike | None = None
-    ) -> tuple[NDArray, NDArray, NDArray]:
+    def osmotic(self, J: ArrayLike, pH: ArrayLike, y0: ArrayLike | None = None) -> tuple[NDArray, NDArray, NDArray]:
         """h(J), h'(J) (units kT/v) and y = ln(eta); dn'(J) by implicit differentiation of Donnan."""
         J = np.asarray(J, dtype=float)
         if np.any(~(J > 1.0)):

@@ -40,7 +40,8 @@ class ShellMesh:
 
 def _log_polar_shell(inner: float, n_theta: int) -> tuple[NDArray, NDArray, NDArray]:
     """Vertices (in (s, phi) with rho = exp(s)) and triangles of a structured half annulus."""
-    n_rad = max(2, int(round(n_theta * np.log(1.0 / inner) / np.pi)))
+    # near-square log-polar cells on the coarsest level, then both directions refined together
+    n_rad = int(np.ceil(8 * np.log(1.0 / inner) / np.pi)) * max(1, n_theta // 8)
     s = np.linspace(np.log(inner), 0.0, n_rad + 1)
     phi = np.linspace(0.0, np.pi, n_theta + 1)
     S, PHI = np.meshgrid(s, phi, indexing="ij")

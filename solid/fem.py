@@ -1,0 +1,617 @@
+"""Axisymmetric large-deformation finite elements for the gel coat (scikit-fem, quadratic isoparametric).
+
+Total-Lagrangian formulation on the reference state swollen freely at the reference pH (stretch lambda0):
+F_dry = lambda0 F', W'(F') = W(lambda0 F') / lambda0^3, so the first Piola stress on the reference mesh is
+
+    P' = mu F' + kappa1 F'^-T,   mu = Nv / lambda0,   kappa1 = (h(J) J - Nv) / lambda0^3,
+
+in units of kT/v. Lengths inside the solver are in units of the gel radius; the axisymmetric weight R
+(reference radial coordinate) sits inside every form and the hoop components are u_r / R. Loads on the
+outer surface are follower tractions -p n + tau t on the deformed surface; the pipe wall r <= R_pipe is
+a penalty on the outer surface.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import meshio
+import numpy as np
+import scipy.sparse.linalg as spla
+from numpy.typing import ArrayLike, NDArray
+from skfem import Basis, BilinearForm, ElementTriP2, ElementVector, FacetBasis, LinearForm
+from skfem.helpers import ddot, dot, grad, mul, trace, transpose
+
+from .material import GelMaterial, _check_pH, free_swelling_stretch
+from .mesh import LEVELS, shell_mesh
+
+__all__ = [
+    "ContactInfo",
+    "GelConvergenceError",
+    "GelShellSolver",
+    "SolidState",
+    "SolveInfo",
+    "SurfaceLoad",
+    "swell_table",
+]
+
+
+# ------------------------------------------------------------------------------------------------------
+# data
+class GelConvergenceError(Exception):
+    """Newton failed even after halving the continuation step; the solver keeps the last converged state."""
+
+    def __init__(self, message: str, *, reached_pH: float, target_pH: float, residual: float):
+        self.reached_pH = reached_pH
+        self.target_pH = target_pH
+        self.residual = residual
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class SurfaceLoad:
+    """Gauge pressure and shear (Pa) on the outer surface, tabulated against the polar angle theta.
+
+    theta (rad) is measured at the core centre from the +x axis (0: downstream pole, pi: upstream pole)
+    and must increase within [0, pi]. pressure_pa acts on the deformed surface (positive compresses);
+    shear_pa is tangential, positive from the upstream towards the downstream pole. Between the samples
+    the solver interpolates linearly (``np.interp``) at the deformed polar angle.
+    """
+
+    theta: NDArray
+    pressure_pa: NDArray
+    shear_pa: NDArray | None = None
+
+    def __post_init__(self) -> None:
+        theta = np.array(self.theta, dtype=float).ravel()
+        p = np.array(self.pressure_pa, dtype=float).ravel()
+        tau = np.zeros_like(p) if self.shear_pa is None else np.array(self.shear_pa, dtype=float).ravel()
+        if theta.size < 2:
+            raise ValueError(f"SurfaceLoad.theta needs at least 2 samples, got {theta.size}")
+        if p.shape != theta.shape or tau.shape != theta.shape:
+            raise ValueError(
+                f"SurfaceLoad: theta ({theta.size}), pressure_pa ({p.size}) and shear_pa ({tau.size}) "
+                "must have the same length"
+            )
+        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(p)) and np.all(np.isfinite(tau))):
+            raise ValueError("SurfaceLoad: theta, pressure_pa and shear_pa must be finite")
+        if np.any(np.diff(theta) <= 0.0):
+            raise ValueError("SurfaceLoad.theta must be strictly increasing")
+        if theta[0] < -1e-12 or theta[-1] > np.pi + 1e-12:
+            raise ValueError(f"SurfaceLoad.theta must lie in [0, pi], got [{theta[0]}, {theta[-1]}]")
+        for name, arr in (("theta", theta), ("pressure_pa", p), ("shear_pa", tau)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @classmethod
+    def uniform(cls, pressure_pa: float, shear_pa: float = 0.0) -> SurfaceLoad:
+        """A uniform pressure (Pa) and shear (Pa) over the whole outer surface."""
+        return cls(np.array([0.0, np.pi]), np.full(2, float(pressure_pa)), np.full(2, float(shear_pa)))
+
+    def blend(self, other: SurfaceLoad | None, t: float) -> SurfaceLoad:
+        """(1 - t) self + t other, exact on the union of the samples (both are piecewise linear)."""
+        other = other if other is not None else _ZERO_LOAD
+        theta = np.union1d(self.theta, other.theta)
+        a, b = self.evaluate(theta), other.evaluate(theta)
+        return SurfaceLoad(theta, (1 - t) * a[0] + t * b[0], (1 - t) * a[2] + t * b[2])
+
+    def evaluate(self, theta: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Pressure, d pressure / d theta, shear and d shear / d theta (Pa, Pa/rad) at theta."""
+        k = np.clip(np.searchsorted(self.theta, theta) - 1, 0, self.theta.size - 2)
+        inside = (theta >= self.theta[0]) & (theta <= self.theta[-1])
+        dth = np.diff(self.theta)[k]
+        dp = np.where(inside, np.diff(self.pressure_pa)[k] / dth, 0.0)
+        dtau = np.where(inside, np.diff(self.shear_pa)[k] / dth, 0.0)
+        return (np.interp(theta, self.theta, self.pressure_pa), dp, np.interp(theta, self.theta, self.shear_pa), dtau)
+
+
+_ZERO_LOAD = SurfaceLoad(np.array([0.0, np.pi]), np.zeros(2))
+
+
+@dataclass(frozen=True)
+class ContactInfo:
+    """Contact with the pipe wall: truthy when in contact; extent along x in m."""
+
+    in_contact: bool = False
+    x_min: float = float("nan")
+    x_max: float = float("nan")
+    max_penetration: float = 0.0
+
+    @property
+    def extent(self) -> float:
+        """Axial length (m) of the band touching the wall, 0 if none."""
+        return self.x_max - self.x_min if self.in_contact else 0.0
+
+    def __bool__(self) -> bool:
+        return self.in_contact
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    """Outcome of ``GelShellSolver.solve``; residual is the final Newton residual norm (units kT/v L^2)."""
+
+    converged: bool
+    pH: float
+    newton_iterations: int
+    continuation_steps: int
+    residual: float
+    contact: ContactInfo = field(default_factory=ContactInfo)
+
+
+@dataclass
+class SolidState:
+    """A checkpoint of the solver: displacement DOFs (units of gel radius), pH and the applied load."""
+
+    u: NDArray
+    pH: float
+    load: SurfaceLoad | None = None
+
+
+class _StepFailure(Exception):
+    """A Newton solve did not converge (internal: triggers step halving)."""
+
+    def __init__(self, residual: float):
+        self.residual = residual
+
+
+# ------------------------------------------------------------------------------------------------------
+# weak forms (dimensionless: stresses in kT/v, lengths in gel radii; R = reference radial coordinate)
+def _hoop(u, R):
+    """Hoop strain component u_r / R of a displacement (or test) field."""
+    return u[1] / R
+
+
+@LinearForm
+def internal_force(v, w):
+    """delta W_int = int (P' : grad v + P'_hoop v_r / R) R dA, P' = mu F' + kappa1 F'^-T."""
+    R = w.x[1]
+    P = w.mu * w.F + w.kappa1 * transpose(w.Finv)
+    P_h = w.mu * w.F_h + w.kappa1 / w.F_h
+    return (ddot(P, grad(v)) + P_h * _hoop(v, R)) * R
+
+
+@BilinearForm
+def tangent_stiffness(du, v, w):
+    """Linearisation of internal_force: mu grad du : grad v + kappa2 tr(a) tr(b) - kappa1 tr(b a),
+    with a = F'^-1 grad du, b = F'^-1 grad v (3x3, hoop entries included)."""
+    R = w.x[1]
+    a, a_h = mul(w.Finv, grad(du)), _hoop(du, R) / w.F_h
+    b, b_h = mul(w.Finv, grad(v)), _hoop(v, R) / w.F_h
+    return (
+        w.mu * (ddot(grad(du), grad(v)) + _hoop(du, R) * _hoop(v, R))
+        + w.kappa2 * (trace(a) + a_h) * (trace(b) + b_h)
+        - w.kappa1 * (ddot(b, transpose(a)) + a_h * b_h)
+    ) * R
+
+
+def _surface_vectors(w, u):
+    """Reference unit tangent T (upstream -> downstream), deformed tangent t = F' T, n ds/dS = rot(t)."""
+    T = np.array([w.n[1], -w.n[0]])
+    t = T + mul(grad(u), T) if u is not None else T
+    return T, t, np.array([-t[1], t[0]])
+
+
+@LinearForm
+def surface_force(v, w):
+    """Follower traction -p n + tau t on the deformed surface (weight r), wall penalty -k <g>+ e_r (weight R)."""
+    _, t, n_ds = _surface_vectors(w, w.u)
+    r = w.x[1] + w.u[1]
+    return (-w.p * dot(n_ds, v) + w.tau * dot(t, v)) * r - w.penalty * w.gap * v[1] * w.x[1]
+
+
+@BilinearForm
+def surface_stiffness(du, v, w):
+    """Linearisation of surface_force: deformed normal, tangent, radius and polar angle (p(theta))."""
+    T, t, n_ds = _surface_vectors(w, w.u)
+    dt = mul(grad(du), T)
+    dn_ds = np.array([-dt[1], dt[0]])
+    x, r = w.x[0] + w.u[0], w.x[1] + w.u[1]
+    dtheta = (x * du[1] - r * du[0]) / (x**2 + r**2)
+    traction_v = -w.p * dot(n_ds, v) + w.tau * dot(t, v)
+    d_traction_v = (
+        -w.dp * dtheta * dot(n_ds, v) - w.p * dot(dn_ds, v) + w.dtau * dtheta * dot(t, v) + w.tau * dot(dt, v)
+    )
+    return (d_traction_v * r + traction_v * du[1]) - w.penalty * w.active * du[1] * v[1] * w.x[1]
+
+
+# ------------------------------------------------------------------------------------------------------
+def _inv2(F: NDArray) -> tuple[NDArray, NDArray]:
+    """Inverse and determinant of 2x2 fields (2, 2, ...)."""
+    det = F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
+    inv = np.array([[F[1, 1], -F[0, 1]], [-F[1, 0], F[0, 0]]]) / det
+    return inv, det
+
+
+class GelShellSolver:
+    """Gel coat on a rigid core (``core="bonded"``) or a free gel sphere (``core="none"``), axisymmetric.
+
+    Lengths in m, pressures in Pa. The state starts stress-free at ``reference_pH``; ``solve`` continues
+    in pH (and load) from the current state to the target with adaptive steps.
+    """
+
+    def __init__(
+        self,
+        material: GelMaterial,
+        core_radius: float = 0.25e-3,
+        gel_radius: float = 1.0e-3,
+        reference_pH: float = 2.0,
+        core: str = "bonded",
+        level: str = "medium",
+        pipe_radius: float | None = None,
+        *,
+        contact_stiffness: float = 10.0,
+        tol: float = 1e-10,
+        max_newton: int = 12,
+    ):
+        if not isinstance(material, GelMaterial):
+            raise TypeError(f"material must be a GelMaterial, got {type(material).__name__}")
+        if core not in ("bonded", "none"):
+            raise ValueError(f"core must be 'bonded' or 'none', got {core!r}")
+        if level not in LEVELS:
+            raise ValueError(f"level must be one of {sorted(LEVELS)}, got {level!r}")
+        if not (np.isfinite(gel_radius) and gel_radius > 0.0):
+            raise ValueError(f"gel_radius must be positive (m), got {gel_radius!r}")
+        if core == "bonded" and not (np.isfinite(core_radius) and 0.0 < core_radius < gel_radius):
+            raise ValueError(f"core_radius must lie in (0, gel_radius={gel_radius}) m, got {core_radius!r}")
+        if pipe_radius is not None and not (np.isfinite(pipe_radius) and pipe_radius > gel_radius):
+            raise ValueError(f"pipe_radius must exceed gel_radius={gel_radius} m, got {pipe_radius!r}")
+        if not contact_stiffness > 0.0:
+            raise ValueError(f"contact_stiffness must be positive, got {contact_stiffness!r}")
+        _check_pH(reference_pH)
+        self.material = material
+        self.core = core
+        self.level = level
+        self.core_radius = core_radius if core == "bonded" else 0.0
+        self.gel_radius = float(gel_radius)
+        self.reference_pH = float(reference_pH)
+        self.pipe_radius = pipe_radius
+        self.lambda0 = float(free_swelling_stretch(material, reference_pH))
+        self._L = self.gel_radius
+        self._kv = material.kT_over_v_pa
+        self._penalty = float(contact_stiffness) if pipe_radius is not None else 0.0
+        self._wall = pipe_radius / self._L if pipe_radius is not None else np.inf
+        self._tol = tol * material.Nv
+        self._max_newton = max_newton
+
+        sm = shell_mesh(self.core_radius / self._L, level)
+        self.mesh = sm.mesh
+        element = ElementVector(ElementTriP2())
+        self._basis = Basis(self.mesh, element, intorder=4)
+        self._fbasis = FacetBasis(self.mesh, element, facets=sm.outer, intorder=6)
+        fixed = [self._basis.get_dofs(sm.axis).all("u^2")]
+        if core == "bonded":
+            fixed.append(self._basis.get_dofs(sm.core).all())
+        else:
+            fixed.append(self._basis.nodal_dofs[:, [sm.centre_vertex]][0])
+        self._fixed = np.unique(np.concatenate(fixed))
+        self._free = np.setdiff1d(np.arange(self._basis.N), self._fixed)
+        # mesh node -> (u_x, u_r) DOFs; outer-surface nodes ordered upstream pole -> downstream pole
+        self._node_dofs = np.hstack([self._basis.nodal_dofs, self._basis.facet_dofs])
+        outer_nodes = np.unique(np.concatenate([self.mesh.facets[:, sm.outer].ravel(), self.mesh.nvertices + sm.outer]))
+        X = self.mesh.doflocs[:, outer_nodes]
+        self._surface_nodes = outer_nodes[np.argsort(-np.arctan2(X[1], X[0]), kind="stable")]
+        self._y = None  # warm start of the Donnan solve at the quadrature points
+
+        self._u = np.zeros(self._basis.N)
+        self._pH = self.reference_pH
+        self._load: SurfaceLoad | None = None
+        self._last_residual = 0.0
+
+    # -- public state --------------------------------------------------------------------------------
+    @property
+    def dofs(self) -> int:
+        """Number of displacement degrees of freedom."""
+        return int(self._basis.N)
+
+    @property
+    def pH(self) -> float:
+        """pH of the current (converged) state."""
+        return self._pH
+
+    def get_state(self) -> SolidState:
+        """A deep copy of the current state (a checkpoint)."""
+        return SolidState(u=self._u.copy(), pH=self._pH, load=copy.deepcopy(self._load))
+
+    def set_state(self, state: SolidState) -> None:
+        """Restore a checkpoint (copied, so later changes to ``state`` do not leak in)."""
+        u = np.array(state.u, dtype=float)
+        if u.shape != self._u.shape or not np.all(np.isfinite(u)):
+            raise ValueError(f"state.u must be a finite array of shape {self._u.shape}, got {u.shape}")
+        self._u = u.copy()
+        self._pH = float(_check_pH(state.pH))
+        self._load = copy.deepcopy(state.load)
+        self._y = None
+
+    # -- assembly ------------------------------------------------------------------------------------
+    def _material_fields(self, u: NDArray, pH: float) -> dict:
+        """Kinematics and material coefficients at the quadrature points; _StepFailure if J <= 1."""
+        uq = self._basis.interpolate(u)
+        R = self._basis.global_coordinates()[1]
+        F = np.eye(2)[:, :, None, None] + uq.grad
+        F_h = 1.0 + uq[1] / R
+        Finv, det = _inv2(F)
+        lam0 = self.lambda0
+        J = lam0**3 * det * F_h
+        if not np.all(J > 1.0 + 1e-12):
+            raise _StepFailure(np.inf)
+        h, dh, self._y = self.material.osmotic(J, pH, self._y)
+        nv = self.material.Nv
+        k = h * J - nv
+        return {
+            "mu": nv / lam0,
+            "F": F,
+            "F_h": F_h,
+            "Finv": Finv,
+            "kappa1": k / lam0**3,
+            "kappa2": (dh * J + h) * J / lam0**3,
+        }
+
+    def _surface_fields(self, u: NDArray, load: SurfaceLoad | None) -> dict:
+        fb = self._fbasis
+        uq = fb.interpolate(u)
+        X = fb.global_coordinates()
+        x, r = X[0] + uq[0], X[1] + uq[1]
+        theta = np.arctan2(np.clip(r, 0.0, None), x)
+        p, dp, tau, dtau = (load or _ZERO_LOAD).evaluate(theta)
+        gap = r - self._wall
+        return {
+            "u": uq,
+            "p": p / self._kv,
+            "dp": dp / self._kv,
+            "tau": tau / self._kv,
+            "dtau": dtau / self._kv,
+            "penalty": self._penalty,
+            "gap": np.maximum(gap, 0.0) if self._penalty else np.zeros_like(gap),
+            "active": (gap > 0.0).astype(float) if self._penalty else np.zeros_like(gap),
+        }
+
+    def _system(self, u: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True):
+        """Residual (internal minus external force) and, optionally, its Jacobian."""
+        mf = self._material_fields(u, pH)
+        sf = self._surface_fields(u, load)
+        loaded = bool(np.any(sf["p"]) or np.any(sf["tau"]) or np.any(sf["active"]))
+        res = internal_force.assemble(self._basis, **mf)
+        if loaded:
+            res -= surface_force.assemble(self._fbasis, **sf)
+        if not np.all(np.isfinite(res)):
+            raise _StepFailure(np.inf)
+        if not tangent:
+            return res, None
+        K = tangent_stiffness.assemble(self._basis, **mf)
+        if loaded:
+            K -= surface_stiffness.assemble(self._fbasis, **sf)
+        return res, K
+
+    # -- Newton --------------------------------------------------------------------------------------
+    def _newton(self, u0: NDArray, pH: float, load: SurfaceLoad | None) -> tuple[NDArray, int, float]:
+        u = u0.copy()
+        free = self._free
+        res, K = self._system(u, pH, load)
+        norm = float(np.linalg.norm(res[free]))
+        for it in range(1, self._max_newton + 1):
+            if norm <= self._tol:
+                return u, it - 1, norm
+            du = np.zeros_like(u)
+            du[free] = spla.spsolve(K[free][:, free].tocsc(), -res[free])
+            if not np.all(np.isfinite(du)):
+                raise _StepFailure(norm)
+            alpha = 1.0
+            while True:
+                try:
+                    trial = u + alpha * du
+                    res_t, _ = self._system(trial, pH, load, tangent=False)
+                    norm_t = float(np.linalg.norm(res_t[free]))
+                except _StepFailure:
+                    norm_t = np.inf
+                if norm_t <= (1.0 - 1e-4 * alpha) * norm or (np.isfinite(norm_t) and alpha < 0.1):
+                    break
+                alpha *= 0.5
+                if alpha < 1e-3:
+                    raise _StepFailure(norm)
+            u = trial
+            if np.max(np.abs(alpha * du)) < 1e-14 and alpha == 1.0:
+                return u, it, norm_t
+            res, K = self._system(u, pH, load)
+            norm = float(np.linalg.norm(res[free]))
+        if norm <= self._tol:
+            return u, self._max_newton, norm
+        raise _StepFailure(norm)
+
+    def solve(self, pH: float, load: SurfaceLoad | None = None, *, max_pH_step: float = 0.5) -> SolveInfo:
+        """Continue from the current state to ``pH`` under ``load`` (None: traction-free).
+
+        Adaptive steps in a continuation parameter that moves pH and load together: halved on a failed
+        Newton solve, grown after easy ones. Raises GelConvergenceError (keeping the last converged state)
+        when the step falls below 1e-6 of the path.
+        """
+        target = float(_check_pH(pH))
+        if load is not None and not isinstance(load, SurfaceLoad):
+            raise TypeError(f"load must be a SurfaceLoad or None, got {type(load).__name__}")
+        pH0, load0, u0 = self._pH, self._load, self._u
+        span = abs(target - pH0)
+        dt = 1.0 if span == 0.0 else min(1.0, max_pH_step / span)
+        t, steps, iters, norm = 0.0, 0, 0, 0.0
+        u_prev, dt_prev = None, None
+        same_load = load is load0 or (load is None and load0 is None)
+        while t < 1.0:
+            t_try = min(1.0, t + dt)
+            pH_t = pH0 + t_try * (target - pH0)
+            load_t = load if (t_try == 1.0 or same_load) else (load0 or _ZERO_LOAD).blend(load, t_try)
+            guess = u0 if u_prev is None else u0 + (u0 - u_prev) * ((t_try - t) / dt_prev)
+            try:
+                u_new, it, norm = self._newton(guess, pH_t, load_t)
+            except _StepFailure as fail:
+                iters += self._max_newton
+                dt *= 0.5
+                u_prev = None  # retry from the converged state without the predictor
+                if dt < 1e-6:
+                    reached = pH0 + t * (target - pH0)
+                    self._u, self._pH = u0, reached
+                    self._load = load0 if t == 0.0 or same_load else (load0 or _ZERO_LOAD).blend(load, t)
+                    raise GelConvergenceError(
+                        f"gel solver: Newton failed on the way from pH {pH0:.4f} to pH {target:.4f}; "
+                        f"reached pH {reached:.6f}, residual {fail.residual:.3e}",
+                        reached_pH=reached,
+                        target_pH=target,
+                        residual=fail.residual,
+                    ) from None
+                continue
+            iters += it
+            steps += 1
+            u_prev, dt_prev, u0 = u0, t_try - t, u_new
+            t = t_try
+            if it <= 4:
+                dt *= 2.0 if it <= 2 else 1.5
+        self._u, self._pH, self._load = u0, target, load
+        self._last_residual = norm
+        if not np.all(np.isfinite(self._u)):
+            raise GelConvergenceError(
+                f"gel solver produced non-finite displacements at pH {target}",
+                reached_pH=pH0,
+                target_pH=target,
+                residual=float("nan"),
+            )
+        return SolveInfo(
+            converged=True,
+            pH=target,
+            newton_iterations=iters,
+            continuation_steps=steps,
+            residual=norm,
+            contact=self.contact(),
+        )
+
+    # -- output --------------------------------------------------------------------------------------
+    def _node_displacement(self) -> NDArray:
+        return self._u[self._node_dofs]  # (2, n_nodes), units of gel radius
+
+    def reference_surface_points(self) -> NDArray:
+        """(n, 2) outer-surface nodes (x, r) in m in the reference state, upstream pole first."""
+        return (self.mesh.doflocs[:, self._surface_nodes] * self._L).T.copy()
+
+    def surface_points(self) -> NDArray:
+        """(n, 2) deformed outer-surface nodes (x, r) in m, from the upstream to the downstream pole."""
+        X = self.mesh.doflocs[:, self._surface_nodes] + self._node_displacement()[:, self._surface_nodes]
+        return (X * self._L).T.copy()
+
+    def effective_radius(self) -> float:
+        """Largest radial coordinate of the deformed outer surface, m."""
+        return float(self.surface_points()[:, 1].max())
+
+    def outer_radius_hoop_stretch(self) -> float:
+        """Hoop stretch from the dry state at the equator of the outer surface: lambda0 r / R."""
+        X = self.mesh.doflocs[:, self._surface_nodes]
+        k = int(np.argmax(X[1]))
+        r = X[1, k] + self._node_displacement()[1, self._surface_nodes[k]]
+        return float(self.lambda0 * r / X[1, k])
+
+    def contact(self) -> ContactInfo:
+        """Contact with the pipe wall at the outer-surface quadrature points of the current state."""
+        if self.pipe_radius is None:
+            return ContactInfo()
+        fb = self._fbasis
+        uq = fb.interpolate(self._u)
+        X = fb.global_coordinates()
+        x, r = (X[0] + uq[0]).ravel(), (X[1] + uq[1]).ravel()
+        touching = r > self._wall
+        if not np.any(touching):
+            return ContactInfo()
+        L = self._L
+        return ContactInfo(
+            in_contact=True,
+            x_min=float(x[touching].min() * L),
+            x_max=float(x[touching].max() * L),
+            max_penetration=float((r.max() - self._wall) * L),
+        )
+
+    def fields(self) -> dict[str, NDArray]:
+        """Nodal fields on the quadratic mesh (element averages at shared nodes).
+
+        displacement (m), J (from dry), principal in-plane and hoop stretches (from dry), Cauchy stress
+        components (Pa), degree of dissociation, internal pH, Donnan ratio.
+        """
+        e = ElementTriP2()
+        nodes_basis = Basis(self.mesh, ElementVector(e), quadrature=(e.doflocs.T.copy(), np.full(6, 1.0 / 6.0)))
+        uq = nodes_basis.interpolate(self._u)
+        R = nodes_basis.global_coordinates()[1]
+        F = np.eye(2)[:, :, None, None] + uq.grad
+        on_axis = R < 1e-12
+        F_h = np.where(on_axis, F[1, 1], 1.0 + uq[1] / np.where(on_axis, 1.0, R))
+        lam0 = self.lambda0
+        Fd, Fd_h = lam0 * F, lam0 * F_h
+        J = (Fd[0, 0] * Fd[1, 1] - Fd[0, 1] * Fd[1, 0]) * Fd_h
+        b = np.einsum("ik...,jk...->ij...", Fd, Fd)
+        mean, dif = 0.5 * (b[0, 0] + b[1, 1]), np.sqrt(0.25 * (b[0, 0] - b[1, 1]) ** 2 + b[0, 1] ** 2)
+        h, _, _ = self.material.osmotic(J, self._pH)
+        nv, kv = self.material.Nv, self._kv
+        chem = self.material.chemistry(J, self._pH)
+        per_point = {
+            "J": J,
+            "stretch_1": np.sqrt(mean + dif),
+            "stretch_2": np.sqrt(mean - dif),
+            "stretch_hoop": Fd_h,
+            "stress_xx": kv * (nv / J * (b[0, 0] - 1.0) + h),
+            "stress_rr": kv * (nv / J * (b[1, 1] - 1.0) + h),
+            "stress_xr": kv * nv / J * b[0, 1],
+            "stress_hoop": kv * (nv / J * (Fd_h**2 - 1.0) + h),
+            "degree_of_dissociation": chem["alpha"],
+            "internal_pH": chem["internal_pH"],
+            "donnan_ratio": chem["eta"],
+        }
+        nodes = self.mesh.dofs.element_dofs  # (6, nel), local order = quadrature point order
+        count = np.bincount(nodes.ravel(), minlength=self.mesh.doflocs.shape[1])
+        out = {"displacement": (self._node_displacement() * self._L).T.copy()}
+        for name, val in per_point.items():
+            out[name] = np.bincount(nodes.ravel(), weights=val.T.ravel(), minlength=count.size) / count
+        return out
+
+    def write_vtu(self, path: str) -> None:
+        """Write the deformed mesh (m) with the nodal fields as a quadratic-triangle VTU file."""
+        f = self.fields()
+        pts = self.mesh.doflocs.T * self._L + f["displacement"]
+        pts3 = np.column_stack([pts, np.zeros(len(pts))])
+        point_data = {k: v for k, v in f.items() if k != "displacement"}
+        point_data["displacement"] = np.column_stack([f["displacement"], np.zeros(len(pts))])
+        meshio.write(path, meshio.Mesh(pts3, [("triangle6", self.mesh.dofs.element_dofs.T)], point_data=point_data))
+
+
+def swell_table(
+    material: GelMaterial,
+    pH_values: ArrayLike,
+    *,
+    core: str = "bonded",
+    core_radius: float = 0.25e-3,
+    gel_radius: float = 1.0e-3,
+    reference_pH: float = 2.0,
+    level: str = "medium",
+    pipe_radius: float | None = None,
+) -> list[dict]:
+    """Swelling without fluid: stretch from the dry state and outer radius (mm) for each pH.
+
+    core="none": free homogeneous swelling, lambda(pH) and lambda/lambda0 times gel_radius.
+    core="bonded": finite elements, continuing through pH_values in the given order; stretch is the hoop
+    stretch at the equator of the outer surface, radius the effective radius.
+    """
+    pH_arr = np.atleast_1d(np.asarray(pH_values, dtype=float))
+    _check_pH(pH_arr)
+    if core == "none":
+        lam = np.atleast_1d(free_swelling_stretch(material, pH_arr))
+        lam0 = float(free_swelling_stretch(material, reference_pH))
+        return [
+            {"pH": float(p), "stretch": float(s), "outer_radius_mm": float(s / lam0 * gel_radius * 1e3)}
+            for p, s in zip(pH_arr, lam, strict=True)
+        ]
+    solver = GelShellSolver(
+        material, core_radius, gel_radius, reference_pH, core=core, level=level, pipe_radius=pipe_radius
+    )
+    rows = []
+    for p in pH_arr:
+        solver.solve(float(p))
+        rows.append(
+            {
+                "pH": float(p),
+                "stretch": solver.outer_radius_hoop_stretch(),
+                "outer_radius_mm": solver.effective_radius() * 1e3,
+            }
+        )
+    return rows

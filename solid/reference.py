@@ -1,0 +1,102 @@
+"""Spherically symmetric reference: a gel shell bonded to a rigid core, solved with ``solve_bvp``.
+
+Unknown: the current radius r(R) of the material sphere of reference (swollen at the reference pH)
+radius R in [A, B]. With L_r = lambda0 r', L_t = lambda0 r / R, J = L_r L_t^2 (from the dry state),
+
+    d sigma_r / dr + 2 (sigma_r - sigma_t) / r = 0,   r(A) = A,   sigma_r(B) = -p.
+
+It is the reference the axisymmetric finite elements must converge to.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_bvp
+
+from .material import GelMaterial, free_swelling_stretch
+
+__all__ = ["CoreShellSolution", "core_shell_reference"]
+
+
+@dataclass(frozen=True)
+class CoreShellSolution:
+    """Radial profile of the bonded shell: R, r in m, stresses in Pa, stretches from the dry state."""
+
+    R: NDArray
+    r: NDArray
+    sigma_r_pa: NDArray
+    sigma_t_pa: NDArray
+    stretch_r: NDArray
+    stretch_t: NDArray
+    pH: float
+    pressure_pa: float
+
+    @property
+    def outer_radius(self) -> float:
+        """Current outer radius r(B) in m."""
+        return float(self.r[-1])
+
+
+def _stresses(material: GelMaterial, lam0: float, pH: float, R, r, dr):
+    """sigma_r, sigma_t and the partial derivatives of sigma_r in L_r, L_t (units kT/v)."""
+    nv = material.Nv
+    Lr, Lt = lam0 * dr, lam0 * r / R
+    J = Lr * Lt**2
+    h, dh, _ = material.osmotic(J, pH)
+    s_r = nv * (Lr**2 - 1.0) / J + h
+    s_t = nv * (Lt**2 - 1.0) / J + h
+    ds_dLr = 2.0 * nv * Lr / J - nv * (Lr**2 - 1.0) * Lt**2 / J**2 + dh * Lt**2
+    ds_dLt = (-nv * (Lr**2 - 1.0) / J**2 + dh) * 2.0 * Lr * Lt
+    return s_r, s_t, ds_dLr, ds_dLt, Lr, Lt
+
+
+def core_shell_reference(
+    material: GelMaterial,
+    pH: float,
+    *,
+    core_radius: float = 0.25e-3,
+    gel_radius: float = 1.0e-3,
+    reference_pH: float = 2.0,
+    pressure_pa: float = 0.0,
+    tol: float = 1e-10,
+) -> CoreShellSolution:
+    """Solve the bonded shell at pH under a uniform outer pressure (Pa); lengths in m."""
+    if not 0.0 < core_radius < gel_radius:
+        raise ValueError(f"core_radius must lie in (0, gel_radius={gel_radius}), got {core_radius}")
+    lam0 = float(free_swelling_stretch(material, reference_pH))
+    a = core_radius / gel_radius
+    p = pressure_pa / material.kT_over_v_pa
+
+    def rhs(R, y):
+        r, dr = y
+        s_r, s_t, ds_dLr, ds_dLt, _, _ = _stresses(material, lam0, pH, R, r, dr)
+        d2r = (-2.0 * (s_r - s_t) * dr / r - ds_dLt * lam0 * (dr / R - r / R**2)) / (ds_dLr * lam0)
+        return np.vstack([dr, d2r])
+
+    def bc(ya, yb):
+        s_r = _stresses(material, lam0, pH, np.array([1.0]), yb[:1], yb[1:])[0]
+        return np.array([ya[0] - a, s_r[0] + p])
+
+    k = float(free_swelling_stretch(material, pH)) / lam0
+    R = a + (1.0 - a) * np.linspace(0.0, 1.0, 41) ** 1.5
+    r0 = np.cbrt(a**3 + k**3 * (R**3 - a**3))
+    guess = np.vstack([r0, np.gradient(r0, R)])
+    sol = solve_bvp(rhs, bc, R, guess, tol=tol, bc_tol=tol, max_nodes=200000)
+    if not sol.success:
+        raise RuntimeError(f"core-shell reference at pH {pH}: solve_bvp failed ({sol.message})")
+    Rn, (r, dr) = sol.x, sol.y
+    s_r, s_t, _, _, Lr, Lt = _stresses(material, lam0, pH, Rn, r, dr)
+    kv = material.kT_over_v_pa
+    return CoreShellSolution(
+        R=Rn * gel_radius,
+        r=r * gel_radius,
+        sigma_r_pa=s_r * kv,
+        sigma_t_pa=s_t * kv,
+        stretch_r=Lr,
+        stretch_t=Lt,
+        pH=float(pH),
+        pressure_pa=float(pressure_pa),
+    )
