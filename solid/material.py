@@ -143,10 +143,11 @@ def _bracketed_newton(fun, x: NDArray, lo: NDArray, hi: NDArray, rtol: float) ->
         g, dg = fun(xa, active)
         la = np.where(g <= 0.0, xa, la)
         ha = np.where(g >= 0.0, xa, ha)
-        xn = xa - g / dg
-        outside = ~((xn > la) & (xn < ha))
-        xn = np.where(outside, 0.5 * (la + ha), xn)
-        done = (g == 0.0) | (np.abs(xn - xa) <= rtol * np.abs(xa)) | (ha - la <= 4e-16 * np.abs(ha))
+        step = -g / dg
+        newton = (xa + step >= la) & (xa + step <= ha)
+        xn = np.where(newton, xa + step, 0.5 * (la + ha))
+        # a small Newton step leaves an error of order step^2: done; bisection steps never end it early
+        done = (g == 0.0) | (newton & (np.abs(step) <= rtol * np.abs(xa))) | (ha - la <= 4e-16 * np.abs(ha))
         x[active] = np.where(g == 0.0, xa, xn)
         lo[active], hi[active] = la, ha
         active = active[~done]
