@@ -197,7 +197,7 @@ def surface_force(v, w):
     """Follower traction -p n + tau t on the deformed surface (weight r), wall penalty -k <g>+ e_r (weight R)."""
     _, t, n_ds = _surface_vectors(w, w.u)
     r = w.x[1] + w.u[1]
-    return (-w.p * dot(n_ds, v) + w.tau * dot(t, v)) * r - w.penalty * w.gap * v[1] * w.x[1]
+    return (-w.p * dot(n_ds, v) + w.tau * dot(t, v)) * r
 
 
 @BilinearForm
@@ -212,7 +212,19 @@ def surface_stiffness(du, v, w):
     d_traction_v = (
         -w.dp * dtheta * dot(n_ds, v) - w.p * dot(dn_ds, v) + w.dtau * dtheta * dot(t, v) + w.tau * dot(dt, v)
     )
-    return (d_traction_v * r + traction_v * du[1]) - w.penalty * w.active * du[1] * v[1] * w.x[1]
+    return d_traction_v * r + traction_v * du[1]
+
+
+@LinearForm
+def wall_force(v, w):
+    """Penalty reaction of the rigid pipe wall, -k <r - R_pipe>+ e_r, in the reference measure R dS."""
+    return -w.penalty * w.gap * v[1] * w.x[1]
+
+
+@BilinearForm
+def wall_stiffness(du, v, w):
+    """Linearisation of wall_force on the active points."""
+    return -w.penalty * w.active * du[1] * v[1] * w.x[1]
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -279,6 +291,9 @@ class GelShellSolver:
         element = ElementVector(ElementTriP2())
         self._basis = Basis(self.mesh, element, intorder=4)
         self._fbasis = FacetBasis(self.mesh, element, facets=sm.outer, intorder=6)
+        # the wall penalty acts at the surface nodes (Simpson's rule on each quadratic facet)
+        simpson = (np.array([[0.0, 0.5, 1.0]]), np.array([1.0, 4.0, 1.0]) / 6.0)
+        self._cbasis = FacetBasis(self.mesh, element, facets=sm.outer, quadrature=simpson)
         fixed = [self._basis.get_dofs(sm.axis).all("u^2")]
         if core == "bonded":
             fixed.append(self._basis.get_dofs(sm.core).all())
@@ -354,26 +369,30 @@ class GelShellSolver:
         x, r = X[0] + uq[0], X[1] + uq[1]
         theta = np.arctan2(np.clip(r, 0.0, None), x)
         p, dp, tau, dtau = (load or _ZERO_LOAD).evaluate(theta)
-        gap = r - self._wall
         return {
             "u": uq,
             "p": p / self._kv,
             "dp": dp / self._kv,
             "tau": tau / self._kv,
             "dtau": dtau / self._kv,
-            "penalty": self._penalty,
-            "gap": np.maximum(gap, 0.0) if self._penalty else np.zeros_like(gap),
-            "active": (gap > 0.0).astype(float) if self._penalty else np.zeros_like(gap),
         }
+
+    def _wall_fields(self, u: NDArray) -> dict:
+        gap = self._cbasis.interpolate(u)[1] + self._cbasis.global_coordinates()[1] - self._wall
+        return {"penalty": self._penalty, "gap": np.maximum(gap, 0.0), "active": (gap > 0.0).astype(float)}
 
     def _system(self, u: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True):
         """Residual (internal minus external force) and, optionally, its Jacobian."""
         mf = self._material_fields(u, pH)
         sf = self._surface_fields(u, load)
-        loaded = bool(np.any(sf["p"]) or np.any(sf["tau"]) or np.any(sf["active"]))
+        loaded = bool(np.any(sf["p"]) or np.any(sf["tau"]))
+        wf = self._wall_fields(u) if self._penalty else None
+        touching = wf is not None and bool(np.any(wf["active"]))
         res = internal_force.assemble(self._basis, **mf)
         if loaded:
             res -= surface_force.assemble(self._fbasis, **sf)
+        if touching:
+            res -= wall_force.assemble(self._cbasis, **wf)
         if not np.all(np.isfinite(res)):
             raise _StepFailure(np.inf)
         if not tangent:
@@ -381,6 +400,8 @@ class GelShellSolver:
         K = tangent_stiffness.assemble(self._basis, **mf)
         if loaded:
             K -= surface_stiffness.assemble(self._fbasis, **sf)
+        if touching:
+            K -= wall_stiffness.assemble(self._cbasis, **wf)
         return res, K
 
     # -- Newton --------------------------------------------------------------------------------------
@@ -506,10 +527,10 @@ class GelShellSolver:
         return float(self.lambda0 * r / X[1, k])
 
     def contact(self) -> ContactInfo:
-        """Contact with the pipe wall at the outer-surface quadrature points of the current state."""
+        """Contact with the pipe wall at the outer-surface nodes of the current state."""
         if self.pipe_radius is None:
             return ContactInfo()
-        fb = self._fbasis
+        fb = self._cbasis
         uq = fb.interpolate(self._u)
         X = fb.global_coordinates()
         x, r = (X[0] + uq[0]).ravel(), (X[1] + uq[1]).ravel()
