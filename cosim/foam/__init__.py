@@ -1,0 +1,27 @@
+"""The fluid side: OpenFOAM simpleFoam on an axisymmetric wedge around the gel (see physics.md 4-5).
+
+``FluidSolver(case_dir, ...).solve(profile)`` meshes the pipe around an (x, r) gel profile with a
+structured blockMesh (``cosim.foam.mesh``), runs simpleFoam from the ``foam_templates`` case and
+returns a ``FlowResult`` with the flow rate, the forces and the per-face loads on the gel.
+"""
+
+from .mesh import MESH_LEVELS, MeshLevel, block_layout, sphere_profile
+from .results import GelSurface
+from .run import FoamInstall, find_openfoam, run_app
+from .solver import LAMINAR_RE_MAX, FlowResult, FluidSolver, check_mesh, choose_model
+
+__all__ = [
+    "FluidSolver",
+    "FlowResult",
+    "GelSurface",
+    "sphere_profile",
+    "find_openfoam",
+    "FoamInstall",
+    "run_app",
+    "check_mesh",
+    "choose_model",
+    "block_layout",
+    "MeshLevel",
+    "MESH_LEVELS",
+    "LAMINAR_RE_MAX",
+]

@@ -1,0 +1,250 @@
+"""Reading a finished case: function-object columns (numpy), raw gel-surface files and patch geometry.
+
+No OpenFOAM field file is parsed by hand: per-iteration integrals come from the function objects'
+plain ``.dat`` columns, per-face gel values from their ``.raw`` surface output (full precision), and
+face areas and normals from pyvista's OpenFOAM reader (float32 geometry, relative error ~1e-6).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SolverError
+
+__all__ = [
+    "GelSurface",
+    "read_columns",
+    "read_solver_info",
+    "read_gel_surface",
+    "read_patch_fluxes",
+    "Monitors",
+]
+
+
+def read_columns(path: str | Path) -> np.ndarray:
+    """A function object's ``.dat`` file as a float array (vector parentheses dropped, ``#`` comments skipped)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SolverError(f"missing function-object output {path}: {exc}") from None
+    rows = [line.replace("(", " ").replace(")", " ").split() for line in text.splitlines()]
+    rows = [r for r in rows if r and not r[0].startswith("#")]
+    if not rows:
+        return np.empty((0, 0))
+    width = min(len(r) for r in rows)
+    return np.array([[float(v) for v in r[:width]] for r in rows])
+
+
+def read_solver_info(path: str | Path) -> dict[str, np.ndarray]:
+    """The solverInfo columns by name (``Time``, ``p_initial``, ``Ux_initial``, ...), numeric ones only."""
+    path = Path(path)
+    lines = path.read_text().splitlines()
+    header = next((ln for ln in lines if ln.startswith("# Time")), None)
+    if header is None:
+        raise SolverError(f"no header line in {path}")
+    names = header[1:].split()
+    data = [ln.split() for ln in lines if ln and not ln.startswith("#")]
+    out: dict[str, np.ndarray] = {}
+    for j, name in enumerate(names):
+        try:
+            out[name] = np.array([float(row[j]) for row in data])
+        except (ValueError, IndexError):
+            continue
+    return out
+
+
+@dataclass
+class Monitors:
+    """Per-iteration histories (wedge values, SI; kinematic pressure scaled by density already)."""
+
+    iteration: np.ndarray
+    flow_rate: np.ndarray  # outlet volume flow rate on the wedge, m^3/s
+    flow_rate_in: np.ndarray  # inlet (negative: inflow), m^3/s
+    gel_force: np.ndarray  # (n, 3) pressure+viscous force on the gel, N (wedge)
+    gel_pressure_force: np.ndarray  # (n, 3)
+    gel_viscous_force: np.ndarray  # (n, 3)
+    pipe_force: np.ndarray  # (n, 3) on the pipe wall, N (wedge)
+    inlet_p_area: np.ndarray  # integral of p dA over the inlet (a plane x = const), m^4/s^2 (kinematic)
+    outlet_p_area: np.ndarray
+    u_max: np.ndarray  # max |U| in the domain, m/s
+    residuals: dict[str, np.ndarray]
+
+    @classmethod
+    def read(cls, case: str | Path) -> Monitors:
+        pp = Path(case) / "postProcessing"
+
+        def dat(name: str, file: str = "surfaceFieldValue.dat") -> np.ndarray:
+            return read_columns(pp / name / "0" / file)
+
+        q = dat("flowOutlet")
+        qin = dat("flowInlet")
+        fg = dat("forcesGel", "force.dat")
+        fp = dat("forcesPipe", "force.dat")
+        pin = dat("pressureInlet")
+        pout = dat("pressureOutlet")
+        um = dat("UMax", "fieldMinMax.dat")
+        res = read_solver_info(pp / "residuals" / "0" / "solverInfo.dat")
+        n = min(len(a) for a in (q, qin, fg, fp, pin, pout, um))
+        if n == 0:
+            raise SolverError(f"no iterations recorded in {pp}")
+        return cls(
+            iteration=q[:n, 0],
+            flow_rate=q[:n, 1],
+            flow_rate_in=qin[:n, 1],
+            gel_force=fg[:n, 1:4],
+            gel_pressure_force=fg[:n, 4:7],
+            gel_viscous_force=fg[:n, 7:10],
+            pipe_force=fp[:n, 1:4],
+            inlet_p_area=pin[:n, 1],
+            outlet_p_area=pout[:n, 1],
+            u_max=um[:n, 2],
+            residuals={k: v[:n] for k, v in res.items()},
+        )
+
+
+@dataclass
+class GelSurface:
+    """Fluid load on the gel per patch face, sorted by increasing polar angle theta.
+
+    x, r: face centres (m, r corrected from the wedge chord to the axisymmetric radius); theta: polar
+    angle about the origin from +x (rad, in [0, pi]); pressure_pa: static gauge pressure (Pa);
+    shear_pa: tangential traction of the fluid on the gel (Pa), positive from the upstream pole
+    towards the downstream pole; area_m2: face areas of the full 360-degree surface; normal: (n, 2)
+    unit normal (x, r) out of the gel into the fluid.
+    """
+
+    x: np.ndarray
+    r: np.ndarray
+    theta: np.ndarray
+    pressure_pa: np.ndarray
+    shear_pa: np.ndarray
+    area_m2: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.x)
+
+    def axial_force(self) -> tuple[float, float]:
+        """(pressure, shear) parts of the axial force on the gel (N, 360 deg) from these face values."""
+        tx = self.normal[:, 1]
+        fp = float(np.sum(-self.pressure_pa * self.normal[:, 0] * self.area_m2))
+        fs = float(np.sum(self.shear_pa * tx * self.area_m2))
+        return fp, fs
+
+    @classmethod
+    def empty(cls) -> GelSurface:
+        z = np.empty(0)
+        return cls(z, z, z, z, z, z, np.empty((0, 2)))
+
+
+def _read_raw(path: Path) -> np.ndarray:
+    rows = [ln.split() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    return np.array(rows, dtype=float).reshape(len(rows), -1)
+
+
+def _reader(case: Path):
+    import pyvista as pv
+
+    foam = case / "case.foam"
+    foam.touch()
+    reader = pv.OpenFOAMReader(str(foam))
+    reader.cell_to_point_creation = False
+    return reader
+
+
+def _patch_geometry(case: Path, time: float, patches: list[str]) -> dict:
+    """Face centres, unit normals (out of the fluid), areas and cell data of some patches (wedge)."""
+    reader = _reader(case)
+    times = reader.time_values
+    if times:
+        reader.set_active_time_value(min(times, key=lambda t: abs(t - time)))
+    reader.disable_all_patch_arrays()
+    for name in patches:
+        reader.enable_patch_array(f"patch/{name}")
+    mesh = reader.read()
+    boundary = mesh["boundary"]
+    out = {}
+    for name in patches:
+        poly = boundary[name]
+        sized = poly.compute_cell_sizes(length=False, area=True, volume=False)
+        normals = poly.compute_normals(cell_normals=True, point_normals=False, auto_orient_normals=False)
+        out[name] = {
+            "centre": np.asarray(poly.cell_centers().points, dtype=float),
+            "area": np.asarray(sized.cell_data["Area"], dtype=float),
+            "normal": np.asarray(normals.cell_data["Normals"], dtype=float),
+            "U": np.asarray(poly.cell_data["U"], dtype=float) if "U" in poly.cell_data else None,
+            "p": np.asarray(poly.cell_data["p"], dtype=float) if "p" in poly.cell_data else None,
+        }
+    return out
+
+
+def read_gel_surface(case: str | Path, *, time: float, density: float, wedge_angle_deg: float) -> GelSurface:
+    """Per-face pressure and wall shear on the gel patch at ``time`` (full-precision raw output)."""
+    case = Path(case)
+    folder = case / "postProcessing" / "gelSurface" / "surface"
+    cands = sorted(folder.glob("*"), key=lambda p: abs(float(p.name) - time)) if folder.is_dir() else []
+    if not cands:
+        raise SolverError(f"no gel surface output under {folder}")
+    praw = _read_raw(cands[0] / "p_patch_gel.raw")
+    wraw = _read_raw(cands[0] / "wallShearStress_patch_gel.raw")
+    if len(praw) == 0:
+        return GelSurface.empty()
+    geo = _patch_geometry(case, float(cands[0].name), ["gel"])["gel"]
+    if len(geo["area"]) != len(praw):
+        raise SolverError(f"gel patch has {len(geo['area'])} faces but {len(praw)} raw values in {cands[0]}")
+    # match the raw rows (exact centres) to the reader's faces by nearest centre
+    c_raw = praw[:, :3]
+    d = np.linalg.norm(geo["centre"][:, None, :2] - c_raw[None, :, :2], axis=2)
+    order = np.argmin(d, axis=0)
+    half = math.radians(wedge_angle_deg) / 2
+    area360 = geo["area"][order] * (math.pi / half) * (half / math.sin(half))
+    n_fluid = geo["normal"][order][:, :2]  # out of the fluid = into the gel
+    n_gel = -n_fluid / np.linalg.norm(n_fluid, axis=1, keepdims=True)
+    x = c_raw[:, 0]
+    # the flat wedge face's centroid sits at the chord: r_true ~ y / cos(half)
+    r = c_raw[:, 1] / math.cos(half)
+    # sign check: for a star-shaped gel the outward normal points away from the origin
+    if np.sum(n_gel[:, 0] * x + n_gel[:, 1] * r) < 0:
+        n_gel = -n_gel
+    tangent = np.column_stack([n_gel[:, 1], -n_gel[:, 0]])  # upstream pole -> downstream pole
+    wss = wraw[:, 3:5]  # OpenFOAM's wallShearStress: stress of the wall on the fluid (kinematic)
+    shear = -density * np.sum(wss * tangent, axis=1)
+    theta = np.arctan2(r, x)
+    idx = np.argsort(theta)
+    return GelSurface(
+        x=x[idx],
+        r=r[idx],
+        theta=theta[idx],
+        pressure_pa=density * praw[idx, 3],
+        shear_pa=shear[idx],
+        area_m2=area360[idx],
+        normal=n_gel[idx],
+    )
+
+
+def read_patch_fluxes(case: str | Path, *, time: float, density: float, wedge_angle_deg: float) -> dict:
+    """Axial pressure force and momentum flux through inlet and outlet (N, 360 deg; float32 fields).
+
+    Returns ``{patch: {"pressure_n": int p n_x dA, "momentum_n": int rho U_x (U.n) dA}}`` with n out of
+    the fluid, for the axial momentum balance.
+    """
+    geo = _patch_geometry(Path(case), time, ["inlet", "outlet"])
+    scale = 360.0 / wedge_angle_deg
+    out = {}
+    for name, g in geo.items():
+        n = g["normal"]
+        a = g["area"]
+        p = density * g["p"]
+        u = g["U"]
+        un = np.sum(u * n, axis=1)
+        out[name] = {
+            "pressure_n": float(scale * np.sum(p * n[:, 0] * a)),
+            "momentum_n": float(scale * density * np.sum(u[:, 0] * un * a)),
+        }
+    return out

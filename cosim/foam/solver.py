@@ -1,0 +1,521 @@
+"""The fluid participant: mesh the pipe around a gel profile, run simpleFoam, read the loads back.
+
+One case directory is reused for every solve: it is re-meshed from the profile each time, and when
+the block topology (hence the cell count and order) and the case parameters are unchanged the
+previous solve's final fields are copied into ``0/`` as a warm start.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConvergenceError, MeshError, SolverError
+from ._foamdict import write_foam_dict
+from .mesh import MESH_LEVELS, block_layout, normalise_profile, write_block_geometry
+from .results import GelSurface, Monitors, read_gel_surface, read_patch_fluxes
+from .run import log_tail, run_app
+
+__all__ = ["FluidSolver", "FlowResult", "choose_model", "LAMINAR_RE_MAX", "TEMPLATE"]
+
+TEMPLATE = "simpleFoam_wedge"
+
+# Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter)
+# below which steady laminar simpleFoam is used. Measured on this machine (scripts/bench_fluid.py
+# --regime, see docs): laminar converges up to Re ~ 600 and fails from Re ~ 1000 on.
+LAMINAR_RE_MAX = 300.0
+
+_FIELDS = ("U", "p", "k", "omega", "nut")
+_SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
+
+# Iteration caps per level (SIMPLE iterations per attempt)
+_MAX_ITERATIONS = {"coarse": 3000, "medium": 4000, "fine": 6000, "xfine": 8000}
+
+# Numerical settings per attempt: the default, then more robust ones after a failure.
+_ATTEMPTS: tuple[dict[str, Any], ...] = (
+    {"name": "default"},
+    {
+        "name": "relaxed",
+        "consistent": "no",
+        "relaxU": 0.5,
+        "relaxP": 0.3,
+        "relaxTurb": 0.5,
+        "gradScheme": "cellLimited Gauss linear 1",
+    },
+    {
+        "name": "upwind",
+        "consistent": "no",
+        "relaxU": 0.5,
+        "relaxP": 0.2,
+        "relaxTurb": 0.5,
+        "divU": "bounded Gauss upwind",
+        "divTurb": "bounded Gauss upwind",
+        "gradScheme": "cellLimited Gauss linear 1",
+    },
+)
+
+
+@dataclass
+class FlowResult:
+    """Outcome of one steady fluid solve. Forces and flow rates are for the full 360-degree pipe.
+
+    flow_rate_m3s: outlet volume flow rate; drag_n: axial (x) force of the fluid on the gel,
+    pressure + viscous; pipe_force_n: axial force on the pipe wall; max_velocity_ms: max |U|;
+    reynolds: gap Reynolds number of the solution, (Q / A_gap) * 2 gap / nu; model, model_reason:
+    the flow model and why it was chosen; surface: per-face loads on the gel (GelSurface).
+    """
+
+    flow_rate_m3s: float
+    drag_n: float
+    drag_pressure_n: float
+    drag_viscous_n: float
+    pipe_force_n: float
+    inlet_pressure_force_n: float  # int p n_x dA over the inlet (n out of the fluid), N
+    outlet_pressure_force_n: float
+    max_velocity_ms: float
+    reynolds: float
+    model: str
+    model_reason: str
+    cells: int
+    iterations: int
+    converged: bool
+    wall_time_s: float
+    case_dir: Path
+    log: Path
+    surface: GelSurface
+    settings: str = "default"
+    warm_started: bool = False
+    attempts: list[dict] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        """Scalars as plain data (for JSON/CSV)."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("surface", "attempts")}
+        d["case_dir"] = str(self.case_dir)
+        d["log"] = str(self.log)
+        return d
+
+
+def choose_model(
+    model: str, *, gap_m: float, pressure_drop_pa: float, density: float, viscosity: float
+) -> tuple[str, str, float]:
+    """Resolve ``model`` ('auto', 'laminar', 'kOmegaSST') to (model, reason, estimated gap Re)."""
+    u_jet = math.sqrt(2.0 * abs(pressure_drop_pa) / density)
+    re = u_jet * 2.0 * gap_m * density / viscosity
+    basis = (
+        f"Re_gap = sqrt(2 dp/rho) * 2 gap / nu = {u_jet:.3g} m/s * {2e3 * gap_m:.3g} mm / "
+        f"{viscosity / density:.3g} m^2/s = {re:.0f}"
+    )
+    if model == "laminar":
+        return "laminar", f"requested by the scene ({basis})", re
+    if model == "kOmegaSST":
+        return "kOmegaSST", f"requested by the scene ({basis})", re
+    if model != "auto":
+        raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
+    if re <= LAMINAR_RE_MAX:
+        return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}, steady laminar flow converges", re
+    return (
+        "kOmegaSST",
+        f"auto: {basis} > {LAMINAR_RE_MAX:g}, steady laminar SIMPLE does not converge there "
+        "(unsteady jet); steady RANS kOmegaSST models the time-averaged flow",
+        re,
+    )
+
+
+class FluidSolver:
+    """Steady incompressible flow in the pipe around the gel on an axisymmetric OpenFOAM wedge.
+
+    Lengths in m, pressures in Pa (gauge), density kg/m^3, dynamic viscosity Pa s.
+    ``inlet='total'`` prescribes the inlet total pressure (reservoir), ``'static'`` the static one.
+    ``tolerance`` is the relative settling of the flow rate and the gel force that counts as
+    converged (simpleFoam stops when the flow rate is within 0.2x that of its running mean; the
+    result must then vary by less than 10x over the last 50 iterations); ``residual_tolerance``
+    bounds the initial residuals of p, Ux and Ur. ``wedge_angle_deg``: opening of the wedge mesh.
+    """
+
+    def __init__(
+        self,
+        case_dir: str | Path,
+        *,
+        pipe_radius: float,
+        upstream: float,
+        downstream: float,
+        inlet_pressure_pa: float = 2000.0,
+        outlet_pressure_pa: float = 0.0,
+        density: float = 1000.0,
+        viscosity: float = 1e-3,
+        model: str = "auto",
+        inlet: str = "total",
+        level: str = "coarse",
+        tolerance: float = 1e-6,
+        timeout_s: float = 600,
+        wedge_angle_deg: float = 2.0,
+        progress: Callable[[str], None] | None = None,
+        check_mesh: bool = True,
+        max_iterations: int | None = None,
+        residual_tolerance: float = 1e-4,
+    ):
+        if level not in MESH_LEVELS:
+            raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
+        if inlet not in ("total", "static"):
+            raise SolverError(f"inlet must be 'total' or 'static', got {inlet!r}")
+        if model not in ("auto", "laminar", "kOmegaSST"):
+            raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
+        if not 0 < wedge_angle_deg <= 10:
+            raise SolverError(f"wedge angle must be in (0, 10] degrees, got {wedge_angle_deg!r}")
+        self.case_dir = Path(case_dir)
+        self.pipe_radius = float(pipe_radius)
+        self.upstream = float(upstream)
+        self.downstream = float(downstream)
+        self.inlet_pressure_pa = float(inlet_pressure_pa)
+        self.outlet_pressure_pa = float(outlet_pressure_pa)
+        self.density = float(density)
+        self.viscosity = float(viscosity)
+        self.model = model
+        self.inlet = inlet
+        self.level = level
+        self.tolerance = float(tolerance)
+        self.timeout_s = float(timeout_s)
+        self.wedge_angle_deg = float(wedge_angle_deg)
+        self.progress = progress
+        self.check_mesh = check_mesh
+        self.max_iterations = int(max_iterations or _MAX_ITERATIONS[level])
+        self.residual_tolerance = float(residual_tolerance)
+        self._last: dict[str, Any] | None = None  # signature and time of the previous converged solve
+
+    # ----------------------------------------------------------------------------------------- API
+
+    def solve(self, profile: np.ndarray | None, warm_start: bool = True) -> FlowResult:
+        """Mesh around ``profile`` ((n, 2) x, r in m; None = empty pipe), run simpleFoam, read the loads."""
+        t0 = time.perf_counter()
+        level = MESH_LEVELS[self.level]
+        prof = None if profile is None else normalise_profile(profile, self.pipe_radius)
+        layout = block_layout(
+            prof,
+            pipe_radius=self.pipe_radius,
+            upstream=self.upstream,
+            downstream=self.downstream,
+            level=level,
+        )
+        dp = self.inlet_pressure_pa - self.outlet_pressure_pa
+        model, reason, _ = choose_model(
+            self.model,
+            gap_m=layout.gap_min,
+            pressure_drop_pa=dp,
+            density=self.density,
+            viscosity=self.viscosity,
+        )
+        params = self._parameters(model, layout)
+        # fields can be copied cell by cell when the block topology and the physics are unchanged
+        signature = {
+            "cells": layout.cells(),
+            "empty": prof is None,
+            "params": {k: v for k, v in params.items() if k != "settleFlowRate"},
+        }
+
+        case = self.case_dir
+        case.mkdir(parents=True, exist_ok=True)
+        stash = case / "_warm"
+        warm = bool(warm_start and self._last is not None and self._last["signature"] == signature)
+        if warm:
+            self._stash_fields(case / self._last["time"], stash)
+        self._prepare(case, params, layout)
+        self._say(f"meshing ({layout.cells()} cells, level {self.level})")
+        self._mesh(case)
+        if warm:
+            for f in stash.iterdir():
+                shutil.copy2(f, case / "0" / f.name)
+        self._last = None
+
+        attempts: list[dict] = []
+        result: FlowResult | None = None
+        start_fields_warm = warm
+        for i, attempt in enumerate(_ATTEMPTS):
+            if i > 0:
+                self._reset_run(case, params, attempt, keep_fields=start_fields_warm)
+            self._say(
+                f"simpleFoam ({model}, {attempt['name']} settings{', warm start' if start_fields_warm else ''})"
+            )
+            log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
+            verdict = self._judge(case, dp)
+            verdict["settings"] = attempt["name"]
+            attempts.append(verdict)
+            if verdict["converged"]:
+                result = self._result(case, log, verdict, model, reason, layout, t0, warm, attempts)
+                break
+            self._say(f"attempt '{attempt['name']}' did not converge: {verdict['why']}")
+            # a sane but unfinished run is a good start for the next one; a diverged one is not
+            start_fields_warm = verdict["sane"]
+        if result is None:
+            last = attempts[-1]
+            raise ConvergenceError(
+                f"simpleFoam ({model}) did not converge in {case} after {len(attempts)} attempts "
+                f"({', '.join(a['settings'] + ': ' + a['why'] for a in attempts)})",
+                reached={k: v for k, v in last.items() if not isinstance(v, np.ndarray)},
+                log=str(case / "log.simpleFoam"),
+            )
+        self._last = {"signature": signature, "time": _fmt_time(result.iterations)}
+        shutil.rmtree(stash, ignore_errors=True)
+        (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
+        return result
+
+    # ------------------------------------------------------------------------------------ helpers
+
+    def _say(self, message: str) -> None:
+        if self.progress is not None:
+            self.progress(message)
+
+    def _parameters(self, model: str, layout) -> dict[str, Any]:
+        """The values written into system/caseParameters (kinematic pressures)."""
+        dp = self.inlet_pressure_pa - self.outlet_pressure_pa
+        u_jet = math.sqrt(2 * abs(dp) / self.density)
+        q_est = min(
+            math.pi
+            * self.pipe_radius**4
+            * abs(dp)
+            / (8 * self.viscosity * (self.upstream + self.downstream)),
+            math.pi * (self.pipe_radius**2 - (self.pipe_radius - layout.gap_min) ** 2) * u_jet,
+        ) * (self.wedge_angle_deg / 360.0)
+        k0 = 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2
+        mixing = 0.1 * self.pipe_radius
+        return {
+            "nu": self.viscosity / self.density,
+            "density": self.density,
+            "pInlet": self.inlet_pressure_pa / self.density,
+            "pOutlet": self.outlet_pressure_pa / self.density,
+            "pInletType": "totalPressure" if self.inlet == "total" else "fixedValue",
+            "simulationType": "laminar" if model == "laminar" else "RAS",
+            "RASModel": "kOmegaSST",
+            "kInit": k0,
+            "omegaInit": math.sqrt(k0) / (0.09**0.25 * mixing),
+            "turbIntensity": 0.05,
+            "mixingLength": mixing,
+            "wedgeAngle": self.wedge_angle_deg,
+            "endTime": self.max_iterations,
+            "writeInterval": self.max_iterations,
+            "settleResidual": self.residual_tolerance,
+            "settleFlowRate": 0.2 * self.tolerance * q_est,
+            "settleWindow": 50,
+        }
+
+    def _write_parameters(self, case: Path, params: dict[str, Any], attempt: dict[str, Any]) -> None:
+        numerics = {
+            "consistent": "yes",
+            "relaxU": 0.9,
+            "relaxP": 1.0,
+            "relaxTurb": 0.7,
+            "divU": "bounded Gauss linearUpwind grad(U)",
+            "divTurb": "bounded Gauss limitedLinear 1",
+            "gradScheme": "Gauss linear",
+            "nNonOrthCorr": 1,
+        }
+        numerics.update({k: v for k, v in attempt.items() if k != "name"})
+        if attempt.get("name") != "default":
+            params = dict(params, endTime=2 * params["endTime"], writeInterval=2 * params["endTime"])
+        write_foam_dict(case / "system" / "caseParameters", {**params, **numerics})
+
+    def _prepare(self, case: Path, params: dict[str, Any], layout) -> None:
+        """Empty the case (but the warm-start stash) and fill it from the template and the parameters."""
+        for child in case.iterdir():
+            if child.name == "_warm":
+                continue
+            if child.is_dir():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+        template = resources.files("foam_templates").joinpath(TEMPLATE)
+        with resources.as_file(template) as src:
+            for sub in ("0", "constant", "system"):
+                shutil.copytree(Path(src) / sub, case / sub)
+        self._write_parameters(case, params, _ATTEMPTS[0])
+        write_block_geometry(layout, case / "system" / "blockGeometry", thickness=_SLAB_THICKNESS)
+        config = {
+            "solver": {
+                k: (str(v) if isinstance(v, Path) else v)
+                for k, v in vars(self).items()
+                if not k.startswith("_") and k != "progress"
+            },
+            "caseParameters": params,
+            "cells": layout.cells(),
+            "gap_min_m": layout.gap_min,
+        }
+        (case / "cosim-fluid.json").write_text(json.dumps(config, indent=2))
+
+    def _mesh(self, case: Path) -> None:
+        t = min(self.timeout_s, 300)
+        try:
+            run_app("blockMesh", case=case, timeout_s=t)
+            run_app("extrudeMesh", case=case, timeout_s=t)
+        except SolverError as exc:
+            raise MeshError(f"meshing failed in {case}: {exc}", log=exc.log) from None
+        if self.check_mesh:
+            check_mesh(case, timeout_s=t)
+
+    def _stash_fields(self, src: Path, stash: Path) -> None:
+        shutil.rmtree(stash, ignore_errors=True)
+        stash.mkdir()
+        for name in _FIELDS:
+            if (src / name).is_file():
+                shutil.copy2(src / name, stash / name)
+
+    def _reset_run(
+        self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool
+    ) -> None:
+        """Prepare a retry: new numerics; start from the last fields (if sane) or from the template's 0/."""
+        times = _time_dirs(case)
+        last = times[-1] if times else None
+        if keep_fields and last is not None and last.name != "0":
+            self._stash_fields(last, case / "_retry")
+        else:
+            shutil.rmtree(case / "_retry", ignore_errors=True)
+        for t in times:
+            shutil.rmtree(t)
+        shutil.rmtree(case / "postProcessing", ignore_errors=True)
+        template = resources.files("foam_templates").joinpath(TEMPLATE)
+        with resources.as_file(template) as src:
+            shutil.copytree(Path(src) / "0", case / "0")
+        if (case / "_retry").is_dir():
+            for f in (case / "_retry").iterdir():
+                shutil.copy2(f, case / "0" / f.name)
+            shutil.rmtree(case / "_retry")
+        self._write_parameters(case, params, attempt)
+
+    def _judge(self, case: Path, dp: float) -> dict[str, Any]:
+        """Converged = residuals small, flow rate and gel force settled over a window, fields sane."""
+        mon = Monitors.read(case)
+        n = len(mon.iteration)
+        it = int(mon.iteration[-1])
+        u_limit = 5.0 * math.sqrt(2 * abs(dp) / self.density)
+        window = min(50, max(n // 4, 2))
+        q = mon.flow_rate[-window:]
+        fx = mon.gel_force[-window:, 0]
+        res = {k: float(mon.residuals[f"{k}_initial"][-1]) for k in ("p", "Ux", "Uy")}
+        finite = bool(np.all(np.isfinite(mon.flow_rate)) and np.all(np.isfinite(mon.gel_force)))
+        finite = finite and bool(np.isfinite(mon.u_max[-1]))
+        u_max = float(mon.u_max[-1])
+        sane = finite and u_max < u_limit and float(mon.flow_rate[-1]) > 0
+
+        def spread(a: np.ndarray, scale: float) -> float:
+            return float((a.max() - a.min()) / scale) if scale > 0 else math.inf
+
+        q_spread = spread(q, abs(float(q.mean())))
+        f_scale = max(
+            abs(float(fx.mean())), 1e-3 * abs(dp) * math.pi * self.pipe_radius**2 * self.wedge_angle_deg / 360
+        )
+        f_spread = spread(fx, f_scale)
+        res_ok = max(res.values()) < self.residual_tolerance
+        settle = max(10.0 * self.tolerance, 1e-12)
+        settled = q_spread < settle and f_spread < settle
+        stopped = it < self.max_iterations
+        converged = sane and res_ok and settled
+        why = []
+        if not finite:
+            why.append("NaN/inf in the monitors")
+        elif u_max >= u_limit:
+            why.append(f"max |U| = {u_max:.3g} m/s exceeds {u_limit:.3g} m/s = 5 sqrt(2 dp/rho): diverged")
+        elif float(mon.flow_rate[-1]) <= 0:
+            why.append(f"outlet flow rate {mon.flow_rate[-1]:.3g} m^3/s is not positive")
+        if not res_ok:
+            why.append(
+                "residuals "
+                + ", ".join(f"{k} {v:.2g}" for k, v in res.items())
+                + f" above {self.residual_tolerance:g}"
+            )
+        if not settled:
+            why.append(
+                f"flow rate / gel force still changing by {q_spread:.2g} / {f_spread:.2g} over {window} iterations"
+            )
+        return {
+            "converged": converged,
+            "sane": sane,
+            "iterations": it,
+            "stopped_early": stopped,
+            "residuals": res,
+            "flow_rate_spread": q_spread,
+            "force_spread": f_spread,
+            "u_max": u_max,
+            "why": "; ".join(why) or "ok",
+            "monitors": mon,
+        }
+
+    def _result(self, case, log, verdict, model, reason, layout, t0, warm, attempts) -> FlowResult:
+        mon: Monitors = verdict["monitors"]
+        scale = 360.0 / self.wedge_angle_deg
+        it = verdict["iterations"]
+        if layout.gap_min < self.pipe_radius and len(layout.edges) > 0:
+            surface = read_gel_surface(
+                case, time=it, density=self.density, wedge_angle_deg=self.wedge_angle_deg
+            )
+        else:
+            surface = GelSurface.empty()
+        q = float(mon.flow_rate[-1]) * scale
+        gap = layout.gap_min
+        r_out = self.pipe_radius
+        a_gap = math.pi * (r_out**2 - (r_out - gap) ** 2)
+        reynolds = q / a_gap * 2 * gap * self.density / self.viscosity
+        for a in attempts:
+            a.pop("monitors", None)
+        return FlowResult(
+            flow_rate_m3s=q,
+            drag_n=float(mon.gel_force[-1, 0]) * scale,
+            drag_pressure_n=float(mon.gel_pressure_force[-1, 0]) * scale,
+            drag_viscous_n=float(mon.gel_viscous_force[-1, 0]) * scale,
+            pipe_force_n=float(mon.pipe_force[-1, 0]) * scale,
+            inlet_pressure_force_n=-float(mon.inlet_p_area[-1]) * self.density * scale,
+            outlet_pressure_force_n=float(mon.outlet_p_area[-1]) * self.density * scale,
+            max_velocity_ms=float(mon.u_max[-1]),
+            reynolds=reynolds,
+            model=model,
+            model_reason=reason,
+            cells=layout.cells(),
+            iterations=it,
+            converged=True,
+            wall_time_s=time.perf_counter() - t0,
+            case_dir=case,
+            log=Path(log),
+            surface=surface,
+            settings=verdict["settings"],
+            warm_started=warm,
+            attempts=attempts,
+        )
+
+
+def check_mesh(case: str | Path, *, timeout_s: float = 300) -> Path:
+    """Run checkMesh; MeshError (with the failed checks) unless it reports 'Mesh OK.'."""
+    case = Path(case)
+    log = run_app("checkMesh", case=case, timeout_s=timeout_s)
+    text = log.read_text(errors="replace")
+    if "Mesh OK." not in text:
+        failed = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("***")]
+        raise MeshError(f"checkMesh failed in {case}: {'; '.join(failed) or log_tail(log, 5)}", log=str(log))
+    return log
+
+
+def patch_fluxes(result: FlowResult, density: float, wedge_angle_deg: float) -> dict:
+    """Inlet/outlet pressure forces and momentum fluxes of a result's case (for the momentum balance)."""
+    return read_patch_fluxes(
+        result.case_dir, time=result.iterations, density=density, wedge_angle_deg=wedge_angle_deg
+    )
+
+
+def _fmt_time(iteration: int) -> str:
+    return str(int(iteration))
+
+
+def _time_dirs(case: Path) -> list[Path]:
+    out = []
+    for p in case.iterdir():
+        if p.is_dir():
+            try:
+                out.append((float(p.name), p))
+            except ValueError:
+                continue
+    return [p for _, p in sorted(out)]
