@@ -414,7 +414,7 @@ class GelShellSolver:
             if norm <= self._tol:
                 return u, it - 1, norm
             du = np.zeros_like(u)
-            du[free] = spla.spsolve(K[free][:, free].tocsc(), -res[free])
+            du[free] = spla.spsolve(K[free][:, free].tocsc(), -res[free], permc_spec="MMD_AT_PLUS_A")
             if not np.all(np.isfinite(du)):
                 raise _StepFailure(norm)
             alpha = 1.0
