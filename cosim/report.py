@@ -73,6 +73,9 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
     pH = [s["pH"] for s in st]
     written: list[Path] = []
 
+    def has(key):
+        return any(s.get(key) is not None for s in st)
+
     def save(fig, name):
         path = figdir / name
         fig.tight_layout()
@@ -86,6 +89,8 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
         ax.plot(ph_grid, radius_grid, "-", label="free swelling (no core)")
         ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", label="bonded shell (FE), stages")
         ax.plot([r["pH"] for r in paper], [r["radius_no_fsi_mm"] for r in paper], "kx", label="paper, no FSI")
+        if res.get("pipe_radius_mm"):
+            ax.axhline(res["pipe_radius_mm"], color="k", lw=1.5, label="pipe wall")
         ax.set(xlabel="pH", ylabel="gel outer radius (mm)", title="Free swelling of the gel")
         ax.grid(alpha=0.3)
         ax.legend()
@@ -93,7 +98,8 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
 
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o-", label="this work, no FSI")
-    ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", label=f"this work, FSI ({res['pressure_reference']} ref.)")
+    if has("radius_fsi_mm"):
+        ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", label=f"this work, FSI ({res['pressure_reference']} ref.)")
     ax.plot([r["pH"] for r in paper], [r["radius_no_fsi_mm"] for r in paper], "k--x", label="paper, no FSI")
     ax.plot([r["pH"] for r in paper], [r["radius_fsi_mm"] for r in paper], "k:+", label="paper, FSI")
     ax.set(xlabel="pH", ylabel="effective radius (mm)", title="Effective gel radius")
@@ -101,6 +107,8 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
     ax.legend()
     save(fig, "effective_radius.png")
 
+    if not has("far"):
+        return written
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(pH, [None if s["far"] is None else 100 * s["far"] for s in st], "s-", label="this work")
     ax.plot([r["pH"] for r in paper], [r["far_percent"] for r in paper], "k--x", label="paper")
@@ -143,6 +151,9 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
                 if data.size:
                     ax.plot(np.degrees(data["theta"]), data["pressure_pa"], ls,
                             label=f"{d.name.split('-')[-1]} {'FSI' if ls == '-' else 'no FSI'}")
+    if not ax.lines:
+        plt.close(fig)
+        return written
     ax.set(xlabel="polar angle from the downstream pole (deg)", ylabel="static pressure (Pa, gauge)",
            title="Pressure along the gel surface")
     ax.grid(alpha=0.3)

@@ -245,9 +245,10 @@ def run_scene(
             if (sdir / "fluid").is_dir():
                 prev_fluid_case = sdir / "fluid"
             _write_results(out, scene, plan, rows, {"complete": False})
+            fsi_text = "" if row["radius_fsi_mm"] is None else f", with FSI {_fmt(row['radius_fsi_mm'])} mm"
             reporter.advance(
-                f"stage {stage.index} pH {stage.pH:g}: r = {_fmt(row['radius_no_fsi_mm'])} mm"
-                f" (FSI {_fmt(row['radius_fsi_mm'])} mm), {row['wall_time_s']:.1f} s"
+                f"stage {stage.index} pH {stage.pH:g} done: r = {_fmt(row['radius_no_fsi_mm'])} mm{fsi_text}"
+                f"{', valve closed' if row['valve_closed'] else ''}, {row['wall_time_s']:.1f} s"
             )
     except CosimError as exc:
         error = exc
@@ -262,7 +263,7 @@ def run_scene(
         try:
             from .report import make_figures
 
-            make_figures(out)
+            make_figures(out, free_swelling=_free_swelling_curve(scene) if scene.effects.swelling else None)
         except Exception as exc:  # figures are a convenience; never lose results over them
             reporter.line(f"figures not written: {exc}")
     return RunOutcome(out=out, results=results, reused_stages=reused, error=error)
@@ -322,6 +323,15 @@ def _closure_no_fsi(scene: Scene, solver: Any, start_pH: float, tol: float = 1e-
         else:
             lo, lo_state = mid, gel.get_state()
     return 0.5 * (lo + hi)
+
+
+def _free_swelling_curve(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Free (core-less) swelling radius against pH, mm, for the figures."""
+    from solid import free_swelling_stretch
+
+    grid = np.linspace(2.0, 7.5, 221)
+    lam = free_swelling_stretch(_material(scene), np.concatenate([[scene.gel.reference_pH], grid]))
+    return grid, scene.geometry.gel_radius_mm * lam[1:] / lam[0]
 
 
 def _fmt(v: Any) -> str:

@@ -1,0 +1,110 @@
+"""End-to-end without OpenFOAM: a swelling-only scene through the runner and the CLI, resume after SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from cosim.cli import main
+from cosim.runner import run_scene
+from cosim.scene import parse_scene
+from solid import GelMaterial, free_swelling_stretch
+
+SWELL = {"name": "swell", "effects": {"flow": False, "fsi": "none"}, "mesh": {"level": "coarse"}}
+
+
+def test_swelling_only_never_starts_openfoam(tmp_path, monkeypatch):
+    """No OpenFOAM case, no subprocess at all: any attempt to start a process fails the test."""
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError(f"a process was started: {args!r}")
+
+    monkeypatch.setattr(subprocess, "Popen", forbidden)
+    monkeypatch.setattr(subprocess, "run", forbidden)
+    scene = parse_scene(SWELL)
+    outcome = run_scene(scene, tmp_path / "out")
+    assert outcome.error is None
+    assert not list((tmp_path / "out").rglob("system/controlDict"))
+    assert not list((tmp_path / "out").rglob("fluid"))
+    st = outcome.results["stages"]
+    assert [s["pH"] for s in st] == list(scene.stages.pH)
+    assert all(s["flow_rate_no_fsi_m3s"] is None and s["radius_fsi_mm"] is None for s in st)
+    # the bonded shell swells a little less than free swelling (physics.md: up to ~1.8% below the paper's radii)
+    lam = free_swelling_stretch(GelMaterial(), [2.0, *scene.stages.pH])
+    for s, free in zip(st, lam[1:] / lam[0], strict=True):
+        assert 0.97 * free < s["radius_no_fsi_mm"] < free
+
+
+def test_cli_writes_results_and_resolved_scene(tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text('name = "swell"\n[effects]\nflow = false\nfsi = "none"\n[stages]\npH = [3.0, 5.0]\n')
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--mesh", "coarse", "--quiet"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["complete"] and len(res["stages"]) == 2
+    assert "[mesh]" in (out / "scene.toml").read_text() and 'level = "coarse"' in (out / "scene.toml").read_text()
+    # same scene again with --resume reuses both stages
+    assert main(["run", str(scene), "--out", str(out), "--mesh", "coarse", "--resume"]) == 0
+    assert "2 stage(s) reused" in capsys.readouterr().out
+    # another scene into the same directory is refused without --fresh, and nothing is touched
+    other = tmp_path / "o.toml"
+    other.write_text('name = "other"\n[effects]\nflow = false\nfsi = "none"\n')
+    before = (out / "results.json").read_text()
+    assert main(["run", str(other), "--out", str(out)]) == 2
+    assert (out / "results.json").read_text() == before
+
+
+def test_changed_input_reruns_that_stage_and_later(tmp_path):
+    a = parse_scene({**SWELL, "stages": {"pH": [3.0, 4.0, 5.0]}})
+    run_scene(a, tmp_path)
+    b = parse_scene({**SWELL, "stages": {"pH": [3.0, 4.5, 5.0]}})
+    outcome = run_scene(b, tmp_path, resume=True)
+    assert outcome.reused_stages == 1  # stage 1 unchanged; stage 2 changed, so stage 3 (its successor) reruns
+
+
+def test_corrupted_stage_is_rerun(tmp_path):
+    scene = parse_scene({**SWELL, "stages": {"pH": [3.0, 4.0, 5.0]}})
+    first = run_scene(scene, tmp_path).results
+    stage2 = sorted(tmp_path.glob("stage-02-*"))[0]
+    (stage2 / "solid_state.pkl").write_bytes(b"\x80\x05truncated")
+    again = run_scene(scene, tmp_path, resume=True)
+    assert again.reused_stages == 2  # stage 2 rerun, stages 1 and 3 reused
+    for s0, s1 in zip(first["stages"], again.results["stages"], strict=True):
+        assert s1["radius_no_fsi_mm"] == pytest.approx(s0["radius_no_fsi_mm"], rel=1e-9)
+
+
+def test_sigkill_then_resume_gives_the_same_results(tmp_path):
+    """Kill the whole run (SIGKILL) after some stages finished; --resume ends with identical results."""
+    pH = [round(2.5 + 0.2 * i, 2) for i in range(20)]
+    scene = tmp_path / "s.toml"
+    scene.write_text(f'name = "kill"\n[effects]\nflow = false\nfsi = "none"\n[stages]\npH = {pH}\n'
+                     '[mesh]\nlevel = "fine"\n')
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(ref), "--quiet"]) == 0
+    cmd = [sys.executable, "-m", "cosim", "run", str(scene), "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        done = [p for p in out.glob("stage-*/status.json") if '"done"' in p.read_text()]
+        if len(done) >= 3:
+            os.killpg(proc.pid, signal.SIGKILL)
+            break
+        time.sleep(0.02)
+    proc.wait(timeout=30)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before it could be killed")
+    assert proc.returncode == -signal.SIGKILL
+    partial = len([p for p in out.glob("stage-*/status.json") if '"done"' in p.read_text()])
+    assert 3 <= partial < len(pH)
+    assert main(["run", str(scene), "--out", str(out), "--quiet", "--resume"]) == 0
+    a = json.loads((ref / "results.json").read_text())["stages"]
+    b = json.loads((out / "results.json").read_text())["stages"]
+    assert len(a) == len(b) == len(pH)
+    for x, y in zip(a, b, strict=True):
+        assert y["radius_no_fsi_mm"] == pytest.approx(x["radius_no_fsi_mm"], rel=1e-9, abs=0)
