@@ -47,7 +47,7 @@ def format_value(value: Any, indent: int = 0) -> str:
     if isinstance(value, str):
         return value
     if isinstance(value, Words):
-        return " ".join(format_value(v, indent) for v in value)
+        return " ".join(format_value(v, indent) for v in value).replace(" \n", "\n")
     if isinstance(value, Mapping):
         inner = "".join(_entry(k, v, indent + 4) for k, v in value.items())
         return "\n" + pad + "{\n" + inner + pad + "}"

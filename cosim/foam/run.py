@@ -110,7 +110,7 @@ def run_app(
             stdout=out,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            env=install.env(env),
+            env={**install.env(env), "PWD": str(case.resolve())},
             start_new_session=True,
         )
         try:

@@ -162,6 +162,7 @@ class FluidSolver:
         check_mesh: bool = True,
         max_iterations: int | None = None,
         residual_tolerance: float = 1e-4,
+        max_attempts: int = len(_ATTEMPTS),
     ):
         if level not in MESH_LEVELS:
             raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
@@ -189,6 +190,7 @@ class FluidSolver:
         self.check_mesh = check_mesh
         self.max_iterations = int(max_iterations or _MAX_ITERATIONS[level])
         self.residual_tolerance = float(residual_tolerance)
+        self.max_attempts = max(1, min(int(max_attempts), len(_ATTEMPTS)))
         self._last: dict[str, Any] | None = None  # signature and time of the previous converged solve
 
     # ----------------------------------------------------------------------------------------- API
@@ -238,14 +240,22 @@ class FluidSolver:
         attempts: list[dict] = []
         result: FlowResult | None = None
         start_fields_warm = warm
-        for i, attempt in enumerate(_ATTEMPTS):
+        for i, attempt in enumerate(_ATTEMPTS[: self.max_attempts]):
             if i > 0:
                 self._reset_run(case, params, attempt, keep_fields=start_fields_warm)
             self._say(
                 f"simpleFoam ({model}, {attempt['name']} settings{', warm start' if start_fields_warm else ''})"
             )
-            log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
-            verdict = self._judge(case, dp)
+            try:
+                log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
+            except SolverError as exc:
+                if "timed out" in str(exc):
+                    raise
+                # a crash (floating-point exception) is a diverged attempt: retry from a cold start
+                verdict = {"converged": False, "sane": False, "why": f"simpleFoam crashed: {str(exc).splitlines()[0]}"}
+                verdict.update(self._judge_partial(case))
+            else:
+                verdict = self._judge(case, dp)
             verdict["settings"] = attempt["name"]
             attempts.append(verdict)
             if verdict["converged"]:
@@ -445,6 +455,14 @@ class FluidSolver:
             "why": "; ".join(why) or "ok",
             "monitors": mon,
         }
+
+    def _judge_partial(self, case: Path) -> dict[str, Any]:
+        """What a crashed run reached (iterations), for the error report."""
+        try:
+            mon = Monitors.read(case)
+            return {"iterations": int(mon.iteration[-1]), "u_max": float(mon.u_max[-1])}
+        except (SolverError, OSError, ValueError, IndexError):
+            return {"iterations": 0}
 
     def _result(self, case, log, verdict, model, reason, layout, t0, warm, attempts) -> FlowResult:
         mon: Monitors = verdict["monitors"]
