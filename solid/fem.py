@@ -14,6 +14,7 @@ a penalty on the outer surface.
 from __future__ import annotations
 
 import copy
+import os
 from dataclasses import dataclass, field
 
 import meshio
@@ -151,8 +152,9 @@ class SolidState:
 class _StepFailure(Exception):
     """A Newton solve did not converge (internal: triggers step halving)."""
 
-    def __init__(self, residual: float):
+    def __init__(self, residual: float, iterations: int = 0):
         self.residual = residual
+        self.iterations = iterations
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -239,7 +241,12 @@ class GelShellSolver:
     """Gel coat on a rigid core (``core="bonded"``) or a free gel sphere (``core="none"``), axisymmetric.
 
     Lengths in m, pressures in Pa. The state starts stress-free at ``reference_pH``; ``solve`` continues
-    in pH (and load) from the current state to the target with adaptive steps.
+    in pH (and load) from the current state to the target with adaptive steps. Boundary conditions:
+    u_r = 0 on the axis; u = 0 on the core (bonded) or u_x = 0 at the centre node (none: a load with a net
+    axial force is then reacted at that node, so use self-equilibrated loads there). With ``pipe_radius``
+    the wall r <= pipe_radius is a penalty at the outer-surface nodes, stiffness ``contact_stiffness`` in
+    (kT/v) per gel radius (the default keeps the penetration near 1e-6 of the radius). ``tol`` is the
+    Newton tolerance on the residual norm relative to Nv.
     """
 
     def __init__(
@@ -416,7 +423,7 @@ class GelShellSolver:
             du = np.zeros_like(u)
             du[free] = spla.spsolve(K[free][:, free].tocsc(), -res[free], permc_spec="MMD_AT_PLUS_A")
             if not np.all(np.isfinite(du)):
-                raise _StepFailure(norm)
+                raise _StepFailure(norm, it)
             alpha = 1.0
             while True:
                 try:
@@ -429,7 +436,7 @@ class GelShellSolver:
                     break
                 alpha *= 0.5
                 if alpha < 1e-3:
-                    raise _StepFailure(norm)
+                    raise _StepFailure(norm, it)
             u = trial
             if np.max(np.abs(alpha * du)) < 1e-14 and alpha == 1.0:
                 return u, it, norm_t
@@ -437,7 +444,7 @@ class GelShellSolver:
             norm = float(np.linalg.norm(res[free]))
         if norm <= self._tol:
             return u, self._max_newton, norm
-        raise _StepFailure(norm)
+        raise _StepFailure(norm, self._max_newton)
 
     def solve(self, pH: float, load: SurfaceLoad | None = None, *, max_pH_step: float = 0.5) -> SolveInfo:
         """Continue from the current state to ``pH`` under ``load`` (None: traction-free).
@@ -463,7 +470,7 @@ class GelShellSolver:
             try:
                 u_new, it, norm = self._newton(guess, pH_t, load_t)
             except _StepFailure as fail:
-                iters += self._max_newton
+                iters += fail.iterations
                 dt *= 0.5
                 u_prev = None  # retry from the converged state without the predictor
                 if dt < 1e-6:
@@ -586,7 +593,7 @@ class GelShellSolver:
             out[name] = np.bincount(nodes.ravel(), weights=val.T.ravel(), minlength=count.size) / count
         return out
 
-    def write_vtu(self, path: str) -> None:
+    def write_vtu(self, path: str | os.PathLike) -> None:
         """Write the deformed mesh (m) with the nodal fields as a quadratic-triangle VTU file."""
         f = self.fields()
         pts = self.mesh.doflocs.T * self._L + f["displacement"]
