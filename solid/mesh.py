@@ -85,7 +85,7 @@ def shell_mesh(inner: float, level: str = "medium") -> ShellMesh:
         locs[:, m2.nvertices + np.arange(ends.shape[1])] = _polar(
             0.5 * (s[ends[0]] + s[ends[1]]), 0.5 * (phi[ends[0]] + phi[ends[1]])
         )
-        mesh = MeshTri2(locs, m2.t)
+        mesh = MeshTri2(np.ascontiguousarray(locs), np.ascontiguousarray(m2.t))
         centre = None
     else:
         disk = MeshTri1.init_circle(nrefs=LEVELS[level]["disk_refs"])
@@ -98,7 +98,7 @@ def shell_mesh(inner: float, level: str = "medium") -> ShellMesh:
         on_arc = bf[np.all(np.abs(np.linalg.norm(m2.doflocs[:, m2.facets[:, bf]], axis=0) - 1) < 1e-9, axis=0)]
         mid = m2.nvertices + on_arc
         locs[:, mid] /= np.linalg.norm(locs[:, mid], axis=0)
-        mesh = MeshTri2(locs, m2.t)
+        mesh = MeshTri2(np.ascontiguousarray(locs), np.ascontiguousarray(m2.t))
         centre = int(np.argmin(np.linalg.norm(mesh.doflocs[:, : mesh.nvertices], axis=0)))
     outer, axis, core = _label(mesh, inner)
     return ShellMesh(mesh=mesh, outer=outer, axis=axis, core=core, centre_vertex=centre)
