@@ -90,8 +90,8 @@ def shell_mesh(inner: float, level: str = "medium") -> ShellMesh:
     else:
         disk = MeshTri1.init_circle(nrefs=LEVELS[level]["disk_refs"])
         keep = disk.p[1, disk.t].mean(axis=0) > 0.0
-        half = MeshTri1(disk.p, disk.t[:, keep]).remove_unused_nodes()
-        half = MeshTri1(np.array([half.p[0], np.clip(half.p[1], 0.0, None)]), half.t)
+        half = MeshTri1(disk.p, np.ascontiguousarray(disk.t[:, keep])).remove_unused_nodes()
+        half = MeshTri1(np.array([half.p[0], np.clip(half.p[1], 0.0, None)]), np.ascontiguousarray(half.t))
         m2 = MeshTri2.from_mesh(half)
         locs = m2.doflocs.copy()
         bf = m2.boundary_facets()
