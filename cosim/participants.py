@@ -24,6 +24,7 @@ __all__ = [
     "surface_load_from_flow",
     "blocked_load",
     "gap_of",
+    "surface_arrays",
 ]
 
 
@@ -42,6 +43,14 @@ def gap_of(profile: np.ndarray, pipe_radius: float) -> float:
     return float(pipe_radius - np.max(profile[:, 1]))
 
 
+def surface_arrays(surface: Any) -> dict[str, np.ndarray]:
+    """The per-face arrays of a fluid surface (a GelSurface or a mapping) by name."""
+    names = ("theta", "x", "r", "pressure_pa", "shear_pa", "area_m2")
+    if isinstance(surface, dict):
+        return {k: np.asarray(surface[k], dtype=float) for k in names if k in surface}
+    return {k: np.asarray(getattr(surface, k), dtype=float) for k in names if hasattr(surface, k)}
+
+
 def _reference_pressure(theta: np.ndarray, p: np.ndarray, area: np.ndarray | None, mode: str, p_out: float):
     if mode == "outlet":
         return p_out
@@ -55,7 +64,7 @@ def surface_load_from_flow(flow: Any, *, pressure_reference: str, outlet_pressur
     """The gel's SurfaceLoad from a FlowResult's surface arrays (pressures in Pa, relative to the reference)."""
     from solid import SurfaceLoad
 
-    s = flow.surface
+    s = surface_arrays(flow.surface)
     theta = np.asarray(s["theta"], dtype=float)
     order = np.argsort(theta)
     theta = theta[order]

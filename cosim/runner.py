@@ -24,7 +24,7 @@ import numpy as np
 from . import casedir
 from .coupling import couple, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
-from .participants import FlowLoad, FluidParticipant, GelParticipant, gap_of
+from .participants import FlowLoad, FluidParticipant, GelParticipant, gap_of, surface_arrays
 from .plan import Plan, StagePlan, make_plan
 from .progress import Reporter
 from .scene import Scene, scene_to_toml
@@ -460,8 +460,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
 
 def _save_surface(path: Path, flow: Any) -> None:
     """The gel-surface pressure and shear of a flow solve, one row per fluid face (for figures)."""
-    s = flow.surface
-    cols = [k for k in ("theta", "x", "r", "pressure_pa", "shear_pa", "area_m2") if k in s]
+    s = surface_arrays(flow.surface)
+    cols = list(s)
     data = np.column_stack([np.asarray(s[k], dtype=float) for k in cols])
     buf = io.StringIO()
     np.savetxt(buf, data, delimiter=",", header=",".join(cols), comments="")
