@@ -249,8 +249,8 @@ class FluidSolver:
             try:
                 log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
             except SolverError as exc:
-                if "timed out" in str(exc):
-                    raise
+                if "exit code -" not in str(exc):
+                    raise  # a fatal error or a timeout, not a divergence
                 # a crash (floating-point exception) is a diverged attempt: retry from a cold start
                 verdict = {"converged": False, "sane": False, "why": f"simpleFoam crashed: {str(exc).splitlines()[0]}"}
                 verdict.update(self._judge_partial(case))
@@ -272,7 +272,11 @@ class FluidSolver:
                 reached={k: v for k, v in last.items() if not isinstance(v, np.ndarray)},
                 log=str(case / "log.simpleFoam"),
             )
-        self._last = {"signature": signature, "time": _fmt_time(result.iterations)}
+        self._last = {
+            "signature": signature,
+            "time": _fmt_time(result.iterations),
+            "flow_rate": result.flow_rate_m3s,
+        }
         shutil.rmtree(stash, ignore_errors=True)
         (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
         return result
@@ -292,8 +296,10 @@ class FluidSolver:
             * self.pipe_radius**4
             * abs(dp)
             / (8 * self.viscosity * (self.upstream + self.downstream)),
-            math.pi * (self.pipe_radius**2 - (self.pipe_radius - layout.gap_min) ** 2) * u_jet,
+            0.4 * math.pi * (self.pipe_radius**2 - (self.pipe_radius - layout.gap_min) ** 2) * u_jet,
         ) * (self.wedge_angle_deg / 360.0)
+        if self._last is not None:  # the previous solve's flow rate is a better scale
+            q_est = self._last["flow_rate"] * (self.wedge_angle_deg / 360.0)
         k0 = 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2
         mixing = 0.1 * self.pipe_radius
         return {
@@ -309,6 +315,7 @@ class FluidSolver:
             "turbIntensity": 0.05,
             "mixingLength": mixing,
             "wedgeAngle": self.wedge_angle_deg,
+            "gelPatch": bool(layout.edges),
             "endTime": self.max_iterations,
             "writeInterval": self.max_iterations,
             "settleResidual": self.residual_tolerance,

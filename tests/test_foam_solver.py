@@ -1,0 +1,122 @@
+"""Integration tests of the fluid solver against closed forms and invariants (real OpenFOAM, coarse meshes)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.errors import ConvergenceError, FoamNotFoundError, SolverError
+from cosim.foam import FluidSolver, check_mesh, find_openfoam, run_app, sphere_profile
+from cosim.foam import run as foam_run
+from cosim.foam.solver import patch_fluxes
+
+R, U, D = 1.7e-3, 6e-3, 15e-3
+MU, RHO = 1e-3, 1000.0
+
+
+def _solver(tmp_path, **kw) -> FluidSolver:
+    args = dict(pipe_radius=R, upstream=U, downstream=D, density=RHO, viscosity=MU, level="coarse")
+    args.update(kw)
+    return FluidSolver(tmp_path / "case", **args)
+
+
+def test_missing_openfoam_names_the_install_command(monkeypatch, tmp_path):
+    monkeypatch.setenv("WM_PROJECT_DIR", str(tmp_path / "nowhere"))
+    monkeypatch.setattr(foam_run, "_CACHE", {})
+    with pytest.raises(FoamNotFoundError, match="apt-get install -y openfoam"):
+        find_openfoam()
+
+
+@pytest.mark.foam
+def test_find_openfoam_reports_version():
+    inst = find_openfoam()
+    assert inst.version.startswith("v") and (inst.project_dir / "etc" / "controlDict").is_file()
+
+
+@pytest.mark.foam
+def test_run_app_error_carries_log_tail_and_timeout(tmp_path):
+    with pytest.raises(SolverError) as err:
+        run_app("blockMesh", case=tmp_path, timeout_s=60)
+    assert err.value.log and "log.blockMesh" in err.value.log and "FOAM" in err.value.tail
+    with pytest.raises(SolverError, match="timed out"):
+        run_app("bash", case=tmp_path, args=("-c", "sleep 30"), timeout_s=0.5)
+
+
+@pytest.mark.foam
+def test_hagen_poiseuille_empty_pipe(tmp_path):
+    """Laminar flow at 0.1 Pa over 21 mm: Q = pi R^4 dp / (8 mu L) within 0.5% (flat wedge factor applied)."""
+    dp = 0.1
+    fs = _solver(tmp_path, inlet_pressure_pa=dp, model="laminar", inlet="static")
+    res = fs.solve(None)
+    theta = math.radians(fs.wedge_angle_deg)
+    q_exact = math.pi * R**4 * dp / (8 * MU * (U + D)) * math.sin(theta) / theta
+    assert res.converged and res.model == "laminar"
+    assert res.flow_rate_m3s == pytest.approx(q_exact, rel=5e-3)
+    # the wall carries the whole pressure force in fully developed flow
+    assert res.pipe_force_n == pytest.approx(-(res.inlet_pressure_force_n + res.outlet_pressure_force_n), rel=1e-2)
+
+
+@pytest.mark.foam
+def test_haberman_sayre_sphere_coarse(tmp_path):
+    """Creeping flow past a sphere, a/R = 0.5: F = 6 pi mu a U_max K_P(0.5), K_P = 4.9725 (coarse: 5%)."""
+    a = 0.5 * R
+    fs = _solver(tmp_path, inlet_pressure_pa=0.01, model="laminar", inlet="static")
+    res = fs.solve(sphere_profile(a))
+    u_max = 2 * res.flow_rate_m3s / (math.pi * R**2)
+    f_hs = 6 * math.pi * MU * a * u_max * 4.9725
+    assert res.drag_n == pytest.approx(f_hs, rel=5e-2)
+    # per-face loads integrate back to the force function object's pressure part
+    fp, fs_ = res.surface.axial_force()
+    assert fp == pytest.approx(res.drag_pressure_n, rel=1e-3)
+    assert fp + fs_ == pytest.approx(res.drag_n, rel=2e-2)
+    s = res.surface
+    assert np.all(np.diff(s.theta) > 0) and s.theta[0] >= 0 and s.theta[-1] <= math.pi
+    np.testing.assert_allclose(np.hypot(s.x, s.r), a, rtol=3e-3)
+    assert s.area_m2.sum() == pytest.approx(4 * math.pi * a**2, rel=3e-3)
+    assert s.shear_pa[np.argmin(abs(s.theta - math.pi / 2))] > 0  # flow drags the equator downstream
+
+
+@pytest.mark.foam
+def test_stage1_auto_regime_momentum_balance_and_warm_start(tmp_path):
+    """2000 Pa total inlet, gel radius 1.1 mm: kOmegaSST chosen, axial momentum balance closes to 1%."""
+    fs = _solver(tmp_path)
+    prof = sphere_profile(1.1e-3)
+    res = fs.solve(prof)
+    assert res.converged and res.model == "kOmegaSST" and "auto" in res.model_reason
+    assert res.max_velocity_ms < 2 * math.sqrt(2 * 2000 / RHO)
+    assert 0.9e-5 < res.flow_rate_m3s < 1.3e-5  # physics.md: ~1.09e-5 m^3/s (time-averaged laminar)
+    flux = patch_fluxes(res, RHO, fs.wedge_angle_deg)
+    forces_on_fluid = -(res.inlet_pressure_force_n + res.outlet_pressure_force_n) - res.drag_n - res.pipe_force_n
+    momentum_out = flux["inlet"]["momentum_n"] + flux["outlet"]["momentum_n"]
+    scale = abs(res.inlet_pressure_force_n)
+    assert abs(forces_on_fluid - momentum_out) < 1e-2 * scale
+    # warm start after a 1% displacement of the interface
+    res2 = fs.solve(prof * 1.01)
+    assert res2.warm_started and res2.converged and res2.iterations < res.iterations
+    assert res2.flow_rate_m3s < res.flow_rate_m3s
+
+
+@pytest.mark.foam
+def test_divergence_is_reported_with_the_log(tmp_path):
+    fs = _solver(tmp_path, model="laminar", max_iterations=150, max_attempts=1)
+    with pytest.raises(ConvergenceError) as err:
+        fs.solve(sphere_profile(1.1e-3))
+    assert "log.simpleFoam" in str(err.value) and err.value.reached
+
+
+@pytest.mark.foam
+@pytest.mark.parametrize("level", ["coarse", "medium", "fine", "xfine"])
+@pytest.mark.parametrize("a", [1.1e-3, 1.65e-3, 0.98 * R])
+def test_check_mesh_passes(tmp_path, level, a):
+    """checkMesh reports no failed check at every level, stage geometry and a 2% gap."""
+    fs = _solver(tmp_path, level=level)
+    from cosim.foam.mesh import MESH_LEVELS, block_layout
+
+    layout = block_layout(sphere_profile(a), pipe_radius=R, upstream=U, downstream=D, level=MESH_LEVELS[level])
+    fs._prepare(fs.case_dir if fs.case_dir.mkdir(parents=True) is None else fs.case_dir,
+                fs._parameters("kOmegaSST", layout), layout)
+    fs._mesh(fs.case_dir)  # runs checkMesh; raises MeshError on a failed check
+    log = check_mesh(fs.case_dir)
+    assert "Mesh OK." in log.read_text()
