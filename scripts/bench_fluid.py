@@ -1,0 +1,83 @@
+"""Fluid benchmark: cells, iterations and wall time per mesh level, stage-1 and stage-6 gels, cold and warm.
+
+Warm = the same solver restarted after a 1% radial/axial displacement of the interface (the
+previous fields copied onto the regenerated mesh). Prints a table and writes benchmarks/fluid.csv.
+
+    python scripts/bench_fluid.py --levels coarse medium
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+from pathlib import Path
+
+from cosim.errors import CosimError
+from cosim.foam import FluidSolver, sphere_profile
+
+STAGES = {"stage1": 1.1e-3, "stage6": 1.65e-3}
+PIPE_RADIUS, UPSTREAM, DOWNSTREAM = 1.7e-3, 6e-3, 15e-3
+
+
+def run(levels: list[str], out: Path) -> list[dict]:
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_fluid_") as tmp:
+        for level in levels:
+            for stage, a in STAGES.items():
+                fs = FluidSolver(
+                    Path(tmp) / f"{level}_{stage}",
+                    pipe_radius=PIPE_RADIUS,
+                    upstream=UPSTREAM,
+                    downstream=DOWNSTREAM,
+                    level=level,
+                )
+                prof = sphere_profile(a)
+                for start, p in (("cold", prof), ("warm", prof * 1.01)):
+                    row = {"level": level, "stage": stage, "gel_radius_mm": a * 1e3, "start": start}
+                    try:
+                        r = fs.solve(p, warm_start=True)
+                        row.update(
+                            cells=r.cells,
+                            iterations=r.iterations,
+                            wall_time_s=round(r.wall_time_s, 2),
+                            model=r.model,
+                            settings=r.settings,
+                            warm_started=r.warm_started,
+                            flow_rate_m3s=r.flow_rate_m3s,
+                            drag_n=r.drag_n,
+                            converged=True,
+                        )
+                    except CosimError as exc:
+                        row.update(converged=False, error=str(exc).splitlines()[0][:200])
+                    rows.append(row)
+                    print(_fmt(row), flush=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
+    with open(out, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    return rows
+
+
+def _fmt(r: dict) -> str:
+    if not r.get("converged"):
+        return f"{r['level']:>7} {r['stage']:>7} {r['start']:>5}  FAILED: {r.get('error', '')}"
+    return (
+        f"{r['level']:>7} {r['stage']:>7} {r['start']:>5} {r['cells']:>7} {r['iterations']:>6} "
+        f"{r['wall_time_s']:>8.1f} {r['settings']:>8} Q={r['flow_rate_m3s']:.5e} F={r['drag_n']:.5e}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--levels", nargs="+", default=["coarse", "medium"])
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/fluid.csv"))
+    args = ap.parse_args()
+    print(f"{'level':>7} {'stage':>7} {'start':>5} {'cells':>7} {'iters':>6} {'time_s':>8} settings")
+    run(args.levels, args.out)
+
+
+if __name__ == "__main__":
+    main()
