@@ -115,8 +115,11 @@ def test_check_mesh_passes(tmp_path, level, a):
     from cosim.foam.mesh import MESH_LEVELS, block_layout
 
     layout = block_layout(sphere_profile(a), pipe_radius=R, upstream=U, downstream=D, level=MESH_LEVELS[level])
-    fs._prepare(fs.case_dir if fs.case_dir.mkdir(parents=True) is None else fs.case_dir,
-                fs._parameters("kOmegaSST", layout), layout)
+    fs._prepare(
+        fs.case_dir if fs.case_dir.mkdir(parents=True) is None else fs.case_dir,
+        fs._parameters("kOmegaSST", layout),
+        layout,
+    )
     fs._mesh(fs.case_dir)  # runs checkMesh; raises MeshError on a failed check
     log = check_mesh(fs.case_dir)
     assert "Mesh OK." in log.read_text()

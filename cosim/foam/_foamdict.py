@@ -53,9 +53,7 @@ def format_value(value: Any, indent: int = 0) -> str:
         return "\n" + pad + "{\n" + inner + pad + "}"
     if isinstance(value, Sequence):
         items = [format_value(v, indent + 4) for v in value]
-        if all(
-            not isinstance(v, Mapping | Words) and "\n" not in s for v, s in zip(value, items, strict=True)
-        ):
+        if all(not isinstance(v, Mapping | Words) and "\n" not in s for v, s in zip(value, items, strict=True)):
             flat = "(" + " ".join(items) + ")"
             if len(flat) <= 100:
                 return flat

@@ -66,18 +66,17 @@ class MeshLevel:
         """Number of cells of the (wedge) mesh at this level."""
         if empty:
             return self.n_pipe_r * self.n_pipe_x
-        return (
-            self.n_cap * (self.n_inlet + self.n_outlet)
-            + 2 * self.n_gap * self.n_cap
-            + self.n_gap * self.n_arc
-        )
+        return self.n_cap * (self.n_inlet + self.n_outlet) + 2 * self.n_gap * self.n_cap + self.n_gap * self.n_arc
 
 
 def _level(name: str, f: float) -> MeshLevel:
     def n(base: int) -> int:
         return int(round(base * f))
 
-    return MeshLevel(name, n(10), n(16), n(24), n(24), n(48), n(16), n(100))
+    # n_gap must be even: the two-sided grading across the gap splits it in halves, and an odd
+    # count rounds differently on the two sides of a shared block edge (blockMesh then fails)
+    n_gap = 2 * int(round(5 * f))
+    return MeshLevel(name, n_gap, n(16), n(24), n(24), n(48), n(16), n(100))
 
 
 # Refinement by a factor ~1.5 per level in each direction.
@@ -116,9 +115,7 @@ def normalise_profile(profile: np.ndarray, pipe_radius: float) -> np.ndarray:
         )
     tol = 1e-6 * scale
     if abs(p[0, 1]) > tol or abs(p[-1, 1]) > tol:
-        raise MeshError(
-            f"gel profile poles must lie on the axis (r = 0); got r = {p[0, 1]:.3g}, {p[-1, 1]:.3g} m"
-        )
+        raise MeshError(f"gel profile poles must lie on the axis (r = 0); got r = {p[0, 1]:.3g}, {p[-1, 1]:.3g} m")
     if np.any(p[1:-1, 1] <= 0):
         raise MeshError("gel profile interior points must have r > 0")
     p[0, 1] = p[-1, 1] = 0.0
@@ -131,9 +128,7 @@ def normalise_profile(profile: np.ndarray, pipe_radius: float) -> np.ndarray:
         )
     r_max = float(p[:, 1].max())
     if r_max >= pipe_radius:
-        raise MeshError(
-            f"gel touches the pipe wall: max r = {r_max:.6g} m >= pipe radius {pipe_radius:.6g} m"
-        )
+        raise MeshError(f"gel touches the pipe wall: max r = {r_max:.6g} m >= pipe radius {pipe_radius:.6g} m")
     return p
 
 
@@ -197,8 +192,7 @@ def block_layout(
     xa2 = max(S2[0] * R / S2[1], P2[0]) + 0.25 * R
     if xa1 <= -U + 0.1 * R or xa2 >= D - 0.1 * R:
         raise MeshError(
-            f"pipe too short for the gel: block corners at x = {xa1:.4g}, {xa2:.4g} m, "
-            f"pipe from {-U:.4g} to {D:.4g} m"
+            f"pipe too short for the gel: block corners at x = {xa1:.4g}, {xa2:.4g} m, pipe from {-U:.4g} to {D:.4g} m"
         )
     names = ["X0", "A1", "P1", "P2", "A2", "X3", "T3", "W2", "W1", "T0", "S1", "S2"]
     coords = [(-U, 0), (xa1, 0), P1, P2, (xa2, 0), (D, 0), (D, R), (xa2, R), (xa1, R), (-U, R), S1, S2]

@@ -30,9 +30,14 @@ __all__ = ["FluidSolver", "FlowResult", "choose_model", "LAMINAR_RE_MAX", "TEMPL
 TEMPLATE = "simpleFoam_wedge"
 
 # Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter)
-# below which steady laminar simpleFoam is used. Measured on this machine (scripts/bench_fluid.py
-# --regime, see docs): laminar converges up to Re ~ 600 and fails from Re ~ 1000 on.
-LAMINAR_RE_MAX = 300.0
+# up to which steady laminar simpleFoam is chosen by model="auto". Measured on this machine (coarse
+# mesh, laminar, default numerics; /tmp runs recorded in the fluid report): converged at Re ~ 6
+# (Hagen-Poiseuille), Re << 1 (Haberman-Sayre) and at Re = 240 on the stage-1 gel (20 Pa), but on
+# the stage-6 gel (gap 0.05 mm) laminar diverged at Re = 63 (200 Pa) and did not settle at Re = 20
+# (20 Pa); on stage 1 it diverged at Re = 760 (200 Pa) and 2400 (2000 Pa, also physics.md).
+# kOmegaSST converged on both stage geometries at 2000 Pa. The gap Re alone does not separate the
+# two behaviours, so the threshold is set conservatively low: laminar only in the creeping regime.
+LAMINAR_RE_MAX = 10.0
 
 _FIELDS = ("U", "p", "k", "omega", "nut")
 _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
@@ -121,7 +126,7 @@ def choose_model(
     if model != "auto":
         raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
     if re <= LAMINAR_RE_MAX:
-        return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}, steady laminar flow converges", re
+        return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}: creeping flow, steady laminar converges", re
     return (
         "kOmegaSST",
         f"auto: {basis} > {LAMINAR_RE_MAX:g}, steady laminar SIMPLE does not converge there "
@@ -243,9 +248,7 @@ class FluidSolver:
         for i, attempt in enumerate(_ATTEMPTS[: self.max_attempts]):
             if i > 0:
                 self._reset_run(case, params, attempt, keep_fields=start_fields_warm)
-            self._say(
-                f"simpleFoam ({model}, {attempt['name']} settings{', warm start' if start_fields_warm else ''})"
-            )
+            self._say(f"simpleFoam ({model}, {attempt['name']} settings{', warm start' if start_fields_warm else ''})")
             try:
                 log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
             except SolverError as exc:
@@ -292,10 +295,7 @@ class FluidSolver:
         dp = self.inlet_pressure_pa - self.outlet_pressure_pa
         u_jet = math.sqrt(2 * abs(dp) / self.density)
         q_est = min(
-            math.pi
-            * self.pipe_radius**4
-            * abs(dp)
-            / (8 * self.viscosity * (self.upstream + self.downstream)),
+            math.pi * self.pipe_radius**4 * abs(dp) / (8 * self.viscosity * (self.upstream + self.downstream)),
             0.4 * math.pi * (self.pipe_radius**2 - (self.pipe_radius - layout.gap_min) ** 2) * u_jet,
         ) * (self.wedge_angle_deg / 360.0)
         if self._last is not None:  # the previous solve's flow rate is a better scale
@@ -383,9 +383,7 @@ class FluidSolver:
             if (src / name).is_file():
                 shutil.copy2(src / name, stash / name)
 
-    def _reset_run(
-        self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool
-    ) -> None:
+    def _reset_run(self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool) -> None:
         """Prepare a retry: new numerics; start from the last fields (if sane) or from the template's 0/."""
         times = _time_dirs(case)
         last = times[-1] if times else None
@@ -442,9 +440,7 @@ class FluidSolver:
             why.append(f"outlet flow rate {mon.flow_rate[-1]:.3g} m^3/s is not positive")
         if not res_ok:
             why.append(
-                "residuals "
-                + ", ".join(f"{k} {v:.2g}" for k, v in res.items())
-                + f" above {self.residual_tolerance:g}"
+                "residuals " + ", ".join(f"{k} {v:.2g}" for k, v in res.items()) + f" above {self.residual_tolerance:g}"
             )
         if not settled:
             why.append(
@@ -476,9 +472,7 @@ class FluidSolver:
         scale = 360.0 / self.wedge_angle_deg
         it = verdict["iterations"]
         if layout.gap_min < self.pipe_radius and len(layout.edges) > 0:
-            surface = read_gel_surface(
-                case, time=it, density=self.density, wedge_angle_deg=self.wedge_angle_deg
-            )
+            surface = read_gel_surface(case, time=it, density=self.density, wedge_angle_deg=self.wedge_angle_deg)
         else:
             surface = GelSurface.empty()
         q = float(mon.flow_rate[-1]) * scale
@@ -526,9 +520,7 @@ def check_mesh(case: str | Path, *, timeout_s: float = 300) -> Path:
 
 def patch_fluxes(result: FlowResult, density: float, wedge_angle_deg: float) -> dict:
     """Inlet/outlet pressure forces and momentum fluxes of a result's case (for the momentum balance)."""
-    return read_patch_fluxes(
-        result.case_dir, time=result.iterations, density=density, wedge_angle_deg=wedge_angle_deg
-    )
+    return read_patch_fluxes(result.case_dir, time=result.iterations, density=density, wedge_angle_deg=wedge_angle_deg)
 
 
 def _fmt_time(iteration: int) -> str:
