@@ -21,4 +21,4 @@ PY="${PYTHON:-python3}"
 [[ -x .venv/bin/python ]] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 .venv/bin/python -m pip install -q -e ".${extra}"
-echo "ready: $(.venv/bin/cosim doctor | head -1)"
+echo "ready: $(.venv/bin/cosim doctor 2>&1 | head -1 || true)"
