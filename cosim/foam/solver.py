@@ -166,7 +166,7 @@ class FluidSolver:
         progress: Callable[[str], None] | None = None,
         check_mesh: bool = True,
         max_iterations: int | None = None,
-        residual_tolerance: float = 1e-4,
+        residual_tolerance: float = 1e-3,
         max_attempts: int = len(_ATTEMPTS),
     ):
         if level not in MESH_LEVELS:
@@ -245,28 +245,43 @@ class FluidSolver:
         attempts: list[dict] = []
         result: FlowResult | None = None
         start_fields_warm = warm
-        for i, attempt in enumerate(_ATTEMPTS[: self.max_attempts]):
-            if i > 0:
-                self._reset_run(case, params, attempt, keep_fields=start_fields_warm)
-            self._say(f"simpleFoam ({model}, {attempt['name']} settings{', warm start' if start_fields_warm else ''})")
-            try:
-                log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
-            except SolverError as exc:
-                if "exit code -" not in str(exc):
-                    raise  # a fatal error or a timeout, not a divergence
-                # a crash (floating-point exception) is a diverged attempt: retry from a cold start
-                verdict = {"converged": False, "sane": False, "why": f"simpleFoam crashed: {str(exc).splitlines()[0]}"}
-                verdict.update(self._judge_partial(case))
-            else:
-                verdict = self._judge(case, dp)
-            verdict["settings"] = attempt["name"]
-            attempts.append(verdict)
-            if verdict["converged"]:
-                result = self._result(case, log, verdict, model, reason, layout, t0, warm, attempts)
+        # each attempt: its settings, then up to two continuations with the same settings when a run
+        # stopped early (simpleFoam's own settling test) but the window check here is not yet met
+        first = True
+        for attempt in _ATTEMPTS[: self.max_attempts]:
+            for cont in range(3):
+                if not first:
+                    self._reset_run(case, params, attempt, keep_fields=start_fields_warm, settle_scale=0.1**cont)
+                first = False
+                label = attempt["name"] + (f" (continued {cont})" if cont else "")
+                self._say(f"simpleFoam ({model}, {label}{', warm start' if start_fields_warm else ''})")
+                try:
+                    log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
+                except SolverError as exc:
+                    if "exit code -" not in str(exc):
+                        raise  # a fatal error or a timeout, not a divergence
+                    # a crash (floating-point exception) is a diverged attempt: retry from a cold start
+                    verdict = {
+                        "converged": False,
+                        "sane": False,
+                        "why": f"simpleFoam crashed: {str(exc).splitlines()[0]}",
+                    }
+                    verdict.update(self._judge_partial(case))
+                else:
+                    verdict = self._judge(case, dp)
+                verdict["settings"] = label
+                attempts.append(verdict)
+                if verdict["converged"]:
+                    result = self._result(case, log, verdict, model, reason, layout, t0, warm, attempts)
+                    break
+                self._say(f"attempt '{label}' did not converge: {verdict['why']}")
+                # a sane but unfinished run is a good start for the next one; a diverged one is not
+                start_fields_warm = verdict["sane"]
+                nearly = verdict["sane"] and verdict.get("stopped_early") and verdict.get("flow_rate_spread", 1) < 1e-3
+                if not nearly:
+                    break
+            if result is not None:
                 break
-            self._say(f"attempt '{attempt['name']}' did not converge: {verdict['why']}")
-            # a sane but unfinished run is a good start for the next one; a diverged one is not
-            start_fields_warm = verdict["sane"]
         if result is None:
             last = attempts[-1]
             raise ConvergenceError(
@@ -277,7 +292,7 @@ class FluidSolver:
             )
         self._last = {
             "signature": signature,
-            "time": _fmt_time(result.iterations),
+            "time": _fmt_time(attempts[-1]["iterations"]),
             "flow_rate": result.flow_rate_m3s,
         }
         shutil.rmtree(stash, ignore_errors=True)
@@ -383,7 +398,9 @@ class FluidSolver:
             if (src / name).is_file():
                 shutil.copy2(src / name, stash / name)
 
-    def _reset_run(self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool) -> None:
+    def _reset_run(
+        self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool, settle_scale: float = 1.0
+    ) -> None:
         """Prepare a retry: new numerics; start from the last fields (if sane) or from the template's 0/."""
         times = _time_dirs(case)
         last = times[-1] if times else None
@@ -401,6 +418,7 @@ class FluidSolver:
             for f in (case / "_retry").iterdir():
                 shutil.copy2(f, case / "0" / f.name)
             shutil.rmtree(case / "_retry")
+        params = dict(params, settleFlowRate=params["settleFlowRate"] * settle_scale)
         self._write_parameters(case, params, attempt)
 
     def _judge(self, case: Path, dp: float) -> dict[str, Any]:
@@ -495,7 +513,7 @@ class FluidSolver:
             model=model,
             model_reason=reason,
             cells=layout.cells(),
-            iterations=it,
+            iterations=sum(int(a.get("iterations", 0)) for a in attempts),  # over all attempts
             converged=True,
             wall_time_s=time.perf_counter() - t0,
             case_dir=case,
