@@ -112,24 +112,39 @@ class IQNILS(Accelerator):
     """Interface quasi-Newton, inverse Jacobian from least squares (IQN-ILS) with a QR1 filter.
 
     With V = [dr_i] and W = [dx~_i] from the iterations so far, solve min |V a + r_k| and set
-    x_{k+1} = x~_k + W a. The first iteration (no history) is a constant relaxation with omega0.
-    Columns whose R diagonal falls below ``eps`` times |R| are dropped (QR1 filter).
+    x_{k+1} = x~_k + W a. Columns whose R diagonal falls below ``eps`` times |R| are dropped (QR1 filter).
+    ``reuse`` keeps the columns of that many earlier coupled problems (the previous pH stages): their
+    Jacobian information makes even the first step a quasi-Newton one. Without history the first step is
+    a constant relaxation with ``omega0``.
     """
 
     name = "iqn-ils"
 
-    def __init__(self, omega0: float = 0.5, eps: float = 1e-8, max_columns: int = 50):
+    def __init__(self, omega0: float = 0.5, eps: float = 1e-8, max_columns: int = 50, reuse: int = 0):
         self.omega0 = omega0
         self.eps = eps
         self.max_columns = max_columns
+        self.reuse = reuse
+        self._old: list[tuple[list[np.ndarray], list[np.ndarray]]] = []
+        self._V: list[np.ndarray] = []
+        self._W: list[np.ndarray] = []
         self.reset()
 
     def reset(self) -> None:
-        self._V: list[np.ndarray] = []
-        self._W: list[np.ndarray] = []
+        if self.reuse > 0 and self._V:
+            self._old.insert(0, (self._V, self._W))
+            del self._old[self.reuse :]
+        self._V = []
+        self._W = []
         self._r_prev: np.ndarray | None = None
         self._xt_prev: np.ndarray | None = None
         self.columns_used = 0
+
+    def forget(self) -> None:
+        """Drop all history, reused columns included (after a failed stage)."""
+        self._old = []
+        self._V, self._W = [], []
+        self.reset()
 
     def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         r = x_tilde - x
@@ -138,11 +153,17 @@ class IQNILS(Accelerator):
             self._W.insert(0, x_tilde - self._xt_prev)
             del self._V[self.max_columns :], self._W[self.max_columns :]
         self._r_prev, self._xt_prev = r.copy(), x_tilde.copy()
-        if not self._V:
+        cols_v = list(self._V)
+        cols_w = list(self._W)
+        for v_old, w_old in self._old:
+            cols_v += [v for v in v_old if v.shape == r.shape]
+            cols_w += [w for w in w_old if w.shape == r.shape]
+        cols_v, cols_w = cols_v[: self.max_columns], cols_w[: self.max_columns]
+        if not cols_v:
             self.columns_used = 0
             return x + self.omega0 * r
-        V = np.column_stack(self._V)
-        W = np.column_stack(self._W)
+        V = np.column_stack(cols_v)
+        W = np.column_stack(cols_w)
         keep = list(range(V.shape[1]))
         while True:
             Q, R = np.linalg.qr(V[:, keep], mode="reduced")
@@ -158,14 +179,14 @@ class IQNILS(Accelerator):
         return x_tilde + W[:, keep] @ alpha
 
 
-def make_accelerator(name: str, relaxation: float = 0.5) -> Accelerator:
-    """Accelerator by scene name: "constant", "aitken" or "iqn-ils"."""
+def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0) -> Accelerator:
+    """Accelerator by scene name: "constant", "aitken" or "iqn-ils" (``reuse``: earlier problems kept)."""
     if name == "constant":
         return ConstantRelaxation(relaxation)
     if name == "aitken":
         return Aitken(relaxation)
     if name == "iqn-ils":
-        return IQNILS(relaxation)
+        return IQNILS(relaxation, reuse=reuse)
     raise ValueError(f"unknown acceleration {name!r}; allowed: constant, aitken, iqn-ils")
 
 

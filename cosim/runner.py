@@ -208,6 +208,8 @@ def run_scene(
     prev_key = ""
     prev_fluid_case: Path | None = None
     error: CosimError | None = None
+    accel = make_accelerator(scene.coupling.acceleration, scene.coupling.relaxation,
+                             reuse=scene.coupling.reuse_stages)
     reporter.start(len(plan.stages), f"scene '{scene.name}'")
     try:
         for stage in plan.stages:
@@ -219,12 +221,16 @@ def run_scene(
                 try:
                     row = dict(status["results"])
                     state = casedir.load_pickle(state_file) if stage.swelling else None
+                    acc_file = sdir / "accelerator.pkl"
+                    saved_accel = casedir.load_pickle(acc_file) if acc_file.exists() else None
                 except Exception as exc:  # truncated or corrupted files: rerun the stage
                     reporter.line(f"stage {stage.index}: saved files unreadable ({exc}); rerunning it")
                 else:
                     if stage.swelling:
                         solver = solver or _gel_solver(scene, any(s.contact for s in plan.stages))
                         solver.set_state(state)
+                    if saved_accel is not None:
+                        accel = saved_accel
                     rows.append(row)
                     reused += 1
                     prev_key = key
@@ -236,9 +242,10 @@ def run_scene(
             casedir.write_status(sdir, {"key": key, "status": "running", "results": None})
             if stage.swelling and solver is None:
                 solver = _gel_solver(scene, any(s.contact for s in plan.stages))
-            row = _run_stage(scene, stage, sdir, solver, prev_fluid_case, reporter)
+            row = _run_stage(scene, stage, sdir, solver, prev_fluid_case, accel, reporter)
             if stage.swelling:
                 casedir.save_pickle(state_file, solver.get_state())
+            casedir.save_pickle(sdir / "accelerator.pkl", accel)
             casedir.write_status(sdir, {"key": key, "status": "done", "results": {k: _clean(v) for k, v in row.items()}})
             rows.append(row)
             prev_key = key
@@ -339,7 +346,7 @@ def _fmt(v: Any) -> str:
 
 
 def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_fluid_case: Path | None,
-               reporter: Reporter) -> dict:
+               accel: Any, reporter: Reporter) -> dict:
     t0 = time.monotonic()
     geo, fl, eff = scene.geometry, scene.fluid, scene.effects
     pipe = geo.pipe_radius_mm * 1e-3
@@ -413,7 +420,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         final_profile = gel_part.solve(first_load)
         result_load, iterations, converged = first_load, 1, True
     else:
-        acc = make_accelerator(scene.coupling.acceleration, scene.coupling.relaxation)
+        acc = accel
 
         def log_iteration(entry: dict) -> None:
             reporter.line(
@@ -427,6 +434,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         casedir.atomic_write_text(sdir / "coupling_history.json", json.dumps(res.history, indent=2))
         if not res.converged:
             reporter.line(f"stage {stage.index}: {res.message}")
+            if hasattr(acc, "forget"):
+                acc.forget()  # do not carry a failed stage's Jacobian into the next one
             # keep the last iterate for the report; the gel state was rolled back by the loop
             final_profile, result_load, iterations, converged = res.profile, res.load, res.iterations, False
         else:

@@ -103,6 +103,7 @@ class Coupling:
     relaxation: float = 0.5
     tolerance: float = 1e-4
     max_iterations: int = 30
+    reuse_stages: int = 1
 
 
 @dataclass(frozen=True)
@@ -193,6 +194,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("coupling", "relaxation"): (0.0, 1.0, False, True),
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
+    ("coupling", "reuse_stages"): (0, 100, True, True),
 }
 
 

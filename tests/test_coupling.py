@@ -187,3 +187,20 @@ def test_bad_relaxation_rejected():
         ConstantRelaxation(0.0)
     with pytest.raises(ValueError, match="acceleration"):
         make_accelerator("newton")
+
+
+def test_iqn_ils_reuse_speeds_up_the_next_problem():
+    """Columns kept from a previous problem with the same Jacobian make the next one converge faster."""
+    fluid, solid, _ = _problem([-2.5, -1.2, 0.4])
+    acc = IQNILS(0.25, reuse=1)
+    first = couple(solid, fluid, acc, tolerance=1e-6, max_iterations=50, reference=solid.x0)
+    fluid.b = fluid.b * 1.3 + 1e-6  # the next "stage": same stiffness, other load
+    solid.state["x"] = solid.x0.copy()
+    second = couple(solid, fluid, acc, tolerance=1e-6, max_iterations=50, reference=solid.x0)
+    fresh_fluid, fresh_solid, _ = _problem([-2.5, -1.2, 0.4])
+    fresh_fluid.b = fluid.b
+    fresh = couple(fresh_solid, fresh_fluid, IQNILS(0.25), tolerance=1e-6, max_iterations=50,
+                   reference=fresh_solid.x0)
+    assert first.converged and second.converged and fresh.converged
+    assert second.iterations < fresh.iterations
+    np.testing.assert_allclose(second.profile, fresh.profile, rtol=0, atol=1e-5 * np.abs(fresh.profile).max())
