@@ -141,7 +141,7 @@ class FluidSolver:
     Lengths in m, pressures in Pa (gauge), density kg/m^3, dynamic viscosity Pa s.
     ``inlet='total'`` prescribes the inlet total pressure (reservoir), ``'static'`` the static one.
     ``tolerance`` is the relative settling of the flow rate and the gel force that counts as
-    converged (simpleFoam stops when the flow rate is within 0.2x that of its running mean; the
+    converged (simpleFoam stops when the flow rate is within 1x that of its running mean; the
     result must then vary by less than 10x over the last 50 iterations); ``residual_tolerance``
     bounds the initial residuals of p, Ux and Ur. ``wedge_angle_deg``: opening of the wedge mesh.
     """
@@ -334,7 +334,7 @@ class FluidSolver:
             "endTime": self.max_iterations,
             "writeInterval": self.max_iterations,
             "settleResidual": self.residual_tolerance,
-            "settleFlowRate": 0.2 * self.tolerance * q_est,
+            "settleFlowRate": 1.0 * self.tolerance * q_est,
             "settleWindow": 50,
         }
 
