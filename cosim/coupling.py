@@ -120,7 +120,7 @@ class IQNILS(Accelerator):
 
     name = "iqn-ils"
 
-    def __init__(self, omega0: float = 0.5, eps: float = 1e-8, max_columns: int = 50, reuse: int = 0):
+    def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50, reuse: int = 0):
         self.omega0 = omega0
         self.eps = eps
         self.max_columns = max_columns

@@ -120,9 +120,19 @@ def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
         model=model,
         inlet=fl.inlet,
         level=scene.mesh.fluid,
-        tolerance=min(1e-5, scene.coupling.tolerance * 1e-2),
+        tolerance=_fluid_tolerance(scene.coupling.tolerance),
         progress=reporter,
     )
+
+
+def _fluid_tolerance(coupling_tolerance: float) -> float:
+    """Fluid settling tolerance: a decade below the coupling's, floored at 1e-5.
+
+    Steady kOmegaSST at 2000 Pa settles into a limit cycle whose integrals wander by about 4e-5 relative
+    (measured on the stage geometries), so two decades below a 1e-4 coupling tolerance cannot be reached
+    by the steady solver; asking for it only burns iterations.
+    """
+    return max(1e-5, 0.1 * coupling_tolerance)
 
 
 def _rigid_profile(scene: Scene, n: int = 121) -> np.ndarray:

@@ -197,6 +197,7 @@ class FluidSolver:
         self.residual_tolerance = float(residual_tolerance)
         self.max_attempts = max(1, min(int(max_attempts), len(_ATTEMPTS)))
         self._last: dict[str, Any] | None = None  # signature and time of the previous converged solve
+        self._seed: Path | None = None  # fields of another case with the same block topology (warm start)
 
     # ----------------------------------------------------------------------------------------- API
 
@@ -234,6 +235,11 @@ class FluidSolver:
         warm = bool(warm_start and self._last is not None and self._last["signature"] == signature)
         if warm:
             self._stash_fields(case / self._last["time"], stash)
+        elif warm_start and self._last is None and self._seed is not None:
+            seed = self._seed_fields(signature)
+            if seed is not None:
+                self._stash_fields(seed, stash)
+                warm = True
         self._prepare(case, params, layout)
         self._say(f"meshing ({layout.cells()} cells, level {self.level})")
         self._mesh(case)
@@ -297,7 +303,31 @@ class FluidSolver:
         }
         shutil.rmtree(stash, ignore_errors=True)
         (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
+        (case / "cosim-fluid-warm.json").write_text(json.dumps(self._last, default=str))
         return result
+
+    def warm_start_from(self, other_case: str | Path) -> None:
+        """Start the next solve from the converged fields of another case with the same block topology.
+
+        Used between pH stages: the mesh of every stage has the same cells in the same order, so the
+        previous stage's flow is a close initial field. Ignored when the topology or the model differ.
+        """
+        self._seed = Path(other_case)
+
+    def _seed_fields(self, signature: dict[str, Any]) -> Path | None:
+        try:
+            info = json.loads((self._seed / "cosim-fluid-warm.json").read_text())
+        except (OSError, ValueError, TypeError):
+            return None
+        other = info.get("signature", {})
+        same = (
+            other.get("cells") == signature["cells"]
+            and other.get("empty") == signature["empty"]
+            and all(other.get("params", {}).get(k) == signature["params"].get(k)
+                    for k in ("simulationType", "RASModel", "nu", "pInlet", "pOutlet", "pInletType", "wedgeAngle"))
+        )
+        src = self._seed / str(info.get("time", ""))
+        return src if same and src.is_dir() else None
 
     # ------------------------------------------------------------------------------------ helpers
 
