@@ -25,6 +25,7 @@ __all__ = [
     "blocked_load",
     "gap_of",
     "surface_arrays",
+    "resample_profile",
 ]
 
 
@@ -36,6 +37,27 @@ class FlowLoad:
     flow: Any  # cosim.foam.FlowResult, or None for a blocked (closed) valve
     closed: bool
     contact_theta: float | None = None
+
+
+def resample_profile(profile: np.ndarray, n: int = 121) -> np.ndarray:
+    """Smooth the gel's surface nodes into ``n`` points for the fluid mesher (m).
+
+    A chord-length parametric cubic spline through the solid's surface nodes (the quadratic elements'
+    vertex and mid-side nodes), with the symmetry conditions of a surface of revolution at the poles:
+    dx/ds = 0 and d2r/ds2 = 0 where the surface meets the axis. The fluid thus sees a smooth gel, not a
+    polyline with kinks at the solid's nodes.
+    """
+    from scipy.interpolate import CubicSpline
+
+    p = np.asarray(profile, dtype=float)
+    if len(p) < 4 or n <= len(p):
+        return p.copy()
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1])))])
+    t = np.linspace(0.0, s[-1], n)
+    x = CubicSpline(s, p[:, 0], bc_type=((1, 0.0), (1, 0.0)))(t)
+    r = CubicSpline(s, p[:, 1], bc_type=((2, 0.0), (2, 0.0)))(t)
+    r[0] = r[-1] = 0.0
+    return np.column_stack([x, np.maximum(r, 0.0)])
 
 
 def gap_of(profile: np.ndarray, pipe_radius: float) -> float:
@@ -126,7 +148,7 @@ class FluidParticipant:
             area = np.pi * self.pipe_radius**2
             load = FlowLoad(force=(self.p_in - self.p_out) * area, flow=None, closed=True, contact_theta=theta_c)
         else:
-            flow = self.fluid.solve(profile, warm_start=True)
+            flow = self.fluid.solve(resample_profile(profile), warm_start=True)
             self.solves += 1
             self.iterations += int(getattr(flow, "iterations", 0) or 0)
             self.wall_time_s += float(getattr(flow, "wall_time_s", 0.0) or 0.0)

@@ -24,7 +24,7 @@ import numpy as np
 from . import casedir
 from .coupling import couple, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
-from .participants import FlowLoad, FluidParticipant, GelParticipant, gap_of, surface_arrays
+from .participants import FlowLoad, FluidParticipant, GelParticipant, gap_of, resample_profile, surface_arrays
 from .plan import Plan, StagePlan, make_plan
 from .progress import Reporter
 from .scene import Scene, scene_to_toml
@@ -396,7 +396,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         if prev_fluid_case is not None and hasattr(fluid_solver, "warm_start_from"):
             fluid_solver.warm_start_from(prev_fluid_case)
         reporter.line(f"stage {stage.index}: flow past the swollen gel ({stage.flow_model})")
-        flow = fluid_solver.solve(profile, warm_start=True)
+        flow = fluid_solver.solve(resample_profile(profile), warm_start=True)
         if not flow.converged:
             raise ConvergenceError(f"stage {stage.index}: flow without FSI did not converge", log=str(flow.log))
         row.update(
