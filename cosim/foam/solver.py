@@ -168,6 +168,7 @@ class FluidSolver:
         max_iterations: int | None = None,
         residual_tolerance: float = 1e-3,
         max_attempts: int = len(_ATTEMPTS),
+        processes: int = 1,
     ):
         if level not in MESH_LEVELS:
             raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
@@ -198,6 +199,9 @@ class FluidSolver:
         self.max_attempts = max(1, min(int(max_attempts), len(_ATTEMPTS)))
         self._last: dict[str, Any] | None = None  # signature and time of the previous converged solve
         self._seed: Path | None = None  # fields of another case with the same block topology (warm start)
+        if not 1 <= int(processes) <= 256:
+            raise SolverError(f"processes must be in [1, 256], got {processes!r}")
+        self.processes = int(processes)
 
     # ----------------------------------------------------------------------------------------- API
 
@@ -262,7 +266,7 @@ class FluidSolver:
                 label = attempt["name"] + (f" (continued {cont})" if cont else "")
                 self._say(f"simpleFoam ({model}, {label}{', warm start' if start_fields_warm else ''})")
                 try:
-                    log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
+                    log = self._run_simplefoam(case)
                 except SolverError as exc:
                     if "exit code -" not in str(exc):
                         raise  # a fatal error or a timeout, not a divergence
@@ -305,6 +309,30 @@ class FluidSolver:
         (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
         (case / "cosim-fluid-warm.json").write_text(json.dumps(self._last, default=str))
         return result
+
+    def _run_simplefoam(self, case: Path) -> Path:
+        """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar."""
+        if self.processes == 1:
+            return run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
+        for old in case.glob("processor*"):
+            shutil.rmtree(old)
+        (case / "system" / "decomposeParDict").write_text(
+            "FoamFile { version 2.0; format ascii; class dictionary; object decomposeParDict; }\n"
+            f"numberOfSubdomains {self.processes};\n"
+            # slabs along the pipe axis; Debian's build ships scotch only as a stub
+            f"method simple;\nsimpleCoeffs {{ n ({self.processes} 1 1); delta 0.001; }}\n"
+        )
+        run_app("decomposePar", case=case, args=["-force"], timeout_s=self.timeout_s)
+        # mpirun refuses root unless told; CI machines run as root. --oversubscribe: more ranks than cores is
+        # allowed (slower, not wrong).
+        mpi = ["--allow-run-as-root", "--oversubscribe", "-np", str(self.processes), "simpleFoam", "-parallel"]
+        log = run_app("mpirun", case=case, args=mpi, log_name="log.simpleFoam", timeout_s=self.timeout_s,
+                      env={"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
+                           "OMPI_MCA_btl_vader_single_copy_mechanism": "none"})
+        run_app("reconstructPar", case=case, args=["-latestTime"], timeout_s=self.timeout_s)
+        for old in case.glob("processor*"):
+            shutil.rmtree(old)
+        return log
 
     def warm_start_from(self, other_case: str | Path) -> None:
         """Start the next solve from the converged fields of another case with the same block topology.
