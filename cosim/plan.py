@@ -12,11 +12,7 @@ from dataclasses import asdict, dataclass
 
 from .scene import Scene
 
-__all__ = ["Plan", "StagePlan", "make_plan", "estimate_reynolds", "RE_LAMINAR_MAX", "FSI_STRAIN_LEVELS"]
-
-# Steady laminar simpleFoam converges on the stage-1 geometry at 20 Pa (gap Re ~ 2e2) and does not at
-# 2000 Pa (gap Re ~ 2e3, physics.md section 4): below this gap Reynolds number laminar is chosen.
-RE_LAMINAR_MAX = 500.0
+__all__ = ["Plan", "StagePlan", "make_plan", "estimate_reynolds", "FSI_STRAIN_LEVELS"]
 # Load-to-stiffness ratio dp / G below which the gel's response to the flow is neglected ("none"),
 # below which one pass fluid -> gel suffices ("one-way"), and above which the loop iterates ("two-way").
 FSI_STRAIN_LEVELS = (1e-3, 1e-2)
@@ -96,16 +92,13 @@ def make_plan(scene: Scene) -> Plan:
         if eff.flow:
             solvers.append("openfoam")
             gap_m = max(geo.pipe_radius_mm - radius, 0.02 * geo.pipe_radius_mm) * 1e-3
-            re = estimate_reynolds(gap_m, dp, fl.density, fl.viscosity_pa_s)
-            if fl.model == "auto":
-                model = "laminar" if re < RE_LAMINAR_MAX else "kOmegaSST"
-                reasons.append(
-                    f"flow model auto -> {model}: gap Re ~ {re:.3g} "
-                    f"({'<' if re < RE_LAMINAR_MAX else '>='} {RE_LAMINAR_MAX:g})"
-                )
-            else:
-                model = fl.model
-                reasons.append(f"flow model {model} (set by the scene; gap Re ~ {re:.3g})")
+            # the fluid driver's own rule (measured: steady laminar SIMPLE converges only for creeping flow
+            # on these geometries), applied here once so the plan and the run agree
+            from .foam.solver import choose_model
+
+            model, why, re = choose_model(fl.model, gap_m=gap_m, pressure_drop_pa=dp, density=fl.density,
+                                          viscosity=fl.viscosity_pa_s)
+            reasons.append(f"flow model {model}: {why}")
             fsi = eff.fsi
             if eff.swelling:
                 # shear modulus of the swollen network: G = NkT / lambda (lambda from the dry state)

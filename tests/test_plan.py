@@ -1,0 +1,48 @@
+"""The effect planner decides which solvers run, and says why."""
+
+from __future__ import annotations
+
+from cosim.plan import make_plan
+from cosim.scene import default_scene, parse_scene
+
+
+def test_swelling_only_plans_the_gel_alone():
+    plan = make_plan(parse_scene({"effects": {"flow": False, "fsi": "none"}}))
+    assert not plan.needs_openfoam
+    assert all(s.solvers == ("gel",) and s.flow_model is None and s.fsi == "none" for s in plan.stages)
+    assert all(any("no OpenFOAM" in r for r in s.reasons) for s in plan.stages)
+
+
+def test_paper_scene_plan():
+    plan = make_plan(default_scene())
+    assert plan.needs_openfoam
+    assert [s.pH for s in plan.stages] == [4.15, 4.55, 4.80, 5.05, 5.30, 5.60]
+    for s in plan.stages:
+        assert s.solvers == ("gel", "openfoam") and s.fsi == "two-way"
+        assert s.flow_model == "kOmegaSST" and s.reynolds_estimate > 100
+    assert plan.stages[-1].contact and not plan.stages[0].contact  # only the late stages come near the wall
+    d = plan.to_dict()
+    assert d["needs_openfoam"] and len(d["stages"]) == 6
+
+
+def test_auto_fsi_follows_the_load_to_stiffness_ratio():
+    soft = make_plan(parse_scene({"effects": {"fsi": "auto"}}))
+    assert all(s.fsi == "two-way" and s.strain_estimate > 1e-2 for s in soft.stages)
+    weak = make_plan(parse_scene({"effects": {"fsi": "auto"}, "fluid": {"inlet_pressure_pa": 0.5}}))
+    assert all(s.fsi == "none" for s in weak.stages)
+    assert all(any("dp/G" in r for r in s.reasons) for s in weak.stages)
+    mid = make_plan(parse_scene({"effects": {"fsi": "auto"}, "fluid": {"inlet_pressure_pa": 50.0}}))
+    assert all(s.fsi == "one-way" for s in mid.stages)
+
+
+def test_auto_model_is_laminar_only_for_creeping_flow():
+    creeping = make_plan(parse_scene({"fluid": {"inlet_pressure_pa": 1e-4}, "effects": {"fsi": "none"}}))
+    assert all(s.flow_model == "laminar" for s in creeping.stages)
+    chosen = make_plan(parse_scene({"fluid": {"model": "laminar"}}))
+    assert all(s.flow_model == "laminar" and any("requested" in r for r in s.reasons) for s in chosen.stages)
+
+
+def test_rigid_gel_without_swelling():
+    plan = make_plan(parse_scene({"effects": {"swelling": False, "fsi": "none"}}))
+    assert all(s.solvers == ("openfoam",) for s in plan.stages)
+    assert all(s.estimated_radius_mm == 1.0 for s in plan.stages)
