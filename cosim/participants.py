@@ -26,6 +26,7 @@ __all__ = [
     "gap_of",
     "surface_arrays",
     "resample_profile",
+    "surface_force",
 ]
 
 
@@ -37,6 +38,14 @@ class FlowLoad:
     flow: Any  # cosim.foam.FlowResult, or None for a blocked (closed) valve
     closed: bool
     contact_theta: float | None = None
+
+
+def surface_force(flow: Any) -> float:
+    """Axial force on the gel from the transferred surface loads (N, 360 deg): what the gel is loaded with."""
+    axial = getattr(flow.surface, "axial_force", None)
+    if callable(axial) and getattr(flow.surface, "n_faces", 1):
+        return float(sum(axial()))
+    return float(flow.drag_n)
 
 
 def resample_profile(profile: np.ndarray, n: int = 121) -> np.ndarray:
@@ -157,7 +166,7 @@ class FluidParticipant:
                     f"flow solve inside the coupling loop did not converge (gap {gap_of(profile, self.pipe_radius) * 1e3:.4f} mm)",
                     log=str(getattr(flow, "log", "")) or None,
                 )
-            load = FlowLoad(force=float(flow.drag_n), flow=flow, closed=False)
+            load = FlowLoad(force=surface_force(flow), flow=flow, closed=False)
         self._last = (profile.copy(), load)
         return load
 

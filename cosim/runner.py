@@ -24,7 +24,15 @@ import numpy as np
 from . import casedir
 from .coupling import couple, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
-from .participants import FlowLoad, FluidParticipant, GelParticipant, gap_of, resample_profile, surface_arrays
+from .participants import (
+    FlowLoad,
+    FluidParticipant,
+    GelParticipant,
+    gap_of,
+    resample_profile,
+    surface_arrays,
+    surface_force,
+)
 from .plan import Plan, StagePlan, make_plan
 from .progress import Reporter
 from .scene import Scene, scene_to_toml
@@ -407,7 +415,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             fluid_iterations=int(flow.iterations),
             fluid_time_s=float(flow.wall_time_s),
         )
-        first_load = FlowLoad(force=float(flow.drag_n), flow=flow, closed=False)
+        first_load = FlowLoad(force=surface_force(flow), flow=flow, closed=False)
         _save_surface(sdir / "surface_no_fsi.csv", flow)
 
     if stage.fsi == "none" or not stage.swelling:

@@ -191,8 +191,12 @@ def read_gel_surface(case: str | Path, *, time: float, density: float, wedge_ang
     cands = sorted(folder.glob("*"), key=lambda p: abs(float(p.name) - time)) if folder.is_dir() else []
     if not cands:
         raise SolverError(f"no gel surface output under {folder}")
-    praw = _read_raw(cands[0] / "p_patch_gel.raw")
-    wraw = _read_raw(cands[0] / "wallShearStress_patch_gel.raw")
+    # the moving averages (pMean, wallShearStressMean) when the run wrote them, else the last iterate
+    pfile, wfile = cands[0] / "pMean_patch_gel.raw", cands[0] / "wallShearStressMean_patch_gel.raw"
+    if not (pfile.is_file() and wfile.is_file()):
+        pfile, wfile = cands[0] / "p_patch_gel.raw", cands[0] / "wallShearStress_patch_gel.raw"
+    praw = _read_raw(pfile)
+    wraw = _read_raw(wfile)
     if len(praw) == 0:
         return GelSurface.empty()
     geo = _patch_geometry(case, float(cands[0].name), ["gel"])["gel"]

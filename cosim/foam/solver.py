@@ -394,6 +394,7 @@ class FluidSolver:
             "settleResidual": self.residual_tolerance,
             "settleFlowRate": 1.0 * self.tolerance * q_est,
             "settleWindow": 50,
+            "loadWindow": 50,
         }
 
     def _write_parameters(self, case: Path, params: dict[str, Any], attempt: dict[str, Any]) -> None:
