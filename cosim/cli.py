@@ -178,6 +178,25 @@ def _cmd_sweep(args) -> int:
     return EXIT_SOLVER if any(r.get("error") for r in rows) else EXIT_OK
 
 
+def _cmd_accuracy(args) -> int:
+    from .accuracy import accuracy_study, figure, table_markdown, write_csv
+    from .progress import Reporter
+
+    scene = load_scene(args.scene)
+    for i, st in enumerate(args.stages):
+        if not 1 <= st <= len(scene.stages.pH):
+            raise SceneError(f"--stages[{i}]", f"stage {st} is not in 1..{len(scene.stages.pH)}")
+    out = Path(args.out or f"runs/{scene.name}-accuracy")
+    rows = accuracy_study(scene, out, stages=args.stages, levels=args.levels, reference_level=args.levels[0]
+                          if len(args.levels) == 1 else args.reference_level, studies=tuple(args.studies),
+                          reporter=Reporter(quiet=args.quiet))
+    write_csv(rows, out / "accuracy_vs_cost.csv")
+    figure(rows, out / "accuracy_vs_cost.png")
+    print(table_markdown(rows))
+    print(f"written {out / 'accuracy_vs_cost.csv'} and {out / 'accuracy_vs_cost.png'}")
+    return EXIT_SOLVER if any(r.get("error") for r in rows) else EXIT_OK
+
+
 def _cmd_report(args) -> int:
     from .report import make_figures
 
@@ -250,6 +269,16 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--fresh", action="store_true", help="rerun finished stages instead of reusing them")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(func=_cmd_sweep)
+
+    ac = sub.add_parser("accuracy", help="accuracy against cost: mesh levels and tolerances on a scene's stages")
+    ac.add_argument("scene", nargs="?", default=None)
+    ac.add_argument("--stages", type=int, nargs="+", default=[1])
+    ac.add_argument("--levels", nargs="+", choices=MESH_LEVELS, default=["coarse", "medium", "fine"])
+    ac.add_argument("--reference-level", choices=MESH_LEVELS, default="medium")
+    ac.add_argument("--studies", nargs="+", choices=("both", "fluid", "solid", "tolerance"), default=["both"])
+    ac.add_argument("--out")
+    ac.add_argument("--quiet", action="store_true")
+    ac.set_defaults(func=_cmd_accuracy)
 
     rp = sub.add_parser("report", help="figures (PNG) from a run directory")
     rp.add_argument("out", metavar="OUT")

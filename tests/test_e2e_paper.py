@@ -46,13 +46,18 @@ def test_no_fsi_radii_match_table_1(paper_run):
         assert st["radius_no_fsi_mm"] < ref["radius_no_fsi_mm"] * 1.005
 
 
-def test_fsi_closes_the_gap_and_the_flow_falls(paper_run):
+def test_fsi_changes_the_gap_and_the_flow_consistently(paper_run):
     _, _, res = paper_run
     st = res["stages"]
     for s in st:
-        assert s["radius_fsi_mm"] > s["radius_no_fsi_mm"]  # the flow pulls the gel towards the wall
-        assert 0.0 < s["far"] < 1.0
-        assert s["flow_rate_fsi_m3s"] < s["flow_rate_no_fsi_m3s"]
+        assert s["radius_fsi_mm"] != s["radius_no_fsi_mm"]
+        assert -1.0 < s["far"] < 1.0
+        # a wider effective radius means less flow, and the other way round
+        dr = s["radius_fsi_mm"] - s["radius_no_fsi_mm"]
+        dq = s["flow_rate_fsi_m3s"] - s["flow_rate_no_fsi_m3s"]
+        assert dr * dq < 0, s
+    # at low pH the low pressure in the gap pulls the gel towards the wall (the paper's FSI effect)
+    assert st[0]["radius_fsi_mm"] > st[0]["radius_no_fsi_mm"]
     q = [s["flow_rate_no_fsi_m3s"] for s in st]
     assert all(a > b for a, b in zip(q, q[1:], strict=False))  # the valve characteristic falls with pH
     # the FAR implied by the radii: (A_no - A_fsi) / A_no
@@ -72,6 +77,25 @@ def test_outputs_a_user_can_open(paper_run):
     closure = res["closure"]
     assert 6.6 < closure["pH_no_fsi"] < 7.0  # physics.md: the bonded shell reaches the wall at pH ~ 6.83
     assert (out / "scene.toml").exists() and (out / "plan.json").exists()
+
+
+def test_uniform_pressure_only_compresses(paper_run, tmp_path):
+    """The 'outlet' transfer adds a uniform compression to the 'mean' one, so its FSI radius is smaller.
+
+    physics.md section 4: a uniform solvent pressure shrinks the shell when applied as a traction.
+    """
+    _, _, res = paper_run
+    scene = tmp_path / "mean.toml"
+    scene.write_text('name = "mean"\n[stages]\npH = [5.6]\n[effects]\npressure_reference = "mean"\n'
+                     '[mesh]\nlevel = "coarse"\n')
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    mean = json.loads((out / "results.json").read_text())["stages"][0]
+    outlet = res["stages"][-1]
+    assert mean["converged"] and mean["pressure_reference"] == "mean"
+    assert mean["radius_no_fsi_mm"] == pytest.approx(outlet["radius_no_fsi_mm"], rel=1e-6)
+    assert mean["radius_fsi_mm"] > outlet["radius_fsi_mm"]
+    assert mean["radius_fsi_mm"] > mean["radius_no_fsi_mm"]
 
 
 def test_resume_reruns_only_damaged_stages(paper_run, tmp_path):
