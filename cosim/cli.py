@@ -139,6 +139,7 @@ def _cmd_flow(args) -> int:
         case, pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,
         downstream=geo.downstream_mm * 1e-3, inlet_pressure_pa=p_in, outlet_pressure_pa=fl.outlet_pressure_pa,
         density=fl.density, viscosity=fl.viscosity_pa_s, model=model, inlet=fl.inlet, level=scene.mesh.fluid,
+        processes=args.np or fl.processes,
     )
     res = fs.solve(sphere_profile(a * 1e-3), warm_start=False)
     out = {
@@ -258,6 +259,7 @@ def _build_parser() -> argparse.ArgumentParser:
     f.add_argument("--mesh", choices=MESH_LEVELS)
     f.add_argument("--scene", default=None)
     f.add_argument("--case", help="case directory to keep (default: a temporary one)")
+    f.add_argument("--np", type=int, help="MPI processes for the fluid solve")
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=_cmd_flow)
 

@@ -24,6 +24,7 @@ import numpy as np
 from . import casedir
 from .coupling import couple, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
+from .casedir import OutputWriteError
 from .participants import (
     FlowLoad,
     FluidParticipant,
@@ -130,6 +131,7 @@ def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
         level=scene.mesh.fluid,
         tolerance=_fluid_tolerance(scene.coupling.tolerance),
         progress=reporter,
+        processes=fl.processes,
     )
 
 
@@ -183,8 +185,8 @@ def _stage_inputs(scene: Scene, stage: StagePlan) -> dict:
     return {"scene": d, "pH": stage.pH, "plan": stage.fsi, "model": stage.flow_model, "format": _FORMAT}
 
 
-def _write_results(out: Path, scene: Scene, plan: Plan, rows: list[dict], extra: dict) -> dict:
-    results = {
+def _results_dict(scene: Scene, plan: Plan, rows: list[dict], extra: dict) -> dict:
+    return {
         "scene": scene.name,
         "pressure_reference": scene.effects.pressure_reference,
         "mesh_level": {"fluid": scene.mesh.fluid, "solid": scene.mesh.solid},
@@ -192,6 +194,10 @@ def _write_results(out: Path, scene: Scene, plan: Plan, rows: list[dict], extra:
         "stages": [{k: _clean(r.get(k)) for k in RESULT_FIELDS} for r in rows],
         **extra,
     }
+
+
+def _write_results(out: Path, scene: Scene, plan: Plan, rows: list[dict], extra: dict) -> dict:
+    results = _results_dict(scene, plan, rows, extra)
     casedir.atomic_write_text(out / "results.json", json.dumps(results, indent=2, allow_nan=False))
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(RESULT_FIELDS), lineterminator="\n")
@@ -278,12 +284,22 @@ def run_scene(
     except CosimError as exc:
         error = exc
         reporter.line(f"stopped: {exc}")
+    except OSError as exc:  # a write outside casedir (VTU, profiles, fluid case): report it like the others
+        error = _os_error(exc)
+        reporter.line(f"stopped: {error}")
+    except _gel_failure() as exc:
+        error = ConvergenceError(f"{exc}", reached={"pH": exc.reached_pH, "target_pH": exc.target_pH})
+        reporter.line(f"stopped: {error}")
     finally:
         reporter.close()
     extra = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm}
     if error is None and rows and scene.effects.swelling and scene.effects.flow:
         extra["closure"] = _closure(scene, rows, solver, reporter)
-    results = _write_results(out, scene, plan, rows, extra)
+    try:
+        results = _write_results(out, scene, plan, rows, extra)
+    except OutputWriteError as exc:  # the disk is still full: keep what is on disk, report the first error
+        error = error or exc
+        results = _results_dict(scene, plan, rows, {**extra, "complete": False})
     if error is None:
         try:
             from .report import make_figures
@@ -312,10 +328,26 @@ def _closure(scene: Scene, rows: list[dict], solver: Any, reporter: Reporter) ->
         info["pH_no_fsi"] = _closure_no_fsi(scene, solver, rows[-1]["pH"])
         info["method_no_fsi"] = "bisection on pH with the gel solver alone (no contact) for r_eff = pipe radius"
         reporter.line(f"valve closes without FSI at pH {info['pH_no_fsi']:.3f}")
-    except CosimError as exc:
+    except (CosimError, _gel_failure()) as exc:
         info["pH_no_fsi"] = None
         info["method_no_fsi"] = f"not found: {exc}"
     return info
+
+
+def _gel_failure() -> type[Exception]:
+    from solid import GelConvergenceError
+
+    return GelConvergenceError
+
+
+def _os_error(exc: OSError) -> CosimError:
+    """A framework error for an OSError that escaped a stage: a full disk or read-only output is a write error."""
+    import errno
+
+    where = f" ({exc.filename})" if exc.filename else ""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES):
+        return OutputWriteError(f"cannot write output{where}: {exc.strerror or exc}; earlier results are kept")
+    return SolverError(f"file operation failed{where}: {exc}")
 
 
 def _closure_no_fsi(scene: Scene, solver: Any, start_pH: float, tol: float = 1e-3) -> float | None:
@@ -446,9 +478,12 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
                 f"force change {entry['force_change']:.2e}, max displacement {entry['max_displacement'] * 1e6:.2f} um"
             )
 
-        res = couple(gel_part, fluid_part, acc, tolerance=scene.coupling.tolerance,
-                     max_iterations=scene.coupling.max_iterations, reference=profile,
-                     length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration)
+        try:
+            res = couple(gel_part, fluid_part, acc, tolerance=scene.coupling.tolerance,
+                         max_iterations=scene.coupling.max_iterations, reference=profile,
+                         length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration)
+        except ValueError as exc:  # e.g. a non-finite fluid load rejected by solid.SurfaceLoad
+            raise ConvergenceError(f"stage {stage.index}: invalid data in the coupling loop: {exc}") from exc
         casedir.atomic_write_text(sdir / "coupling_history.json", json.dumps(res.history, indent=2))
         if not res.converged:
             reporter.line(f"stage {stage.index}: {res.message}")

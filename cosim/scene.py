@@ -74,6 +74,7 @@ class Fluid:
     viscosity_pa_s: float = 1e-3
     model: str = "auto"
     inlet: str = "total"
+    processes: int = 1
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("fluid", "outlet_pressure_pa"): (-1e7, 1e7, True, True),
     ("fluid", "density"): (0.0, math.inf, False, False),
     ("fluid", "viscosity_pa_s"): (0.0, math.inf, False, False),
+    ("fluid", "processes"): (1, 256, True, True),
     ("coupling", "relaxation"): (0.0, 1.0, False, True),
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
