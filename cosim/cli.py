@@ -78,7 +78,10 @@ def _cmd_run(args) -> int:
         _print_table(outcome.results)
         print(f"results: {out / 'results.json'}  ({outcome.reused_stages} stage(s) reused)")
     if outcome.error is not None:
-        print(f"cosim: solver failed: {outcome.error}", file=sys.stderr)
+        from .casedir import OutputWriteError
+
+        what = "output not written" if isinstance(outcome.error, OutputWriteError) else "solver failed"
+        print(f"cosim: {what}: {outcome.error}", file=sys.stderr)
         print(f"cosim: finished stages are kept in {out}; rerun with --resume to continue", file=sys.stderr)
         return EXIT_SOLVER
     return EXIT_OK

@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from . import casedir
+from .casedir import OutputWriteError
 from .coupling import couple, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
-from .casedir import OutputWriteError
 from .participants import (
     FlowLoad,
     FluidParticipant,
