@@ -261,7 +261,11 @@ class FluidSolver:
         for attempt in _ATTEMPTS[: self.max_attempts]:
             for cont in range(3):
                 if not first:
-                    self._reset_run(case, params, attempt, keep_fields=start_fields_warm, settle_scale=0.1**cont)
+                    # a continuation runs a fixed, short stretch with the same numerics and is judged over its
+                    # last window: long runs near closure drift between the states of the RANS limit cycle
+                    self._reset_run(case, params, attempt, keep_fields=start_fields_warm,
+                                    settle_scale=1e-6 if cont else 1.0,
+                                    end_time=min(self.max_iterations, 200) if cont else None)
                 first = False
                 label = attempt["name"] + (f" (continued {cont})" if cont else "")
                 self._say(f"simpleFoam ({model}, {label}{', warm start' if start_fields_warm else ''})")
@@ -458,7 +462,8 @@ class FluidSolver:
                 shutil.copy2(src / name, stash / name)
 
     def _reset_run(
-        self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool, settle_scale: float = 1.0
+        self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool, settle_scale: float = 1.0,
+        end_time: int | None = None,
     ) -> None:
         """Prepare a retry: new numerics; start from the last fields (if sane) or from the template's 0/."""
         times = _time_dirs(case)
@@ -478,6 +483,8 @@ class FluidSolver:
                 shutil.copy2(f, case / "0" / f.name)
             shutil.rmtree(case / "_retry")
         params = dict(params, settleFlowRate=params["settleFlowRate"] * settle_scale)
+        if end_time is not None:
+            params.update(endTime=end_time, writeInterval=end_time)
         self._write_parameters(case, params, attempt)
 
     def _judge(self, case: Path, dp: float) -> dict[str, Any]:
