@@ -327,7 +327,11 @@ def _closure(scene: Scene, rows: list[dict], solver: Any, reporter: Reporter) ->
     try:
         info["pH_no_fsi"] = _closure_no_fsi(scene, solver, rows[-1]["pH"])
         info["method_no_fsi"] = "bisection on pH with the gel solver alone (no contact) for r_eff = pipe radius"
-        reporter.line(f"valve closes without FSI at pH {info['pH_no_fsi']:.3f}")
+        if info["pH_no_fsi"] is None:  # a stiff or salty gel may never reach the wall
+            info["method_no_fsi"] += "; the gel does not reach the wall up to pH 14"
+            reporter.line("the valve does not close without FSI up to pH 14")
+        else:
+            reporter.line(f"valve closes without FSI at pH {info['pH_no_fsi']:.3f}")
     except (CosimError, _gel_failure()) as exc:
         info["pH_no_fsi"] = None
         info["method_no_fsi"] = f"not found: {exc}"

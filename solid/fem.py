@@ -477,8 +477,9 @@ class GelShellSolver:
                     reached = pH0 + t * (target - pH0)
                     self._u, self._pH = u0, reached
                     self._load = load0 if t == 0.0 or same_load else (load0 or _ZERO_LOAD).blend(load, t)
+                    loading = "" if same_load else f" under the new load ({t:.1%} of the load change applied)"
                     raise GelConvergenceError(
-                        f"gel solver: Newton failed on the way from pH {pH0:.4f} to pH {target:.4f}; "
+                        f"gel solver: Newton failed on the way from pH {pH0:.4f} to pH {target:.4f}{loading}; "
                         f"reached pH {reached:.6f}, residual {fail.residual:.3e}",
                         reached_pH=reached,
                         target_pH=target,

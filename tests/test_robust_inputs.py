@@ -307,3 +307,40 @@ def test_loaded_gel_results_are_finite(gel):
         assert np.all(np.isfinite(gel.get_state().u)) and gel.effective_radius() < 1.7e-3
     finally:
         gel.set_state(start)
+
+
+class _QuietFluid:
+    """A converged fluid solve with a small uniform load (no OpenFOAM): enough for fsi = "none" stages."""
+
+    def solve(self, profile, warm_start=True):
+        theta = np.linspace(0.0, np.pi, 50)
+        surface = {"theta": theta, "pressure_pa": np.full(50, 10.0), "shear_pa": np.zeros(50),
+                   "area_m2": np.ones(50), "x": np.zeros(50), "r": np.zeros(50)}
+        return SimpleNamespace(converged=True, flow_rate_m3s=1e-5, max_velocity_ms=2.0, drag_n=1e-3, iterations=10,
+                               wall_time_s=0.0, surface=surface, log="fake")
+
+
+def test_gel_that_never_closes_the_valve_finishes_the_run(tmp_path, monkeypatch, capsys):
+    """Stiff gel: the closure search finds no pH up to 14; the run still completes (it used to crash on it)."""
+    monkeypatch.setattr(runner, "_fluid_solver", lambda *a, **k: _QuietFluid())
+    outcome = run_scene(parse_scene(_scene("stiff", [5.6, 7.0], gel={"Nv": 4e-3}, effects={"fsi": "none"})), tmp_path)
+    assert outcome.error is None
+    res = _read_results(tmp_path)
+    assert res["complete"] and res["closure"]["pH_no_fsi"] is None
+    assert "does not reach the wall up to pH 14" in res["closure"]["method_no_fsi"]
+    assert all(not s["valve_closed"] and s["radius_no_fsi_mm"] < PIPE_MM for s in res["stages"])
+
+
+def test_gel_failure_under_a_load_says_how_much_of_it_was_applied(gel, monkeypatch):
+    import solid.fem as fem
+
+    start = gel.get_state()
+
+    def never(self, u0, pH, load):
+        raise fem._StepFailure(1.0, 12)
+
+    monkeypatch.setattr(fem.GelShellSolver, "_newton", never)
+    with pytest.raises(GelConvergenceError, match=r"under the new load \(0\.0% of the load change applied\)"):
+        gel.solve(4.15, SurfaceLoad.uniform(2000.0))
+    monkeypatch.undo()
+    assert np.array_equal(gel.get_state().u, start.u)
