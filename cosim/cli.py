@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .errors import CosimError, SceneError
@@ -295,8 +297,19 @@ def _build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM (a scheduler's time limit, ``kill``): unwinds like Ctrl-C so running OpenFOAM jobs are stopped."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
@@ -309,9 +322,12 @@ def main(argv: list[str] | None = None) -> int:
     except CosimError as exc:
         print(f"cosim: solver failed: {exc}", file=sys.stderr)
         return EXIT_SOLVER
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("cosim: interrupted; finished stages are kept (rerun with --resume)", file=sys.stderr)
-        return 130
+        return 143 if isinstance(exc, _Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

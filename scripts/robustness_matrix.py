@@ -171,6 +171,7 @@ def _run_case(case: Case, work: Path) -> dict:
         info["outcome"] = "ok (valve closed)"
     else:
         info["outcome"] = "ok"
+    (out / "info.json").write_text(json.dumps(info, indent=2))
     return info
 
 
@@ -284,7 +285,7 @@ def _figure(infos: list[dict], path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subset", choices=("ci", "full"), default="ci")
-    ap.add_argument("--only", nargs="*", help="run only these cases (names from the matrix)")
+    ap.add_argument("--only", nargs="*", help="rerun only these cases; the others are taken from --work if there")
     ap.add_argument("--work", help="directory for the runs (default: a temporary one)")
     ap.add_argument("--csv", default=str(ROOT / "benchmarks" / "robustness.csv"))
     ap.add_argument("--docs", default=str(ROOT / "docs"))
@@ -292,11 +293,16 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.child:
         return _run_child(args.child, Path(args.work))
-    cases = [c for c in CASES if args.subset in c.subsets and (not args.only or c.name in args.only)]
+    cases = [c for c in CASES if args.subset in c.subsets]
     work = Path(args.work or tempfile.mkdtemp(prefix="robustness-"))
     t0 = time.monotonic()
     infos = []
     for case in cases:
+        saved = work / case.name / "info.json"
+        if args.only and case.name not in args.only:
+            if saved.is_file():  # keep the earlier result of a case not rerun this time
+                infos.append(json.loads(saved.read_text()))
+            continue
         print(f"{case.name}: {case.what} ...", flush=True)
         info = _run_case(case, work)
         infos.append(info)
