@@ -509,10 +509,12 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
     if result_load.closed or gap_of(final_profile, pipe) <= closure_gap:
         row.update(valve_closed=True, flow_rate_fsi_m3s=0.0, max_velocity_fsi_ms=0.0, far=1.0,
                    drag_fsi_n=result_load.force)
-    else:
+    else:  # open with FSI, even when the unloaded gel touched the wall (the load can push it off)
         flow = result_load.flow
-        row.update(flow_rate_fsi_m3s=flow.flow_rate_m3s, max_velocity_fsi_ms=flow.max_velocity_ms,
+        row.update(valve_closed=False, flow_rate_fsi_m3s=flow.flow_rate_m3s, max_velocity_fsi_ms=flow.max_velocity_ms,
                    drag_fsi_n=flow.drag_n)
+        if row["valve_closed_no_fsi"]:
+            row["far"] = None  # no open area without FSI: the reduction is undefined
         _save_surface(sdir / "surface_fsi.csv", flow)
     if converged:
         solver.write_vtu(str(sdir / "gel_fsi.vtu"))

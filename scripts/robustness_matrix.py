@@ -295,7 +295,6 @@ def main(argv: list[str] | None = None) -> int:
         return _run_child(args.child, Path(args.work))
     cases = [c for c in CASES if args.subset in c.subsets]
     work = Path(args.work or tempfile.mkdtemp(prefix="robustness-"))
-    t0 = time.monotonic()
     infos = []
     for case in cases:
         saved = work / case.name / "info.json"
@@ -309,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{case.name}: {info['outcome']} in {info['wall_time_s']:.1f} s"
               + (f" ({info['error']})" if info.get("error") else "")
               + (f" PROBLEMS: {info['problems']}" if info["problems"] else ""), flush=True)
-    total = time.monotonic() - t0
+    total = sum(i["wall_time_s"] for i in infos)
     csv_path = Path(args.csv)
     csv_path.parent.mkdir(parents=True, exist_ok=True)
     with open(csv_path, "w", newline="") as fh:

@@ -344,3 +344,24 @@ def test_gel_failure_under_a_load_says_how_much_of_it_was_applied(gel, monkeypat
         gel.solve(4.15, SurfaceLoad.uniform(2000.0))
     monkeypatch.undo()
     assert np.array_equal(gel.get_state().u, start.u)
+
+
+class _PressingFluid(_QuietFluid):
+    """A uniform 2000 Pa on the gel: as a pure traction it shrinks the pH-7 shell off the wall (physics.md 4)."""
+
+    def solve(self, profile, warm_start=True):
+        res = super().solve(profile, warm_start)
+        res.surface["pressure_pa"] = np.full(50, 2000.0)
+        return res
+
+
+def test_valve_closed_without_fsi_but_reopened_by_the_load_is_reported_open(tmp_path, monkeypatch):
+    """Closed unloaded gel, open coupled state: valve_closed follows the coupled state (it used to stay True)."""
+    monkeypatch.setattr(runner, "_fluid_solver", lambda *a, **k: _PressingFluid())
+    outcome = run_scene(parse_scene(_scene("reopen", [7.0])), tmp_path)
+    assert outcome.error is None
+    (st,) = _read_results(tmp_path)["stages"]
+    assert st["valve_closed_no_fsi"] and st["converged"]
+    assert st["radius_fsi_mm"] < PIPE_MM - 0.05
+    assert st["valve_closed"] is False and st["flow_rate_fsi_m3s"] == pytest.approx(1e-5)
+    assert st["far"] is None
