@@ -32,21 +32,24 @@ def paper_table() -> list[dict]:
 
 
 def closure_estimate(pH: list[float], radius_mm: list[float | None], pipe_radius_mm: float) -> float | None:
-    """pH where the effective radius reaches the pipe, extrapolating the last three stages' gap quadratically.
+    """pH where the effective radius would reach the pipe, extrapolating the gap of the last two stages linearly.
 
-    The paper extrapolates FAR -> 1 the same way (about pH 6.18 with FSI). Returns None when fewer than three
-    stages have a radius or the fit has no root above the last stage.
+    The paper extrapolates FAR -> 1 from its last stages (about pH 6.18 with FSI); this is the same kind of
+    estimate, and only that: the real closure needs the coupled solve up to the wall (for the gel alone the
+    runner finds it by bisection). Returns the pH of the first closed stage if one is closed, None when the
+    gap does not narrow or fewer than two stages have a radius.
     """
     pts = [(p, r) for p, r in zip(pH, radius_mm, strict=True) if r is not None]
-    if len(pts) < 3:
+    for p, r in pts:
+        if r >= pipe_radius_mm:
+            return float(p)
+    if len(pts) < 2:
         return None
-    p, r = map(np.asarray, zip(*pts[-3:], strict=True))
-    gap = pipe_radius_mm - r
-    if np.any(gap <= 0):
-        return float(p[np.argmax(gap <= 0)])
-    coef = np.polyfit(p, gap, 2)
-    roots = [z.real for z in np.roots(coef) if abs(z.imag) < 1e-12 and z.real > p[-1]]
-    return float(min(roots)) if roots else None
+    (p1, r1), (p2, r2) = pts[-2:]
+    g1, g2 = pipe_radius_mm - r1, pipe_radius_mm - r2
+    if not g2 < g1 or p2 == p1:
+        return None
+    return float(p2 + g2 * (p2 - p1) / (g1 - g2))
 
 
 def _load(out: Path) -> dict:

@@ -320,7 +320,7 @@ def _closure(scene: Scene, rows: list[dict], solver: Any, reporter: Reporter) ->
         "pH_no_fsi_extrapolated": closure_estimate(
             [r["pH"] for r in rows], [r["radius_no_fsi_mm"] for r in rows], pipe_mm
         ),
-        "method_fsi": "quadratic extrapolation of the FSI gap over the last three stages (as the paper does)",
+        "method_fsi": "linear extrapolation of the FSI gap over the last two stages (an estimate, as in the paper)",
     }
     closed = [r["pH"] for r in rows if r.get("valve_closed")]
     info["first_closed_stage_pH"] = closed[0] if closed else None
