@@ -13,7 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["paper_table", "make_figures", "paper_comparison_markdown", "closure_estimate"]
+__all__ = [
+    "paper_table",
+    "make_figures",
+    "paper_comparison_markdown",
+    "closure_estimate",
+    "write_pvd",
+    "export_fluid_vtu",
+    "render_stage",
+]
 
 _PAPER_CSV = """stage,pH,radius_no_fsi_mm,radius_fsi_mm,velocity_no_fsi,velocity_fsi,far_percent
 1,4.15,1.100,1.125,1.30,1.15,3.3
@@ -50,6 +58,66 @@ def closure_estimate(pH: list[float], radius_mm: list[float | None], pipe_radius
     if not g2 < g1 or p2 == p1:
         return None
     return float(p2 + g2 * (p2 - p1) / (g1 - g2))
+
+
+def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> None:
+    """A ParaView collection (.pvd) of (time, relative file) entries: a series to step through."""
+    rows = "\n".join(f'    <DataSet timestep="{t:.10g}" part="0" file="{f}"/>' for t, f in entries)
+    text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+            f"{rows}\n  </Collection>\n</VTKFile>\n")
+    Path(path).write_text(text)
+
+
+def _latest_fluid_mesh(case: Path):
+    import pyvista as pv
+
+    reader = pv.OpenFOAMReader(str(case / "case.foam"))
+    times = reader.time_values
+    if times:
+        reader.set_active_time_value(times[-1])
+    return reader.read()["internalMesh"]
+
+
+def export_fluid_vtu(case: str | Path, path: str | Path) -> None:
+    """The fluid's last iterate (U, p, k, omega on the wedge) as one .vtu file for ParaView."""
+    case = Path(case)
+    if not (case / "case.foam").exists():
+        (case / "case.foam").touch()
+    _latest_fluid_mesh(case).cast_to_unstructured_grid().save(str(path))
+
+
+def render_stage(stage_dir: str | Path, png: str | Path) -> Path | None:
+    """Off-screen picture of one stage: flow speed around the deformed gel, mirrored about the axis."""
+    import pyvista as pv
+
+    stage_dir = Path(stage_dir)
+    case = stage_dir / "fluid"
+    gel_file = next((stage_dir / n for n in ("gel_fsi.vtu", "gel_no_fsi.vtu") if (stage_dir / n).exists()), None)
+    if not (case / "case.foam").exists() and not case.is_dir():
+        return None
+    if not (case / "case.foam").exists():
+        (case / "case.foam").touch()
+    fluid = _latest_fluid_mesh(case)
+    fluid["speed (m/s)"] = np.linalg.norm(fluid.cell_data["U"], axis=1)
+    fluid = fluid.scale(1e3)  # mm
+    mirror = fluid.reflect((0, 1, 0), point=(0, 0, 0))
+    plotter = pv.Plotter(off_screen=True, window_size=(1400, 520))
+    for part in (fluid, mirror):
+        plotter.add_mesh(part, scalars="speed (m/s)", cmap="viridis", show_scalar_bar=part is fluid)
+    if gel_file is not None:
+        gel = pv.read(str(gel_file))
+        pts = np.asarray(gel.points, dtype=float).copy()
+        if pts.shape[1] == 2:
+            pts = np.column_stack([pts, np.zeros(len(pts))])
+        gel.points = pts * 1e3
+        plotter.add_mesh(gel, color="tomato", show_edges=True)
+        plotter.add_mesh(gel.reflect((0, 1, 0), point=(0, 0, 0)), color="tomato", show_edges=True)
+    plotter.view_xy()
+    plotter.camera.zoom(2.4)
+    plotter.add_text(f"{stage_dir.name}: flow speed and deformed gel (mm)", font_size=10)
+    plotter.screenshot(str(png))
+    plotter.close()
+    return Path(png)
 
 
 def _load(out: Path) -> dict:
@@ -177,6 +245,25 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
     ax.set(xlabel="x (mm, flow ->)", ylabel="r (mm)", title="Gel outlines (dashed: no FSI, solid: FSI)")
     ax.legend(fontsize=7)
     save(fig, "gel_outlines.png")
+    gel_series = []
+    for stage, d in zip(st, dirs, strict=False):
+        name = next((n for n in ("gel_fsi.vtu", "gel_no_fsi.vtu") if (d / n).exists()), None)
+        if name:
+            gel_series.append((stage["pH"], f"{d.name}/{name}"))
+    if gel_series:
+        write_pvd(out / "gel_stages.pvd", gel_series)
+    fluid_series = [(s["pH"], f"{d.name}/fluid_final.vtu") for s, d in zip(st, dirs, strict=False)
+                    if (d / "fluid_final.vtu").exists()]
+    if fluid_series:
+        write_pvd(out / "fluid_stages.pvd", fluid_series)
+    last = [d for d in dirs if (d / "fluid").is_dir()]
+    if last:
+        try:
+            pic = render_stage(last[-1], figdir / "flow_and_gel.png")
+            if pic:
+                written.append(pic)
+        except Exception:  # a rendering problem (no OpenGL) never costs the results
+            pass
     return written
 
 

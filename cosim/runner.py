@@ -36,6 +36,7 @@ from .participants import (
 )
 from .plan import Plan, StagePlan, make_plan
 from .progress import Reporter
+from .report import export_fluid_vtu, write_pvd
 from .scene import Scene, scene_to_toml
 
 __all__ = ["run_scene", "RunOutcome", "RESULT_FIELDS", "CLOSURE_GAP_FRACTION", "flow_area_reduction"]
@@ -476,7 +477,22 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
     else:
         acc = accel
 
+        iter_dir = sdir / "iterations"
+        iter_dir.mkdir(exist_ok=True)
+        series: list[tuple[float, str]] = []
+
         def log_iteration(entry: dict) -> None:
+            k = entry["iteration"]
+            solver.write_vtu(str(iter_dir / f"gel_{k:02d}.vtu"))
+            series.append((k, f"gel_{k:02d}.vtu"))
+            write_pvd(iter_dir / "gel_iterations.pvd", series)
+            if fluid_part.fluid is not None and (sdir / "fluid" / "system").is_dir():
+                try:
+                    export_fluid_vtu(sdir / "fluid", iter_dir / f"fluid_{k:02d}.vtu")
+                    write_pvd(iter_dir / "fluid_iterations.pvd", [(i, f"fluid_{i:02d}.vtu") for i, _ in series
+                                                                  if (iter_dir / f"fluid_{i:02d}.vtu").exists()])
+                except Exception as exc:  # a viewer file never costs the run
+                    reporter.line(f"fluid VTU of iteration {k} not written: {exc}")
             reporter.line(
                 f"stage {stage.index} coupling {entry['iteration']}: residual {entry['residual']:.2e}, "
                 f"force change {entry['force_change']:.2e}, max displacement {entry['max_displacement'] * 1e6:.2f} um"
@@ -518,6 +534,11 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         _save_surface(sdir / "surface_fsi.csv", flow)
     if converged:
         solver.write_vtu(str(sdir / "gel_fsi.vtu"))
+    if (sdir / "fluid" / "system").is_dir():
+        try:
+            export_fluid_vtu(sdir / "fluid", sdir / "fluid_final.vtu")
+        except Exception as exc:  # a viewer file never costs the run
+            reporter.line(f"fluid VTU not written: {exc}")
     np.savetxt(sdir / "profile_no_fsi.csv", profile, delimiter=",", header="x_m,r_m", comments="")
     np.savetxt(sdir / "profile_fsi.csv", final_profile, delimiter=",", header="x_m,r_m", comments="")
     # continuation to the next stage starts from the traction-free state at this pH
