@@ -81,6 +81,12 @@ CASES: tuple[Case, ...] = (
          subsets=("full",)),
     Case("fsi-20000Pa", "inlet 20000 Pa, pH 4.15 and 5.6",
          _scene("fsi-20000Pa", [4.15, 5.6], fluid={"inlet_pressure_pa": 20000.0}), subsets=("full",)),
+    Case("fsi-20000Pa-mean", "inlet 20000 Pa, pressure_reference = mean (only the non-uniform part loads the gel)",
+         _scene("fsi-20000Pa-mean", [4.15, 5.6], fluid={"inlet_pressure_pa": 20000.0},
+                effects={"pressure_reference": "mean"}), subsets=("full",)),
+    Case("fsi-soft-mean", f"soft gel Nv={SOFT:g}, pH 4.15, pressure_reference = mean",
+         _scene("fsi-soft-mean", [4.15], gel={"Nv": SOFT}, effects={"pressure_reference": "mean"}),
+         subsets=("full",)),
     Case("fsi-salt-0.1mM", "salt 0.1 mM, pH 5.6", _scene("fsi-salt-0.1mM", [5.6], gel={"salt_vc": SALT_LOW}),
          subsets=("full",)),
     Case("fsi-salt-100mM", "salt 100 mM, pH 5.6", _scene("fsi-salt-100mM", [5.6], gel={"salt_vc": SALT_HIGH}),
@@ -90,6 +96,29 @@ CASES: tuple[Case, ...] = (
     Case("fsi-pH5.6-fine", "two-way FSI at pH 5.6, fine mesh", _scene("fsi-pH5.6-fine", [5.6], level="fine"),
          subsets=("full",), timeout_s=1800.0, level="fine"),
 )
+
+# What the results mean, per case (written after reading them; shown when the case is in the table).
+NOTES = {
+    "gel-soft": "Gel only, contact on: the soft gel reaches the wall before pH 5.6 and the penalty holds it there "
+                "(1.7000 mm) up to pH 14 (gel-pH14-soft); the stiff and the 100 mM-salt gels never reach it.",
+    "fsi-closure": "pH 6.0: with the paper's load transfer (pressure_reference = outlet) the 2000 Pa compress the "
+                   "shell, so the FSI radius is smaller than the unloaded one (FAR < 0). pH 7.0: the unloaded gel "
+                   "touches the wall (closed, no CFD), the blocked-valve load then pushes it off and the coupled "
+                   "state is open with a small flow; the stage reports valve_closed_no_fsi = true, "
+                   "valve_closed = false and no FAR (an earlier version kept valve_closed = true and FAR = 1 there).",
+    "fsi-soft": "Soft gel at 2000 Pa: the gel Newton solve stops at a limit point, 92% of the way into the first "
+                "flow load: the jet's suction (negative gauge pressure relative to the outlet) pulls the soft shell "
+                "onto the wall, where the smallest tangent eigenvalue drops towards zero. Reported as one clear "
+                "error (exit 3); before this suite it escaped as a GelConvergenceError traceback.",
+    "fsi-20000Pa": "20000 Pa with the paper's load transfer: the same limit point (43% of the first load). With "
+                   "pressure_reference = mean (fsi-20000Pa-mean), i.e. without the uniform part that a gel in "
+                   "solvent does not feel, see that row.",
+    "fsi-stiff": "The stiff gel never reaches the wall up to pH 14: the closure search after the stages used to "
+                 "crash on formatting None (TypeError traceback after all stages had finished); it now records "
+                 "pH_no_fsi = null.",
+    "fsi-pH5.6-fine": "Mesh levels at pH 5.6 (coarse / medium / fine): all converge; the FSI radius moves with the "
+                      "mesh as the accuracy study (docs/accuracy) describes.",
+}
 
 CSV_FIELDS = ("case", "level", "stage", "pH", "outcome", "radius_no_fsi_mm", "radius_fsi_mm", "far", "converged",
               "valve_closed", "coupling_iterations", "fluid_iterations", "stage_wall_time_s", "case_wall_time_s",
@@ -175,10 +204,20 @@ def _run_case(case: Case, work: Path) -> dict:
     return info
 
 
+def _with_stopped_stage(info: dict) -> list[dict]:
+    """The stages in results.json, plus the stage a clear error stopped (pH only) so it shows in the table."""
+    stages = list(info["stages"])
+    case = next((c for c in CASES if c.name == info["case"]), None)
+    planned = case.scene["stages"]["pH"] if case else []
+    if info.get("error") and len(stages) < len(planned):
+        stages.append({"stage": len(stages) + 1, "pH": planned[len(stages)], "stopped": True})
+    return stages
+
+
 def _csv_rows(infos: list[dict]) -> list[dict]:
     rows = []
     for info in infos:
-        stages = info["stages"] or [{}]
+        stages = _with_stopped_stage(info) or [{}]
         for st in stages:
             rows.append({
                 "case": info["case"], "level": info["level"], "stage": st.get("stage"), "pH": st.get("pH"),
@@ -215,11 +254,12 @@ def _markdown(infos: list[dict], subset: str, total_s: float) -> str:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for info in infos:
-        st = info["stages"]
+        st = _with_stopped_stage(info)
         ph = ", ".join(f"{s['pH']:g}" for s in st) or "-"
         r0 = ", ".join(_fmt(s.get("radius_no_fsi_mm"), ".4f") for s in st) or "-"
         r1 = ", ".join(_fmt(s.get("radius_fsi_mm"), ".4f") for s in st) or "-"
-        cc = ", ".join(("C" if s.get("valve_closed") else "") + ("ok" if s.get("converged") else "NC") for s in st)
+        cc = ", ".join("stopped" if s.get("stopped") else ("C" if s.get("valve_closed") else "")
+                       + ("ok" if s.get("converged") else "NC") for s in st)
         it = sum(int(s.get("coupling_iterations") or 0) for s in st)
         fi = sum(int(s.get("fluid_iterations") or 0) for s in st)
         outcome = info["outcome"]
@@ -232,13 +272,17 @@ def _markdown(infos: list[dict], subset: str, total_s: float) -> str:
     lines += [
         "",
         "converged / closed per stage: `ok` converged, `Cok` converged and the valve is closed (contact with the "
-        "wall, blocked flow), `NC` not converged. Coupling and fluid iterations are summed over the stages "
+        "wall, blocked flow), `NC` not converged, `stopped` the stage a clear error ended. Coupling and fluid "
+        "iterations are summed over the stages "
         "(fluid iterations: SIMPLE iterations over all attempts). Wall time includes the process start, the "
         "closure-pH search after the stages and the figures. Numbers per stage: `benchmarks/robustness.csv`.",
         "",
         "![robustness](robustness.png)",
         "",
     ]
+    notes = [text for name, text in NOTES.items() if any(i["case"] == name for i in infos)]
+    if notes:
+        lines += ["## What the cases show", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(lines)
 
 

@@ -365,3 +365,20 @@ def test_valve_closed_without_fsi_but_reopened_by_the_load_is_reported_open(tmp_
     assert st["radius_fsi_mm"] < PIPE_MM - 0.05
     assert st["valve_closed"] is False and st["flow_rate_fsi_m3s"] == pytest.approx(1e-5)
     assert st["far"] is None
+
+
+def test_committed_robustness_matrix_has_no_failures():
+    """benchmarks/robustness.csv (scripts/robustness_matrix.py --subset full): every case passed its requirement."""
+    import csv
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "robustness.csv"
+    if not path.is_file():
+        pytest.skip("run scripts/robustness_matrix.py first")
+    rows = list(csv.DictReader(path.open()))
+    assert rows
+    for row in rows:
+        assert row["outcome"] != "FAIL", row
+        for key in ("radius_no_fsi_mm", "radius_fsi_mm", "far", "stage_wall_time_s"):
+            assert row[key] == "" or math.isfinite(float(row[key])), (key, row)
+        if row["outcome"].startswith("ok"):
+            assert row["converged"] == "True" or row["valve_closed"] == "True", row
