@@ -293,12 +293,13 @@ def _figure(infos: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [1.1, 1]})
-    for info in infos:
+    for k, info in enumerate(infos):
         st = [s for s in info["stages"] if s.get("radius_no_fsi_mm") is not None]
         if not st:
             continue
         ph = [s["pH"] for s in st]
-        (line,) = ax.plot(ph, [s["radius_no_fsi_mm"] for s in st], "o-", ms=4, label=info["case"])
+        (line,) = ax.plot(ph, [s["radius_no_fsi_mm"] for s in st], "o-", ms=4, label=info["case"],
+                          color=plt.cm.tab20(k % 20))
         fsi = [(s["pH"], s["radius_fsi_mm"]) for s in st if s.get("radius_fsi_mm") is not None]
         if fsi:
             ax.plot(*zip(*fsi, strict=True), "s--", ms=5, color=line.get_color(), mfc="none")
@@ -309,7 +310,7 @@ def _figure(infos: list[dict], path: Path) -> None:
     ax.set_xlabel("pH")
     ax.set_ylabel("gel radius, mm (solid: no FSI, dashed: FSI, x: valve closed)")
     ax.set_title("radius per stage")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, ncol=2, loc="center right")
     colors = {"ok": "tab:green", "ok (valve closed)": "tab:blue", "error (clear)": "tab:orange", "FAIL": "tab:red"}
     names = [i["case"] for i in infos]
     bx.barh(names, [i["wall_time_s"] for i in infos], color=[colors[i["outcome"]] for i in infos])
