@@ -76,7 +76,8 @@ def _cmd_run(args) -> int:
     if args.resume and args.fresh:
         raise _InputError("cosim run: --resume and --fresh exclude each other")
     outcome = run_scene(scene, out, resume=args.resume, fresh=args.fresh, reporter=Reporter(quiet=args.quiet))
-    if not args.quiet:
+    started = (out / "run.json").exists()
+    if not args.quiet and started:
         _print_table(outcome.results)
         print(f"results: {out / 'results.json'}  ({outcome.reused_stages} stage(s) reused)")
     if outcome.error is not None:
@@ -84,7 +85,10 @@ def _cmd_run(args) -> int:
 
         what = "output not written" if isinstance(outcome.error, OutputWriteError) else "solver failed"
         print(f"cosim: {what}: {outcome.error}", file=sys.stderr)
-        print(f"cosim: finished stages are kept in {out}; rerun with --resume to continue", file=sys.stderr)
+        if started:
+            print(f"cosim: finished stages are kept in {out}; rerun with --resume to continue", file=sys.stderr)
+        else:
+            print("cosim: nothing was run or written", file=sys.stderr)
         return EXIT_SOLVER
     return EXIT_OK
 

@@ -225,6 +225,14 @@ def run_scene(
     reporter = reporter or Reporter(quiet=True)
     out = Path(out)
     plan = make_plan(scene)
+    if plan.needs_openfoam:  # fail before any work when the plan needs OpenFOAM and it is not there
+        from .foam import find_openfoam
+
+        try:
+            find_openfoam()
+        except CosimError as exc:
+            return RunOutcome(out=out, results={"scene": scene.name, "stages": [], "complete": False},
+                              reused_stages=0, error=exc)
     casedir.prepare_output(out, scene.name, scene_to_toml(scene), fresh=fresh)
     casedir.atomic_write_text(out / "plan.json", json.dumps(plan.to_dict(), indent=2))
     rows: list[dict] = []

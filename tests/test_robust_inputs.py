@@ -135,7 +135,8 @@ def test_flow_scene_without_openfoam_exits_3_clearly(no_openfoam, tmp_path, caps
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert "OpenFOAM not usable" in err and "apt-get install -y openfoam" in err
-    assert _read_results(out)["complete"] is False
+    assert "nothing was run or written" in err
+    assert not out.exists()  # checked before any stage: no half-run output
 
 
 def test_swelling_only_scene_runs_without_openfoam(no_openfoam, tmp_path, capsys):
