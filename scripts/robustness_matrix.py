@@ -116,8 +116,11 @@ NOTES = {
     "fsi-stiff": "The stiff gel never reaches the wall up to pH 14: the closure search after the stages used to "
                  "crash on formatting None (TypeError traceback after all stages had finished); it now records "
                  "pH_no_fsi = null.",
-    "fsi-pH5.6-fine": "Mesh levels at pH 5.6 (coarse / medium / fine): all converge; the FSI radius moves with the "
-                      "mesh as the accuracy study (docs/accuracy) describes.",
+    "fsi-pH5.6-fine": "Mesh levels at pH 5.6: coarse and medium converge (FSI radius 1.5676 and 1.5766 mm). On the "
+                      "fine mesh (8604 cells) the first, rigid-gel kOmegaSST solve did not settle in its default "
+                      "attempt (6000 SIMPLE iterations, 220 s) and the relaxed attempt hit the fluid driver's fixed "
+                      "600 s limit per OpenFOAM run on this shared 2-core machine: a clear SolverError (exit 3), "
+                      "no hang, but no fine result. The limit (FluidSolver timeout_s) is not a scene setting.",
 }
 
 CSV_FIELDS = ("case", "level", "stage", "pH", "outcome", "radius_no_fsi_mm", "radius_fsi_mm", "far", "converged",
