@@ -571,18 +571,21 @@ class GelShellSolver:
         J = (Fd[0, 0] * Fd[1, 1] - Fd[0, 1] * Fd[1, 0]) * Fd_h
         b = np.einsum("ik...,jk...->ij...", Fd, Fd)
         mean, dif = 0.5 * (b[0, 0] + b[1, 1]), np.sqrt(0.25 * (b[0, 0] - b[1, 1]) ** 2 + b[0, 1] ** 2)
-        h, _, _ = self.material.osmotic(J, self._pH)
+        # the solver keeps J > 1 at its quadrature points; nodal values of a strongly deformed quadratic element
+        # can still fall below 1 (the material is undefined there): evaluate it at the admissible limit, report J
+        J_mat = np.maximum(J, 1.0 + 1e-9)
+        h, _, _ = self.material.osmotic(J_mat, self._pH)
         nv, kv = self.material.Nv, self._kv
-        chem = self.material.chemistry(J, self._pH)
+        chem = self.material.chemistry(J_mat, self._pH)
         per_point = {
             "J": J,
             "stretch_1": np.sqrt(mean + dif),
             "stretch_2": np.sqrt(mean - dif),
             "stretch_hoop": Fd_h,
-            "stress_xx": kv * (nv / J * (b[0, 0] - 1.0) + h),
-            "stress_rr": kv * (nv / J * (b[1, 1] - 1.0) + h),
-            "stress_xr": kv * nv / J * b[0, 1],
-            "stress_hoop": kv * (nv / J * (Fd_h**2 - 1.0) + h),
+            "stress_xx": kv * (nv / J_mat * (b[0, 0] - 1.0) + h),
+            "stress_rr": kv * (nv / J_mat * (b[1, 1] - 1.0) + h),
+            "stress_xr": kv * nv / J_mat * b[0, 1],
+            "stress_hoop": kv * (nv / J_mat * (Fd_h**2 - 1.0) + h),
             "degree_of_dissociation": chem["alpha"],
             "internal_pH": chem["internal_pH"],
             "donnan_ratio": chem["eta"],

@@ -383,3 +383,19 @@ def test_committed_robustness_matrix_has_no_failures():
             assert row[key] == "" or math.isfinite(float(row[key])), (key, row)
         if row["outcome"].startswith("ok"):
             assert row["converged"] == "True" or row["valve_closed"] == "True", row
+
+
+def test_vtu_of_a_state_with_nodal_J_below_one_is_written_and_finite(tmp_path):
+    """Nodal J < 1 (possible at corners of strongly deformed elements) must not stop a run at its VTU output."""
+    import meshio
+
+    solver = GelShellSolver(GelMaterial(), level="coarse", pipe_radius=1.7e-3)
+    state = solver.get_state()
+    X = solver.mesh.doflocs  # (2, n) in gel radii; shrink to 0.2 of the reference: J = 0.2^3 lambda0^3 < 1
+    state.u = np.zeros_like(state.u)
+    state.u[solver._node_dofs] = -0.8 * X
+    solver.set_state(state)
+    solver.write_vtu(tmp_path / "g.vtu")
+    data = meshio.read(tmp_path / "g.vtu").point_data
+    assert data["J"].min() < 1.0
+    assert all(np.all(np.isfinite(v)) for v in data.values())
