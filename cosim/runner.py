@@ -491,14 +491,17 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
 
         def log_iteration(entry: dict) -> None:
             k = entry["iteration"]
-            solver.write_vtu(str(iter_dir / f"gel_{k:02d}.vtu"))
-            series.append((k, f"gel_{k:02d}.vtu"))
-            write_pvd(iter_dir / "gel_iterations.pvd", series)
+            try:
+                solver.write_vtu(str(iter_dir / f"gel_{k:02d}.vtu"))
+                series.append((k, f"gel_{k:02d}.vtu"))
+                write_pvd(iter_dir / "gel_iterations.pvd", series)
+            except Exception as exc:  # a viewer file never costs the run
+                reporter.line(f"gel VTU of iteration {k} not written: {exc}")
             if fluid_part.fluid is not None and (sdir / "fluid" / "system").is_dir():
                 try:
                     export_fluid_vtu(sdir / "fluid", iter_dir / f"fluid_{k:02d}.vtu")
-                    write_pvd(iter_dir / "fluid_iterations.pvd", [(i, f"fluid_{i:02d}.vtu") for i, _ in series
-                                                                  if (iter_dir / f"fluid_{i:02d}.vtu").exists()])
+                    done = [(i, f"fluid_{i:02d}.vtu") for i in range(1, k + 1) if (iter_dir / f"fluid_{i:02d}.vtu").exists()]
+                    write_pvd(iter_dir / "fluid_iterations.pvd", done)
                 except Exception as exc:  # a viewer file never costs the run
                     reporter.line(f"fluid VTU of iteration {k} not written: {exc}")
             reporter.line(
