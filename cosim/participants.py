@@ -163,7 +163,8 @@ class FluidParticipant:
             self.wall_time_s += float(getattr(flow, "wall_time_s", 0.0) or 0.0)
             if not flow.converged:
                 raise ConvergenceError(
-                    f"flow solve inside the coupling loop did not converge (gap {gap_of(profile, self.pipe_radius) * 1e3:.4f} mm)",
+                    "flow solve inside the coupling loop did not converge "
+                    f"(gap {gap_of(profile, self.pipe_radius) * 1e3:.4f} mm)",
                     log=str(getattr(flow, "log", "")) or None,
                 )
             load = FlowLoad(force=surface_force(flow), flow=flow, closed=False)

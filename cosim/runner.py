@@ -279,7 +279,8 @@ def run_scene(
             if stage.swelling:
                 casedir.save_pickle(state_file, solver.get_state())
             casedir.save_pickle(sdir / "accelerator.pkl", accel)
-            casedir.write_status(sdir, {"key": key, "status": "done", "results": {k: _clean(v) for k, v in row.items()}})
+            clean = {k: _clean(v) for k, v in row.items()}
+            casedir.write_status(sdir, {"key": key, "status": "done", "results": clean})
             rows.append(row)
             prev_key = key
             if (sdir / "fluid").is_dir():
@@ -500,7 +501,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             if fluid_part.fluid is not None and (sdir / "fluid" / "system").is_dir():
                 try:
                     export_fluid_vtu(sdir / "fluid", iter_dir / f"fluid_{k:02d}.vtu")
-                    done = [(i, f"fluid_{i:02d}.vtu") for i in range(1, k + 1) if (iter_dir / f"fluid_{i:02d}.vtu").exists()]
+                    done = [(i, f"fluid_{i:02d}.vtu") for i in range(1, k + 1)
+                            if (iter_dir / f"fluid_{i:02d}.vtu").exists()]
                     write_pvd(iter_dir / "fluid_iterations.pvd", done)
                 except Exception as exc:  # a viewer file never costs the run
                     reporter.line(f"fluid VTU of iteration {k} not written: {exc}")

@@ -14,8 +14,8 @@ def _sphere_faces(a: float, n: int, p0: float, p1: float):
     edges = np.linspace(0.0, np.pi, n + 1)
     theta = 0.5 * (edges[1:] + edges[:-1])
     area = 2 * np.pi * a**2 * (np.cos(edges[:-1]) - np.cos(edges[1:]))
-    surface = SimpleNamespace(theta=theta, x=a * np.cos(theta), r=a * np.sin(theta), pressure_pa=p0 + p1 * np.cos(theta),
-                              shear_pa=np.zeros(n), area_m2=area)
+    surface = SimpleNamespace(theta=theta, x=a * np.cos(theta), r=a * np.sin(theta),
+                              pressure_pa=p0 + p1 * np.cos(theta), shear_pa=np.zeros(n), area_m2=area)
     return SimpleNamespace(surface=surface)
 
 
