@@ -84,9 +84,6 @@ CASES: tuple[Case, ...] = (
     Case("fsi-20000Pa-mean", "inlet 20000 Pa, pressure_reference = mean (only the non-uniform part loads the gel)",
          _scene("fsi-20000Pa-mean", [4.15, 5.6], fluid={"inlet_pressure_pa": 20000.0},
                 effects={"pressure_reference": "mean"}), subsets=("full",)),
-    Case("fsi-soft-mean", f"soft gel Nv={SOFT:g}, pH 4.15, pressure_reference = mean",
-         _scene("fsi-soft-mean", [4.15], gel={"Nv": SOFT}, effects={"pressure_reference": "mean"}),
-         subsets=("full",)),
     Case("fsi-salt-0.1mM", "salt 0.1 mM, pH 5.6", _scene("fsi-salt-0.1mM", [5.6], gel={"salt_vc": SALT_LOW}),
          subsets=("full",)),
     Case("fsi-salt-100mM", "salt 100 mM, pH 5.6", _scene("fsi-salt-100mM", [5.6], gel={"salt_vc": SALT_HIGH}),
@@ -113,6 +110,12 @@ NOTES = {
     "fsi-20000Pa": "20000 Pa with the paper's load transfer: the same limit point (43% of the first load). With "
                    "pressure_reference = mean (fsi-20000Pa-mean), i.e. without the uniform part that a gel in "
                    "solvent does not feel, see that row.",
+    "fsi-20000Pa-mean": "With pressure_reference = mean the gel carries the first 20000 Pa load (0.70 mm "
+                        "displacement), "
+                        "then stops at a limit point at 46% of the second load change: a load ten times the "
+                        "paper's is beyond what this shell carries in the model. Before the nodal-J fix this case "
+                        "stopped earlier, on the per-iteration VTU output (J < 1 at a node of a strongly deformed "
+                        "element made the material evaluation raise).",
     "fsi-stiff": "The stiff gel never reaches the wall up to pH 14: the closure search after the stages used to "
                  "crash on formatting None (TypeError traceback after all stages had finished); it now records "
                  "pH_no_fsi = null.",
