@@ -133,6 +133,7 @@ def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
         tolerance=_fluid_tolerance(scene.coupling.tolerance),
         progress=reporter,
         processes=fl.processes,
+        timeout_s=fl.timeout_s,
     )
 
 

@@ -75,6 +75,7 @@ class Fluid:
     model: str = "auto"
     inlet: str = "total"
     processes: int = 1
+    timeout_s: float = 1800.0
 
 
 @dataclass(frozen=True)
@@ -193,6 +194,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("fluid", "density"): (0.0, math.inf, False, False),
     ("fluid", "viscosity_pa_s"): (0.0, math.inf, False, False),
     ("fluid", "processes"): (1, 256, True, True),
+    ("fluid", "timeout_s"): (0.0, 1e6, False, True),
     ("coupling", "relaxation"): (0.0, 1.0, False, True),
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
