@@ -84,7 +84,7 @@ def accuracy_study(
     """Run the study into ``out`` (one directory per case) and return one row per case."""
     from solid import GelShellSolver
 
-    from .runner import _material
+    from .plan import gel_material
 
     rep = reporter or Reporter()
     out = Path(out)
@@ -115,7 +115,7 @@ def accuracy_study(
         wall = time.perf_counter() - t0
         r = outcome.results["stages"][0] if outcome.results["stages"] else {}
         g = scene.geometry
-        dofs = GelShellSolver(_material(scene), core_radius=g.core_radius_mm * 1e-3,
+        dofs = GelShellSolver(gel_material(scene), core_radius=g.core_radius_mm * 1e-3,
                               gel_radius=g.gel_radius_mm * 1e-3, level=sl, core=scene.gel.core).dofs
         row = {
             "study": study, "stage": st, "pH": pH, "fluid_level": fl, "solid_level": sl, "tolerance": tol,

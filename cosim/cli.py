@@ -114,10 +114,10 @@ def _cmd_swell(args) -> int:
     geo = scene.geometry
     from solid import swell_table
 
-    from .runner import _material
+    from .plan import gel_material
 
     rows = swell_table(
-        _material(scene), list(args.ph), core=core, core_radius=geo.core_radius_mm * 1e-3,
+        gel_material(scene), list(args.ph), core=core, core_radius=geo.core_radius_mm * 1e-3,
         gel_radius=geo.gel_radius_mm * 1e-3, reference_pH=scene.gel.reference_pH, level=scene.mesh.solid,
     )
     if args.json:

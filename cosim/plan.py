@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 
 from .scene import Scene
 
-__all__ = ["Plan", "StagePlan", "make_plan", "estimate_reynolds", "FSI_STRAIN_LEVELS"]
+__all__ = ["Plan", "StagePlan", "make_plan", "estimate_reynolds", "gel_material", "FSI_STRAIN_LEVELS"]
 # Load-to-stiffness ratio dp / G below which the gel's response to the flow is neglected ("none"),
 # below which one pass fluid -> gel suffices ("one-way"), and above which the loop iterates ("two-way").
 FSI_STRAIN_LEVELS = (1e-3, 1e-2)
@@ -63,23 +63,31 @@ def estimate_reynolds(gap_m: float, dp_pa: float, density: float, viscosity: flo
     return density * speed * 2.0 * max(gap_m, 0.0) / viscosity
 
 
-def _free_radius_mm(scene: Scene, pH: float) -> float:
-    from solid import GelMaterial, free_swelling_stretch
+def gel_material(scene: Scene):
+    """The gel solver's material law for the scene's [gel] section."""
+    from solid import GelMaterial
 
     g = scene.gel
-    mat = GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
-    lam = free_swelling_stretch(mat, [g.reference_pH, pH])
-    return float(scene.geometry.gel_radius_mm * lam[1] / lam[0])
+    return GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
+
+
+def _free_stretches(scene: Scene) -> tuple[float, list[float]]:
+    """Free-swelling stretch from the dry state at the reference pH and at every stage (one vectorised call)."""
+    from solid import free_swelling_stretch
+
+    lam = free_swelling_stretch(gel_material(scene), [scene.gel.reference_pH, *scene.stages.pH])
+    return float(lam[0]), [float(v) for v in lam[1:]]
 
 
 def make_plan(scene: Scene) -> Plan:
     """Resolve every effect of every stage of ``scene``."""
     eff, fl, geo = scene.effects, scene.fluid, scene.geometry
     dp = fl.inlet_pressure_pa - fl.outlet_pressure_pa
+    lambda0, stage_stretches = _free_stretches(scene) if eff.swelling else (1.0, [])
     stages = []
     for i, pH in enumerate(scene.stages.pH):
         reasons: list[str] = []
-        radius = _free_radius_mm(scene, pH) if eff.swelling else geo.gel_radius_mm
+        radius = geo.gel_radius_mm * stage_stretches[i] / lambda0 if eff.swelling else geo.gel_radius_mm
         if eff.swelling:
             reasons.append(f"swelling: gel solver, pH {scene.gel.reference_pH:g} -> {pH:g}")
         else:
@@ -102,7 +110,7 @@ def make_plan(scene: Scene) -> Plan:
             fsi = eff.fsi
             if eff.swelling:
                 # shear modulus of the swollen network: G = NkT / lambda (lambda from the dry state)
-                stretch = radius / geo.gel_radius_mm * _lambda0(scene)
+                stretch = stage_stretches[i]
                 shear_modulus = scene.gel.Nv * scene.gel.kT_over_v_pa / stretch
                 strain = dp / shear_modulus
             if fsi == "auto":
@@ -149,10 +157,3 @@ def make_plan(scene: Scene) -> Plan:
         )
     return Plan(scene_name=scene.name, stages=tuple(stages))
 
-
-def _lambda0(scene: Scene) -> float:
-    from solid import GelMaterial, free_swelling_stretch
-
-    g = scene.gel
-    mat = GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
-    return float(free_swelling_stretch(mat, [g.reference_pH])[0])

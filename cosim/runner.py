@@ -34,7 +34,7 @@ from .participants import (
     surface_arrays,
     surface_force,
 )
-from .plan import Plan, StagePlan, make_plan
+from .plan import Plan, StagePlan, gel_material, make_plan
 from .progress import Reporter
 from .report import export_fluid_vtu, write_pvd
 from .scene import Scene, scene_to_toml
@@ -92,19 +92,12 @@ class RunOutcome:
     error: CosimError | None = None
 
 
-def _material(scene: Scene):
-    from solid import GelMaterial
-
-    g = scene.gel
-    return GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
-
-
 def _gel_solver(scene: Scene, contact: bool):
     from solid import GelShellSolver
 
     geo = scene.geometry
     return GelShellSolver(
-        _material(scene),
+        gel_material(scene),
         core_radius=geo.core_radius_mm * 1e-3,
         gel_radius=geo.gel_radius_mm * 1e-3,
         reference_pH=scene.gel.reference_pH,
@@ -402,7 +395,7 @@ def _free_swelling_curve(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     from solid import free_swelling_stretch
 
     grid = np.linspace(2.0, 7.5, 221)
-    lam = free_swelling_stretch(_material(scene), np.concatenate([[scene.gel.reference_pH], grid]))
+    lam = free_swelling_stretch(gel_material(scene), np.concatenate([[scene.gel.reference_pH], grid]))
     return grid, scene.geometry.gel_radius_mm * lam[1:] / lam[0]
 
 
