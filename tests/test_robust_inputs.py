@@ -373,8 +373,7 @@ def test_committed_robustness_matrix_has_no_failures():
     import csv
 
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "robustness.csv"
-    if not path.is_file():
-        pytest.skip("run scripts/robustness_matrix.py first")
+    assert path.is_file(), "benchmarks/robustness.csv is committed; regenerate it with scripts/robustness_matrix.py"
     rows = list(csv.DictReader(path.open()))
     assert rows
     for row in rows:

@@ -97,9 +97,8 @@ def test_sigkill_then_resume_gives_the_same_results(tmp_path):
             break
         time.sleep(0.02)
     proc.wait(timeout=30)
-    if proc.returncode == 0:
-        pytest.skip("the run finished before it could be killed")
-    assert proc.returncode == -signal.SIGKILL
+    # 20 fine-mesh stages take several seconds; the watcher polls every 20 ms, so the kill lands mid-run
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     partial = len([p for p in out.glob("stage-*/status.json") if '"done"' in p.read_text()])
     assert 3 <= partial < len(pH)
     assert main(["run", str(scene), "--out", str(out), "--quiet", "--resume"]) == 0
