@@ -79,9 +79,14 @@ def accuracy_study(
     reference_level: str = "medium",
     tolerances: list[float] = (1e-2, 1e-3, 1e-4),
     studies: tuple[str, ...] = ("both", "fluid", "solid", "tolerance"),
+    split_levels: list[str] | None = None,
     reporter: Reporter | None = None,
 ) -> list[dict]:
-    """Run the study into ``out`` (one directory per case) and return one row per case."""
+    """Run the study into ``out`` (one directory per case) and return one row per case.
+
+    ``split_levels`` (default: ``levels``) are the levels of the one-at-a-time ``fluid`` and ``solid``
+    studies, so that the most expensive level can be run for ``both`` alone.
+    """
     from solid import GelShellSolver
 
     from .plan import gel_material
@@ -93,10 +98,11 @@ def accuracy_study(
     for st in stages:
         if "both" in studies:
             cases += [("both", lv, lv, base.coupling.tolerance, st) for lv in levels]
+        split = levels if split_levels is None else split_levels
         if "fluid" in studies:
-            cases += [("fluid", lv, reference_level, base.coupling.tolerance, st) for lv in levels]
+            cases += [("fluid", lv, reference_level, base.coupling.tolerance, st) for lv in split]
         if "solid" in studies:
-            cases += [("solid", reference_level, lv, base.coupling.tolerance, st) for lv in levels]
+            cases += [("solid", reference_level, lv, base.coupling.tolerance, st) for lv in split]
         if "tolerance" in studies:
             cases += [("tolerance", reference_level, reference_level, tol, st) for tol in tolerances]
     seen: dict[tuple, dict] = {}

@@ -69,9 +69,26 @@ def resample_profile(profile: np.ndarray, n: int = 121) -> np.ndarray:
     return np.column_stack([x, np.maximum(r, 0.0)])
 
 
+def peak_radius(profile: np.ndarray) -> float:
+    """Largest radial coordinate of the curve through the profile points, m.
+
+    The vertex of the parabola (in chord length) through the highest point and its two neighbours,
+    so that a maximum lying between points is not cut down to the highest point.
+    """
+    p = np.asarray(profile, dtype=float)
+    k = int(np.argmax(p[:, 1]))
+    if k == 0 or k == len(p) - 1:
+        return float(p[k, 1])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p[k - 1:k + 2], axis=0), axis=1))])
+    c2, c1, c0 = np.polyfit(s, p[k - 1:k + 2, 1], 2)
+    if not c2 < 0:
+        return float(p[k, 1])
+    return float(max(p[k, 1], c0 - c1 * c1 / (4 * c2)))
+
+
 def gap_of(profile: np.ndarray, pipe_radius: float) -> float:
     """Smallest distance between the gel profile and the pipe wall, m (negative when penetrating)."""
-    return float(pipe_radius - np.max(profile[:, 1]))
+    return float(pipe_radius - peak_radius(profile))
 
 
 def surface_arrays(surface: Any) -> dict[str, np.ndarray]:

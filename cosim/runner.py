@@ -30,6 +30,7 @@ from .participants import (
     FluidParticipant,
     GelParticipant,
     gap_of,
+    peak_radius,
     resample_profile,
     surface_arrays,
     surface_force,
@@ -531,7 +532,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         else:
             final_profile, result_load, iterations, converged = res.profile, res.load, res.iterations, True
     final_profile = np.asarray(final_profile, dtype=float)
-    row["radius_fsi_mm"] = float(np.max(final_profile[:, 1])) * 1e3
+    row["radius_fsi_mm"] = peak_radius(final_profile) * 1e3
     row["far"] = flow_area_reduction(pipe, row["radius_no_fsi_mm"] * 1e-3, row["radius_fsi_mm"] * 1e-3)
     row["coupling_iterations"] = iterations
     row["converged"] = converged

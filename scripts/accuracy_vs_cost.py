@@ -3,6 +3,7 @@
 Writes benchmarks/accuracy_vs_cost.csv, docs/accuracy_vs_cost.png and the table for docs/accuracy.md.
 
     python scripts/accuracy_vs_cost.py                       # stages 1, 4, 6; coarse, medium, fine
+    python scripts/accuracy_vs_cost.py --levels coarse medium fine xfine --split-levels coarse medium fine
     python scripts/accuracy_vs_cost.py --stages 1 --levels coarse medium --studies both tolerance
 """
 
@@ -22,6 +23,8 @@ def main(argv=None) -> int:
     ap.add_argument("scene", nargs="?", default=None)
     ap.add_argument("--stages", type=int, nargs="+", default=[1, 4, 6])
     ap.add_argument("--levels", nargs="+", default=["coarse", "medium", "fine"])
+    ap.add_argument("--split-levels", nargs="+", default=None,
+                    help="levels of the fluid-only and solid-only studies (default: --levels)")
     ap.add_argument("--reference-level", default="medium")
     ap.add_argument("--studies", nargs="+", default=["both", "fluid", "solid", "tolerance"])
     ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-2, 1e-3, 1e-4])
@@ -31,7 +34,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = accuracy_study(load_scene(args.scene), args.work, stages=args.stages, levels=args.levels,
                           reference_level=args.reference_level, tolerances=args.tolerances,
-                          studies=tuple(args.studies), reporter=Reporter())
+                          split_levels=args.split_levels, studies=tuple(args.studies), reporter=Reporter())
     write_csv(rows, args.csv)
     Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
     figure(rows, args.figure)

@@ -237,6 +237,19 @@ def _inv2(F: NDArray) -> tuple[NDArray, NDArray]:
     return inv, det
 
 
+def _p2_peak(r: NDArray) -> float:
+    """Exact maximum of the piecewise-quadratic function with nodal values ``r`` (vertex, mid, vertex, ...)."""
+    r0, rm, r1 = r[0:-1:2], r[1::2], r[2::2]
+    a, b = 2 * r0 - 4 * rm + 2 * r1, -3 * r0 + 4 * rm - r1
+    best = float(np.max(r))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xi = np.where(a < 0, -b / (2 * a), -1.0)
+    inside = (xi > 0) & (xi < 1)
+    if np.any(inside):
+        best = max(best, float(np.max(r0[inside] - b[inside] ** 2 / (4 * a[inside]))))
+    return best
+
+
 class GelShellSolver:
     """Gel coat on a rigid core (``core="bonded"``) or a free gel sphere (``core="none"``), axisymmetric.
 
@@ -524,8 +537,9 @@ class GelShellSolver:
         return (X * self._L).T.copy()
 
     def effective_radius(self) -> float:
-        """Largest radial coordinate of the deformed outer surface, m."""
-        return float(self.surface_points()[:, 1].max())
+        """Largest radial coordinate of the deformed outer surface (the exact maximum over its quadratic
+        facets, which lies between nodes once the load has moved the equator), m."""
+        return _p2_peak(self.surface_points()[:, 1])
 
     def outer_radius_hoop_stretch(self) -> float:
         """Hoop stretch from the dry state at the equator of the outer surface: lambda0 r / R."""

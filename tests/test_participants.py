@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cosim.participants import blocked_load, resample_profile, surface_load_from_flow
+from cosim.participants import blocked_load, gap_of, peak_radius, resample_profile, surface_load_from_flow
 
 
 def _sphere_faces(a: float, n: int, p0: float, p1: float):
@@ -61,3 +61,19 @@ def test_resampled_profile_is_smooth_and_on_the_surface():
     assert np.abs(np.hypot(q[:, 0], q[:, 1]) - a).max() < 1e-5 * a  # cubic spline through 17 nodes of a circle
     np.testing.assert_allclose(q[:, 0], -q[::-1, 0], atol=1e-12 * a)  # symmetry is kept
     np.testing.assert_allclose(q[:, 1], q[::-1, 1], atol=1e-12 * a)
+
+
+def test_peak_radius_finds_a_maximum_between_profile_points():
+    """A circle whose top lies half-way between two of its points: the highest point is R cos(h/2) high,
+    the parabola through the top three points recovers R to O(h^3)."""
+    R, n = 1.5e-3, 17
+    h = np.pi / (n - 1)
+    phi = np.pi - h / 2 - h * np.arange(n)  # top (pi/2) between two points
+    prof = np.column_stack([R * np.cos(phi) + 1e-4, R * np.sin(phi) + 2e-4])  # shifted: top at r = R + 2e-4
+    top = R + 2e-4
+    assert top - prof[:, 1].max() == pytest.approx(R * (1 - np.cos(h / 2)), rel=1e-9)  # 3.6e-3 R below
+    assert abs(peak_radius(prof) - top) < 1e-4 * R
+    assert gap_of(prof, 2e-3) == pytest.approx(2e-3 - peak_radius(prof))
+    on_top = np.linspace(np.pi, 0.0, n)  # a point at pi/2
+    sphere = np.column_stack([R * np.cos(on_top), R * np.sin(on_top)])
+    assert peak_radius(sphere) == pytest.approx(R, rel=1e-12)  # a point on the top: that point

@@ -272,3 +272,30 @@ def test_bad_load_and_pH():
     with pytest.raises(ValueError, match="finite"):
         SurfaceLoad([0.0, 1.0], [0.0, np.nan])
     assert solver.pH == 2.0  # nothing was changed by the rejected calls
+
+
+def test_p2_peak_is_the_exact_maximum_of_the_quadratic_facets():
+    from solid.fem import _p2_peak
+
+    # nodes (vertex, mid, vertex, ...) of f(xi) = 1 - (xi - 2.3)^2 over 4 unit facets: peak 1 at xi = 2.3
+    xi = np.linspace(0.0, 4.0, 9)
+    f = 1.0 - (xi - 2.3) ** 2
+    assert _p2_peak(f) == pytest.approx(1.0, abs=1e-14)
+    assert f.max() == pytest.approx(1.0 - 0.04)  # the nodal maximum misses it by (0.2)^2
+    assert _p2_peak(np.array([0.0, 0.5, 1.0, 1.5, 2.0])) == 2.0  # monotone: the end node
+
+
+def test_effective_radius_of_a_loaded_gel_converges_faster_than_the_nodal_maximum():
+    """Under a load that moves the equator, the peak lies between nodes; the quadratic facets' maximum
+    on the coarse mesh is closer to the fine mesh's value than the nodal maximum is."""
+    theta = np.linspace(0.0, np.pi, 181)
+    load = SurfaceLoad(theta, 4000.0 * np.cos(theta))  # pushes the upstream side in: the peak moves downstream
+    radii = {}
+    for level in ("coarse", "fine"):
+        solver = GelShellSolver(MAT, level=level)
+        solver.solve(5.0, load)
+        radii[level] = (solver.effective_radius(), solver.surface_points()[:, 1].max())
+    fine = radii["fine"][0]
+    peak_err, nodal_err = abs(radii["coarse"][0] - fine), abs(radii["coarse"][1] - fine)
+    assert radii["coarse"][0] >= radii["coarse"][1]
+    assert peak_err < 0.2 * nodal_err, (peak_err, nodal_err)
