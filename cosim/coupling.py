@@ -179,14 +179,19 @@ class IQNILS(Accelerator):
         return x_tilde + W[:, keep] @ alpha
 
 
-def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0) -> Accelerator:
-    """Accelerator by scene name: "constant", "aitken" or "iqn-ils" (``reuse``: earlier problems kept)."""
+def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None
+                     ) -> Accelerator:
+    """Accelerator by scene name: "constant", "aitken" or "iqn-ils".
+
+    ``relaxation`` is the constant factor and Aitken's first one; IQN-ILS takes ``first_step`` (default
+    ``relaxation``) as its first step without columns and keeps the columns of ``reuse`` earlier problems.
+    """
     if name == "constant":
         return ConstantRelaxation(relaxation)
     if name == "aitken":
         return Aitken(relaxation)
     if name == "iqn-ils":
-        return IQNILS(relaxation, reuse=reuse)
+        return IQNILS(relaxation if first_step is None else first_step, reuse=reuse)
     raise ValueError(f"unknown acceleration {name!r}; allowed: constant, aitken, iqn-ils")
 
 
@@ -210,6 +215,7 @@ def couple(
     tolerance: float = 1e-4,
     max_iterations: int = 30,
     reference: np.ndarray | None = None,
+    initial: np.ndarray | None = None,
     length_scale: float = 1e-3,
     on_iteration: Callable[[dict], None] | None = None,
     raise_on_failure: bool = False,
@@ -219,14 +225,17 @@ def couple(
     Converged when the relative interface residual |x~ - x| / |x~ - reference| and the relative change of
     the fluid force both fall below ``tolerance``. ``reference`` is the unloaded profile (default: the
     solid's interface at entry); the denominator has a floor of 1e-3 * length_scale per point so that a
-    vanishing load does not make the test unreachable. On failure both participants are rolled back to the
-    checkpoint taken at entry, so nothing half-done is committed.
+    vanishing load does not make the test unreachable. ``initial`` is the first iterate (default: the
+    solid's interface at entry), for instance a prediction from the previous pH stage. On failure both
+    participants are rolled back to the checkpoint taken at entry, so nothing half-done is committed.
     """
     checkpoint = (copy.deepcopy(solid.get_state()), copy.deepcopy(fluid.get_state()))
     accelerator.reset()
     x = np.asarray(solid.interface(), dtype=float).copy()
     shape = x.shape
     ref = (x if reference is None else np.asarray(reference, dtype=float)).ravel().copy()
+    if initial is not None:
+        x = np.asarray(initial, dtype=float).reshape(shape).copy()
     floor = 1e-3 * length_scale * math.sqrt(x.size / 2)
     history: list[dict] = []
     force_prev: float | None = None

@@ -188,6 +188,11 @@ class FluidParticipant:
         self._last = (profile.copy(), load)
         return load
 
+    @property
+    def last_flow(self) -> Any:
+        """The flow result of the last solve (None before any, or for a blocked valve)."""
+        return None if self._last is None else self._last[1].flow
+
     def get_state(self) -> Any:
         return copy.copy(self._last)
 

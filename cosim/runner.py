@@ -59,6 +59,7 @@ RESULT_FIELDS = (
     "drag_no_fsi_n",
     "drag_fsi_n",
     "coupling_iterations",
+    "predicted_start",
     "fluid_solves",
     "fluid_iterations",
     "fluid_iterations_no_fsi",
@@ -239,7 +240,7 @@ def run_scene(
     prev_fluid_case: Path | None = None
     error: CosimError | None = None
     accel = make_accelerator(scene.coupling.acceleration, scene.coupling.relaxation,
-                             reuse=scene.coupling.reuse_stages)
+                             reuse=scene.coupling.reuse_stages, first_step=scene.coupling.first_step)
     reporter.start(len(plan.stages), f"scene '{scene.name}'")
     try:
         for stage in plan.stages:
@@ -406,6 +407,31 @@ def _fmt(v: Any) -> str:
     return "-" if v is None else f"{v:.4f}"
 
 
+def _predicted_profile(prev_dir: Path, profile: np.ndarray, drag_no_fsi: float | None, pipe: float
+                       ) -> np.ndarray | None:
+    """First coupling iterate predicted from the previous stage: its FSI displacement of the gel surface,
+    scaled by the ratio of this stage's no-FSI drag to that stage's (the load grows with the swelling).
+
+    None (start from the unloaded shape) when the previous stage has no converged open-valve FSI result,
+    its surface has other nodes, or the prediction would close more than half of the gap.
+    """
+    try:
+        prev = (casedir.read_status(prev_dir) or {}).get("results") or {}
+        ref_prev = np.genfromtxt(prev_dir / "profile_no_fsi.csv", delimiter=",", skip_header=1)
+        fsi_prev = np.genfromtxt(prev_dir / "profile_fsi.csv", delimiter=",", skip_header=1)
+    except (OSError, ValueError):
+        return None
+    drag_prev = prev.get("drag_no_fsi_n")
+    if (not prev.get("converged") or prev.get("valve_closed") or not drag_prev or not drag_no_fsi
+            or ref_prev.shape != profile.shape or fsi_prev.shape != profile.shape):
+        return None
+    x0 = profile + (fsi_prev - ref_prev) * (drag_no_fsi / drag_prev)
+    x0[[0, -1], 1] = 0.0  # the poles stay on the axis
+    if not np.all(np.isfinite(x0)) or gap_of(x0, pipe) < 0.5 * gap_of(profile, pipe):
+        return None
+    return x0
+
+
 def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_fluid_case: Path | None,
                accel: Any, reporter: Reporter) -> dict:
     t0 = time.monotonic()
@@ -479,6 +505,10 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         solver, stage.pH, pressure_reference=eff.pressure_reference, inlet_pressure_pa=fl.inlet_pressure_pa,
         outlet_pressure_pa=fl.outlet_pressure_pa, wall_shear=stage.wall_shear,
     )
+    initial = None
+    if scene.coupling.predictor and stage.fsi == "two-way" and prev_fluid_case is not None and not first_load.closed:
+        initial = _predicted_profile(prev_fluid_case.parent, profile, row["drag_no_fsi_n"], pipe)
+    row["predicted_start"] = initial is not None
     if stage.fsi == "one-way":
         final_profile = gel_part.solve(first_load)
         result_load, iterations, converged = first_load, 1, True
@@ -496,6 +526,12 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             # the cost of this iteration's flow solve (0 when it was reused), kept in the history
             entry["fluid_iterations"] = fluid_part.iterations - fluid_seen[0]
             entry["fluid_time_s"] = round(fluid_part.wall_time_s - fluid_seen[1], 3)
+            if entry["fluid_iterations"]:  # the simpleFoam runs of this solve: settings and iterations reached
+                flow = fluid_part.last_flow
+                entry["fluid_runs"] = [
+                    f"{a.get('settings')}: {a.get('iterations')}" + ("" if a.get("converged") else f" ({a.get('why')})")
+                    for a in (getattr(flow, "attempts", None) or [])
+                ]
             fluid_seen[:] = [fluid_part.iterations, fluid_part.wall_time_s]
             try:
                 solver.write_vtu(str(iter_dir / f"gel_{k:02d}.vtu"))
@@ -518,7 +554,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
 
         try:
             res = couple(gel_part, fluid_part, acc, tolerance=scene.coupling.tolerance,
-                         max_iterations=scene.coupling.max_iterations, reference=profile,
+                         max_iterations=scene.coupling.max_iterations, reference=profile, initial=initial,
                          length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration)
         except ValueError as exc:  # e.g. a non-finite fluid load rejected by solid.SurfaceLoad
             raise ConvergenceError(f"stage {stage.index}: invalid data in the coupling loop: {exc}") from exc

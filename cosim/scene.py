@@ -106,6 +106,12 @@ class Coupling:
     tolerance: float = 1e-4
     max_iterations: int = 30
     reuse_stages: int = 1
+    #: IQN-ILS's first step when it has no columns yet: x1 = x0 + first_step (x~0 - x0). 1 takes the
+    #: gel's own answer to the first load, which is an equilibrium shape (contact included).
+    first_step: float = 1.0
+    #: Start each stage's coupling from the previous stage's FSI displacement, scaled by the ratio of the
+    #: no-FSI drags (false: from the unloaded swollen shape).
+    predictor: bool = True
 
 
 @dataclass(frozen=True)
@@ -196,6 +202,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("fluid", "processes"): (1, 256, True, True),
     ("fluid", "timeout_s"): (0.0, 1e6, False, True),
     ("coupling", "relaxation"): (0.0, 1.0, False, True),
+    ("coupling", "first_step"): (0.0, 1.0, False, True),
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
     ("coupling", "reuse_stages"): (0, 100, True, True),

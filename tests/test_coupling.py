@@ -204,3 +204,26 @@ def test_iqn_ils_reuse_speeds_up_the_next_problem():
     assert first.converged and second.converged and fresh.converged
     assert second.iterations < fresh.iterations
     np.testing.assert_allclose(second.profile, fresh.profile, rtol=0, atol=1e-5 * np.abs(fresh.profile).max())
+
+
+def test_initial_iterate_starts_the_loop_and_gives_the_same_fixed_point():
+    """A start near the answer (a predictor) converges in fewer iterations to the same fixed point."""
+    fluid, solid, exact = _problem([0.3, 0.15, -0.1])
+    cold = couple(solid, fluid, IQNILS(1.0), tolerance=1e-8, max_iterations=50, reference=solid.x0)
+    fluid2, solid2, _ = _problem([0.3, 0.15, -0.1])
+    guess = solid2.x0 + 0.95 * (exact - solid2.x0)  # 5% off, as the previous stage's displacement is
+    warm = couple(solid2, fluid2, IQNILS(1.0), tolerance=1e-8, max_iterations=50, reference=solid2.x0,
+                  initial=guess.reshape(-1, 2))
+    assert cold.converged and warm.converged
+    assert warm.iterations < cold.iterations
+    assert warm.history[0]["residual"] < 0.1 < cold.history[0]["residual"]
+    span = np.linalg.norm(exact - solid.x0)
+    assert np.linalg.norm(warm.profile.ravel() - exact) < 1e-6 * span
+    assert np.linalg.norm(cold.profile.ravel() - exact) < 1e-6 * span
+
+
+def test_first_step_of_iqn_ils_is_configurable():
+    acc = make_accelerator("iqn-ils", 0.5, first_step=1.0)
+    x, xt = np.zeros(4), np.ones(4)
+    np.testing.assert_allclose(acc.next(x, xt), xt)  # no columns yet: the full step
+    np.testing.assert_allclose(make_accelerator("iqn-ils", 0.5).next(x, xt), 0.5 * xt)

@@ -11,6 +11,7 @@ from cosim.errors import ConvergenceError, FoamNotFoundError, SolverError
 from cosim.foam import FluidSolver, check_mesh, find_openfoam, run_app, sphere_profile
 from cosim.foam import run as foam_run
 from cosim.foam.solver import patch_fluxes
+from cosim.stokes_reference import haberman_sayre_poiseuille
 
 R, U, D = 1.7e-3, 6e-3, 15e-3
 MU, RHO = 1e-3, 1000.0
@@ -70,12 +71,26 @@ def test_haberman_sayre_sphere_coarse(tmp_path):
     # per-face loads integrate back to the force function object's pressure part
     fp, fs_ = res.surface.axial_force()
     assert fp == pytest.approx(res.drag_pressure_n, rel=1e-3)
-    assert fp + fs_ == pytest.approx(res.drag_n, rel=2e-2)
+    # the wallShearStress object takes the wall gradient from the cell values, the forces object from the
+    # patch: with the full non-orthogonal correction the two viscous parts differ by 2.1% of the drag here
+    assert fp + fs_ == pytest.approx(res.drag_n, rel=3e-2)
     s = res.surface
     assert np.all(np.diff(s.theta) > 0) and s.theta[0] >= 0 and s.theta[-1] <= math.pi
     np.testing.assert_allclose(np.hypot(s.x, s.r), a, rtol=3e-3)
     assert s.area_m2.sum() == pytest.approx(4 * math.pi * a**2, rel=3e-3)
     assert s.shear_pa[np.argmin(abs(s.theta - math.pi / 2))] > 0  # flow drags the equator downstream
+
+
+@pytest.mark.foam
+def test_haberman_sayre_sphere_medium_within_two_percent(tmp_path):
+    """The issue's target: K_P within 2% on the medium mesh. Measured 0.9918 (coarse 0.9710, fine 0.9979,
+    xfine 1.0011); the Taylor-Hood reference of cosim.stokes_reference converges to 1.0046 K_P."""
+    a = 0.5 * R
+    fs = _solver(tmp_path, inlet_pressure_pa=0.01, model="laminar", inlet="static", level="medium")
+    res = fs.solve(sphere_profile(a))
+    u_max = 2 * res.flow_rate_m3s / (math.pi * R**2)
+    k = res.drag_n / (6 * math.pi * MU * a * u_max)
+    assert k == pytest.approx(haberman_sayre_poiseuille(0.5), rel=2e-2)
 
 
 @pytest.mark.foam

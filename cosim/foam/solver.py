@@ -46,6 +46,11 @@ _FIELDS = ("U", "p", "k", "omega", "nut", "phi")
 # restart pay for the memory of its first iterations (SIMPLE here gains a decade in about 40
 # iterations; a 50-iteration memory fades by a decade only every 115).
 SETTLE_WINDOW = 20
+# A run that stopped on simpleFoam's own test (the running mean met the current value, which an
+# oscillating flow rate does at every crossing) but not on the window spread here continues for
+# this many iterations and is judged over its last window. It used to be 200: a 1e-4 flow-rate
+# wobble at stage 6 then cost 200 iterations where its first 50 had settled it.
+CONTINUATION_ITERATIONS = 3 * SETTLE_WINDOW
 _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
 
 # Iteration caps per level (SIMPLE iterations per attempt)
@@ -61,6 +66,7 @@ _ATTEMPTS: tuple[dict[str, Any], ...] = (
         "relaxP": 0.3,
         "relaxTurb": 0.5,
         "gradScheme": "cellLimited Gauss linear 1",
+        "snGradScheme": "limited corrected 0.5",
     },
     {
         "name": "upwind",
@@ -71,6 +77,7 @@ _ATTEMPTS: tuple[dict[str, Any], ...] = (
         "divU": "bounded Gauss upwind",
         "divTurb": "bounded Gauss upwind",
         "gradScheme": "cellLimited Gauss linear 1",
+        "snGradScheme": "limited corrected 0.5",
     },
 )
 
@@ -282,7 +289,7 @@ class FluidSolver:
                     # last window: long runs near closure drift between the states of the RANS limit cycle
                     self._reset_run(case, params, attempt, keep_fields=start_fields_warm,
                                     settle_scale=1e-6 if cont else 1.0,
-                                    end_time=min(self.max_iterations, 200) if cont else None)
+                                    end_time=min(self.max_iterations, CONTINUATION_ITERATIONS) if cont else None)
                 first = False
                 label = attempt["name"] + (f" (continued {cont})" if cont else "")
                 self._say(f"simpleFoam ({model}, {label}{', warm start' if start_fields_warm else ''})")
@@ -447,6 +454,7 @@ class FluidSolver:
             "divTurb": "bounded Gauss limitedLinear 1",
             "gradScheme": "Gauss linear",
             "nNonOrthCorr": 1,
+            "snGradScheme": "corrected",
             "pRelTol": 0.05,
             "URelTol": 0.1,
         }
