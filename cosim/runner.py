@@ -568,7 +568,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         else:
             final_profile, result_load, iterations, converged = res.profile, res.load, res.iterations, True
     final_profile = np.asarray(final_profile, dtype=float)
-    row["radius_fsi_mm"] = peak_radius(final_profile) * 1e3
+    # the wall bounds the surface: between contact nodes the interpolated peak may overshoot it
+    row["radius_fsi_mm"] = min(peak_radius(final_profile), max(pipe, float(final_profile[:, 1].max()))) * 1e3
     row["far"] = flow_area_reduction(pipe, row["radius_no_fsi_mm"] * 1e-3, row["radius_fsi_mm"] * 1e-3)
     row["coupling_iterations"] = iterations
     row["converged"] = converged

@@ -1,5 +1,8 @@
 """Coupling benchmark: constant relaxation (0.5), Aitken and IQN-ILS side by side on the paper's stages.
 
+IQN-ILS runs twice: with the stage predictor (the scene default) and without it. Every accelerator
+starts its stages from the predictor unless its name says otherwise.
+
 Writes benchmarks/coupling.csv with, per accelerator and stage: coupling iterations, fluid solves and
 iterations, wall time, the time in the fluid solver and in the gel solver, and the time of one cold fluid
 solve of the same (no-FSI) geometry for comparison.
@@ -24,7 +27,7 @@ from cosim.progress import Reporter
 from cosim.runner import _fluid_solver, run_scene
 from cosim.scene import default_scene
 
-ACCELERATORS = ("constant", "aitken", "iqn-ils")
+ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-no-predictor")
 
 
 def main(argv=None) -> int:
@@ -34,7 +37,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tolerance", type=float, default=1e-4)
     ap.add_argument("--reference", default="outlet", choices=("outlet", "mean"))
     ap.add_argument("--out", default="benchmarks/coupling.csv")
-    ap.add_argument("--accelerators", nargs="+", default=list(ACCELERATORS), choices=ACCELERATORS)
+    ap.add_argument("--accelerators", nargs="+", default=list(ACCELERATORS), choices=ACCELERATORS,
+                    help="iqn-ils-no-predictor: IQN-ILS with every stage started from the unloaded shape")
     ap.add_argument("--work", default=None, help="directory for the runs (default: a temporary one)")
     args = ap.parse_args(argv)
 
@@ -48,7 +52,9 @@ def main(argv=None) -> int:
     rep = Reporter()
     rows = []
     for acc in args.accelerators:
-        scene = base.replace("coupling", acceleration=acc, relaxation=0.5, tolerance=args.tolerance, max_iterations=40)
+        method, predictor = acc.removesuffix("-no-predictor"), not acc.endswith("-no-predictor")
+        scene = base.replace("coupling", acceleration=method, relaxation=0.5, tolerance=args.tolerance,
+                             max_iterations=40, predictor=predictor)
         scene = parse_named(scene, f"bench-{acc}")
         t0 = time.perf_counter()
         outcome = run_scene(scene, work / acc, fresh=True, reporter=rep)

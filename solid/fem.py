@@ -538,8 +538,15 @@ class GelShellSolver:
 
     def effective_radius(self) -> float:
         """Largest radial coordinate of the deformed outer surface (the exact maximum over its quadratic
-        facets, which lies between nodes once the load has moved the equator), m."""
-        return _p2_peak(self.surface_points()[:, 1])
+        facets, which lies between nodes once the load has moved the equator), m.
+
+        Bounded by the wall (or by the nodes, which the contact penalty lets sit a hair beyond it):
+        contact is enforced at the surface nodes, and at the edge of a contact zone the quadratic between
+        two nodes on the wall overshoots it (by up to 0.5% of the radius on the coarse gel mesh), an
+        artefact of the discretisation, not a penetration.
+        """
+        peak = _p2_peak(self.surface_points()[:, 1])
+        return peak if self.pipe_radius is None else min(peak, max(self.pipe_radius, self.surface_points()[:, 1].max()))
 
     def outer_radius_hoop_stretch(self) -> float:
         """Hoop stretch from the dry state at the equator of the outer surface: lambda0 r / R."""
