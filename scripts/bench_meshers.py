@@ -38,15 +38,16 @@ addLayers       false;
 geometry
 {{
     gel.stl {{ type triSurfaceMesh; name gel; }}
+    gapBox {{ type searchableBox; min ({bx0} {br0} -1); max ({bx1} {br1} 1); }}
 }}
 castellatedMeshControls
 {{
     maxLocalCells 2000000; maxGlobalCells 4000000; minRefinementCells 0; maxLoadUnbalance 0.1;
     nCellsBetweenLevels 3;
     features ();
-    refinementSurfaces {{ gel {{ level ({level} {level}); patchInfo {{ type wall; }} }} }}
+    refinementSurfaces {{ gel {{ level ({surface_level} {surface_level}); patchInfo {{ type wall; }} }} }}
     resolveFeatureAngle 30;
-    refinementRegions {{ gel {{ mode distance; levels (({band} {level})); }} }}
+    refinementRegions {{ gapBox {{ mode inside; levels ((1e15 {level})); }} }}
     locationInMesh ({loc_x} {loc_r} {loc_z});
     allowFreeStandingZoneFaces true;
 }}
@@ -96,9 +97,10 @@ def write_prismatic_stl(path: Path, profile: np.ndarray, z0: float, z1: float) -
 class SnappySolver(FluidSolver):
     """FluidSolver whose mesh is a uniform slab snapped to the gel by snappyHexMesh (cold solves only)."""
 
-    def __init__(self, *args, surface_level: int = 4, background_cells_r: int = 16, **kw):
+    def __init__(self, *args, surface_level: int = 0, background_cells_r: int = 16, **kw):
         super().__init__(*args, **kw)
-        self.surface_level = surface_level
+        self.surface_level = surface_level  # 0: from the gap
+        self.gap_level = surface_level
         self.background_cells_r = background_cells_r
         self.mesh_time_s = 0.0
         self._profile: np.ndarray | None = None
@@ -108,6 +110,10 @@ class SnappySolver(FluidSolver):
         return super().solve(profile, warm_start=False)
 
     def _mesh(self, case: Path) -> None:
+        saved = case.parent / f"{case.name}-polyMesh"
+        if saved.is_dir():  # meshed once already (mesh_only): reuse it instead of snapping again
+            shutil.copytree(saved, case / "constant" / "polyMesh", dirs_exist_ok=True)
+            return
         t0 = time.perf_counter()
         R, U, D = self.pipe_radius, self.upstream, self.downstream
         h = R / self.background_cells_r
@@ -119,9 +125,15 @@ class SnappySolver(FluidSolver):
         write_block_geometry(layout, case / "system" / "blockGeometry", thickness=h)
         write_prismatic_stl(case / "constant" / "triSurface" / "gel.stl", self._profile, -0.5 * h, 1.5 * h)
         a = float(np.max(self._profile[:, 1]))
-        band = max(R - a, h / 2 ** self.surface_level)  # the whole gap at the surface level
+        # the gap level L: cells of h / 2^L, at least 6 across the gap, in a box over the equator; the
+        # rest of the gel surface two levels coarser
+        gap = R - a
+        level = self.surface_level if self.surface_level else max(1, math.ceil(math.log2(6 * h / gap)))
+        self.gap_level = level
+        half = 0.25 * a
         (case / "system" / "snappyHexMeshDict").write_text(SNAPPY_DICT.format(
-            level=self.surface_level, band=f"{band:.6g}",
+            level=level, surface_level=max(0, level - 2), bx0=f"{-half:.6g}", bx1=f"{half:.6g}",
+            br0=f"{a - 2 * gap:.6g}", br1=f"{R + h:.6g}",
             loc_x=f"{-0.9 * U:.6g}", loc_r=f"{0.5 * R:.6g}", loc_z=f"{0.5 * h:.6g}"))
         t = min(self.timeout_s, 900)
         run_app("blockMesh", case=case, timeout_s=t)
@@ -133,6 +145,23 @@ class SnappySolver(FluidSolver):
                 stale.unlink()
         check_mesh(case, timeout_s=t)
         self.mesh_time_s = time.perf_counter() - t0
+        shutil.copytree(case / "constant" / "polyMesh", saved)
+
+
+def mesh_only(fs: FluidSolver, profile: np.ndarray) -> float:
+    """Write the case and mesh it as a solve would, without simpleFoam; return the meshing time (s)."""
+    from cosim.foam.mesh import MESH_LEVELS, block_layout, normalise_profile
+
+    prof = normalise_profile(profile, fs.pipe_radius)
+    layout = block_layout(prof, pipe_radius=fs.pipe_radius, upstream=fs.upstream, downstream=fs.downstream,
+                          level=MESH_LEVELS[fs.level])
+    fs.case_dir.mkdir(parents=True, exist_ok=True)
+    if isinstance(fs, SnappySolver):
+        fs._profile = prof
+    t0 = time.perf_counter()
+    fs._prepare(fs.case_dir, fs._parameters("kOmegaSST", layout), layout)
+    fs._mesh(fs.case_dir)
+    return time.perf_counter() - t0
 
 
 def mesh_stats(case: Path, a: float, R: float, wedge_deg: float) -> dict:
@@ -141,11 +170,14 @@ def mesh_stats(case: Path, a: float, R: float, wedge_deg: float) -> dict:
 
     (case / "case.foam").touch()
     reader = pv.POpenFOAMReader(str(case / "case.foam"))
-    reader.enable_all_patch_arrays()
+    reader.disable_all_cell_arrays()  # the mesh only (the 0/ fields hold caseParameters macros)
+    reader.disable_all_point_arrays()
     mesh = reader.read()["internalMesh"]
     phi = math.radians(wedge_deg) / 2
-    p0 = (0.0, (a + 1e-9) * math.cos(phi), (a + 1e-9) * math.sin(phi))
-    p1 = (0.0, (R - 1e-9) * math.cos(phi), (R - 1e-9) * math.sin(phi))
+    x = 0.0123 * a  # off the x = 0 face plane of the structured mesh, where the line would touch two columns
+    r0 = math.sqrt(a * a - x * x) + 1e-9
+    p0 = (x, r0 * math.cos(phi), r0 * math.sin(phi))
+    p1 = (x, (R - 1e-9) * math.cos(phi), (R - 1e-9) * math.sin(phi))
     across = len(mesh.find_cells_intersecting_line(p0, p1))
     log = (case / "log.checkMesh").read_text()
     failed = "Failed" in log and "mesh checks" in log
@@ -158,7 +190,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--radii-mm", type=float, nargs="+", default=[1.0906, 1.5816, 1.666])
     ap.add_argument("--block-levels", nargs="+", default=["coarse", "medium"])
-    ap.add_argument("--snappy-levels", type=int, nargs="+", default=[3, 4, 5])
+    ap.add_argument("--snappy-levels", type=int, nargs="+", default=[0],
+                    help="refinement levels in the gap box (0: the smallest with 6 cells across the gap)")
+    ap.add_argument("--no-flow", action="store_true", help="mesh only (no simpleFoam)")
     ap.add_argument("--out", default="benchmarks/meshers.csv")
     ap.add_argument("--work", default=None)
     args = ap.parse_args(argv)
@@ -184,26 +218,26 @@ def main(argv=None) -> int:
                 fs = FluidSolver(case, level=level, **common)
             else:
                 fs = SnappySolver(case, level=level, surface_level=s_level, **common)
-            row = {"gel_radius_mm": a_mm, "gap_mm": (R - a) * 1e3, "mesher": mesher,
-                   "level": level if s_level is None else f"surface level {s_level}"}
-            t0 = time.perf_counter()
+            row = {"gel_radius_mm": a_mm, "gap_mm": (R - a) * 1e3, "mesher": mesher, "level": level}
             try:
-                res = fs.solve(profile, warm_start=False)
+                row["mesh_time_s"] = mesh_only(fs, profile)
+                if s_level is not None:
+                    row["level"] = f"gap level {fs.gap_level}"
+                row.update(mesh_stats(case, a, R, fs.wedge_angle_deg))
+                print(f"{name}: {row['cells']} cells, {row['cells_across_gap']} across the gap, checkMesh "
+                      f"{'ok' if row['checkmesh_ok'] else 'FAILED'}, meshed in {row['mesh_time_s']:.1f} s", flush=True)
+                if not args.no_flow:
+                    t0 = time.perf_counter()
+                    res = fs.solve(profile, warm_start=False)
+                    row.update(converged=res.converged, iterations=res.iterations,
+                               wall_time_s=time.perf_counter() - t0, flow_rate_m3s=res.flow_rate_m3s,
+                               drag_n=res.drag_n, settings=res.settings)
+                    print(f"  Q {res.flow_rate_m3s:.5g} m^3/s, drag {res.drag_n:.5g} N, {res.iterations} its, "
+                          f"{row['wall_time_s']:.1f} s", flush=True)
             except CosimError as exc:
                 row["error"] = str(exc).splitlines()[0]
                 print(f"{name}: {row['error']}")
-                if (case / "log.checkMesh").exists():
-                    row.update(mesh_stats(case, a, R, fs.wedge_angle_deg))
-                rows.append(row)
-                continue
-            row.update(mesh_stats(case, a, R, fs.wedge_angle_deg))
-            row.update(mesh_time_s=getattr(fs, "mesh_time_s", None), converged=res.converged,
-                       iterations=res.iterations, wall_time_s=time.perf_counter() - t0,
-                       flow_rate_m3s=res.flow_rate_m3s, drag_n=res.drag_n, settings=res.settings)
             rows.append(row)
-            print(f"{name}: {row['cells']} cells, {row['cells_across_gap']} across the gap, "
-                  f"Q {res.flow_rate_m3s:.5g}, drag {res.drag_n:.5g}, {res.iterations} its, "
-                  f"{row['wall_time_s']:.1f} s", flush=True)
     write_csv(rows, args.out)
     print(f"written {args.out} (cases in {work})")
     return 0

@@ -325,7 +325,11 @@ class FluidSolver:
                 self._say(f"attempt '{label}' did not converge: {verdict['why']}")
                 # a sane but unfinished run is a good start for the next one; a diverged one is not
                 start_fields_warm = verdict["sane"]
-                nearly = verdict["sane"] and verdict.get("stopped_early") and verdict.get("flow_rate_spread", 1) < 1e-3
+                # within 1% over the window: worth a short continuation. (It was 0.1%: at a 1e-4 fluid
+                # tolerance a stage-6 run that stopped at 0.12% switched to the relaxed numerics, ran 8000
+                # iterations without converging, and ended on first-order upwind, 0.4% off in r_FSI.)
+                nearly = (verdict["sane"] and verdict.get("stopped_early")
+                          and max(verdict.get("flow_rate_spread", 1), verdict.get("force_spread", 1)) < 1e-2)
                 if not nearly:
                     break
             if result is not None:
