@@ -110,8 +110,10 @@ class Coupling:
     #: gel's own answer to the first load, which is an equilibrium shape (contact included).
     first_step: float = 1.0
     #: Start each stage's coupling from the previous stage's FSI displacement, scaled by the ratio of the
-    #: no-FSI drags (false: from the unloaded swollen shape).
-    predictor: bool = True
+    #: no-FSI drags (false: from the unloaded swollen shape, whose flow is already solved). Off by default:
+    #: it saves 1-2 coupling iterations at stages 4-6 but its first solve is a full one, and it cost 14%
+    #: more stage time over the six paper stages (scripts/bench_coupling.py, docs/coupling.md).
+    predictor: bool = False
 
 
 @dataclass(frozen=True)

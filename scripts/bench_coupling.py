@@ -1,7 +1,7 @@
 """Coupling benchmark: constant relaxation (0.5), Aitken and IQN-ILS side by side on the paper's stages.
 
-IQN-ILS runs twice: with the stage predictor (the scene default) and without it. Every accelerator
-starts its stages from the predictor unless its name says otherwise.
+IQN-ILS runs twice: as the scene has it (stages start from the unloaded shape) and with the stage
+predictor (coupling.predictor = true).
 
 Writes benchmarks/coupling.csv with, per accelerator and stage: coupling iterations, fluid solves and
 iterations, wall time, the time in the fluid solver and in the gel solver, and the time of one cold fluid
@@ -27,7 +27,7 @@ from cosim.progress import Reporter
 from cosim.runner import _fluid_solver, run_scene
 from cosim.scene import default_scene
 
-ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-no-predictor")
+ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-predictor")
 
 
 def main(argv=None) -> int:
@@ -38,7 +38,8 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", default="outlet", choices=("outlet", "mean"))
     ap.add_argument("--out", default="benchmarks/coupling.csv")
     ap.add_argument("--accelerators", nargs="+", default=list(ACCELERATORS), choices=ACCELERATORS,
-                    help="iqn-ils-no-predictor: IQN-ILS with every stage started from the unloaded shape")
+                    help="iqn-ils-predictor: IQN-ILS with each stage started from the previous stage's FSI "
+                    "displacement (coupling.predictor)")
     ap.add_argument("--work", default=None, help="directory for the runs (default: a temporary one)")
     args = ap.parse_args(argv)
 
@@ -52,7 +53,7 @@ def main(argv=None) -> int:
     rep = Reporter()
     rows = []
     for acc in args.accelerators:
-        method, predictor = acc.removesuffix("-no-predictor"), not acc.endswith("-no-predictor")
+        method, predictor = acc.removesuffix("-predictor"), acc.endswith("-predictor")
         scene = base.replace("coupling", acceleration=method, relaxation=0.5, tolerance=args.tolerance,
                              max_iterations=40, predictor=predictor)
         scene = parse_named(scene, f"bench-{acc}")
