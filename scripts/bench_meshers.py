@@ -97,11 +97,13 @@ def write_prismatic_stl(path: Path, profile: np.ndarray, z0: float, z1: float) -
 class SnappySolver(FluidSolver):
     """FluidSolver whose mesh is a uniform slab snapped to the gel by snappyHexMesh (cold solves only)."""
 
-    def __init__(self, *args, surface_level: int = 0, background_cells_r: int = 16, **kw):
+    def __init__(self, *args, surface_level: int = 0, background_cells_r: int = 16, snappy_timeout_s: float = 900,
+                 **kw):
         super().__init__(*args, **kw)
         self.surface_level = surface_level  # 0: from the gap
         self.gap_level = surface_level
         self.background_cells_r = background_cells_r
+        self.snappy_timeout_s = snappy_timeout_s
         self.mesh_time_s = 0.0
         self._profile: np.ndarray | None = None
 
@@ -137,7 +139,7 @@ class SnappySolver(FluidSolver):
             loc_x=f"{-0.9 * U:.6g}", loc_r=f"{0.5 * R:.6g}", loc_z=f"{0.5 * h:.6g}"))
         t = min(self.timeout_s, 900)
         run_app("blockMesh", case=case, timeout_s=t)
-        run_app("snappyHexMesh", case=case, args=["-overwrite"], timeout_s=t)
+        run_app("snappyHexMesh", case=case, args=["-overwrite"], timeout_s=self.snappy_timeout_s)
         run_app("extrudeMesh", case=case, timeout_s=t)
         for f in ("cellLevel", "pointLevel", "level0Edge", "surfaceIndex"):
             stale = case / "constant" / "polyMesh" / f
@@ -193,6 +195,7 @@ def main(argv=None) -> int:
     ap.add_argument("--snappy-levels", type=int, nargs="+", default=[0],
                     help="refinement levels in the gap box (0: the smallest with 6 cells across the gap)")
     ap.add_argument("--no-flow", action="store_true", help="mesh only (no simpleFoam)")
+    ap.add_argument("--snappy-timeout", type=float, default=900, help="limit of one snappyHexMesh run, s")
     ap.add_argument("--out", default="benchmarks/meshers.csv")
     ap.add_argument("--work", default=None)
     args = ap.parse_args(argv)
@@ -217,7 +220,8 @@ def main(argv=None) -> int:
             if s_level is None:
                 fs = FluidSolver(case, level=level, **common)
             else:
-                fs = SnappySolver(case, level=level, surface_level=s_level, **common)
+                fs = SnappySolver(case, level=level, surface_level=s_level, snappy_timeout_s=args.snappy_timeout,
+                                  **common)
             row = {"gel_radius_mm": a_mm, "gap_mm": (R - a) * 1e3, "mesher": mesher, "level": level}
             try:
                 row["mesh_time_s"] = mesh_only(fs, profile)
@@ -238,7 +242,7 @@ def main(argv=None) -> int:
                 row["error"] = str(exc).splitlines()[0]
                 print(f"{name}: {row['error']}")
             rows.append(row)
-    write_csv(rows, args.out)
+            write_csv(rows, args.out)  # after every case: a stopped run keeps what it measured
     print(f"written {args.out} (cases in {work})")
     return 0
 
