@@ -111,8 +111,8 @@ class Coupling:
     first_step: float = 1.0
     #: Start each stage's coupling from the previous stage's FSI displacement, scaled by the ratio of the
     #: no-FSI drags (false: from the unloaded swollen shape, whose flow is already solved). Off by default:
-    #: it saves 1-2 coupling iterations at stages 4-6 but its first solve is a full one, and it cost 14%
-    #: more stage time over the six paper stages (scripts/bench_coupling.py, docs/coupling.md).
+    #: over the six paper stages it saves 7 of 41 coupling iterations but its first flow solve is a full
+    #: one, and it costs 16% more SIMPLE iterations for the same wall time (docs/coupling.md).
     predictor: bool = False
 
 
