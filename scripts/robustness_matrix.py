@@ -112,18 +112,18 @@ NOTES = {
                    "solvent does not feel, see that row.",
     "fsi-20000Pa-mean": "With pressure_reference = mean the gel carries the first 20000 Pa load (0.70 mm "
                         "displacement), "
-                        "then stops at a limit point at 46% of the second load change: a load ten times the "
+                        "then stops at a limit point at 22% of the second load change (46% before the fluid "
+                        "schemes were corrected): a load ten times the "
                         "paper's is beyond what this shell carries in the model. Before the nodal-J fix this case "
                         "stopped earlier, on the per-iteration VTU output (J < 1 at a node of a strongly deformed "
                         "element made the material evaluation raise).",
     "fsi-stiff": "The stiff gel never reaches the wall up to pH 14: the closure search after the stages used to "
                  "crash on formatting None (TypeError traceback after all stages had finished); it now records "
                  "pH_no_fsi = null.",
-    "fsi-pH5.6-fine": "Mesh levels at pH 5.6: coarse and medium converge (FSI radius 1.5676 and 1.5766 mm). On the "
-                      "fine mesh (8604 cells) the first, rigid-gel kOmegaSST solve did not settle in its default "
-                      "attempt (6000 SIMPLE iterations, 220 s) and the relaxed attempt hit the fluid driver's fixed "
-                      "600 s limit per OpenFOAM run on this shared 2-core machine: a clear SolverError (exit 3), "
-                      "no hang, but no fine result. The limit (FluidSolver timeout_s) is not a scene setting.",
+    "fsi-pH5.6-fine": "Mesh levels at pH 5.6: coarse, medium and fine all converge (FSI radius 1.5715, 1.5771 and "
+                      "1.5804 mm; 8 coupling iterations on medium and fine). Before the full non-orthogonal "
+                      "correction the fine case's first kOmegaSST solve did not settle with the default numerics "
+                      "and the relaxed attempt hit the 600 s limit per OpenFOAM run (a clear error, no result).",
 }
 
 CSV_FIELDS = ("case", "level", "stage", "pH", "outcome", "radius_no_fsi_mm", "radius_fsi_mm", "far", "converged",
