@@ -545,8 +545,9 @@ class GelShellSolver:
         two nodes on the wall overshoots it (by up to 0.5% of the radius on the coarse gel mesh), an
         artefact of the discretisation, not a penetration.
         """
-        peak = _p2_peak(self.surface_points()[:, 1])
-        return peak if self.pipe_radius is None else min(peak, max(self.pipe_radius, self.surface_points()[:, 1].max()))
+        r = self.surface_points()[:, 1]
+        peak = _p2_peak(r)
+        return peak if self.pipe_radius is None else min(peak, max(self.pipe_radius, float(r.max())))
 
     def outer_radius_hoop_stretch(self) -> float:
         """Hoop stretch from the dry state at the equator of the outer surface: lambda0 r / R."""
