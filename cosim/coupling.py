@@ -31,6 +31,7 @@ __all__ = [
     "ConstantRelaxation",
     "Aitken",
     "IQNILS",
+    "InexactFluid",
     "make_accelerator",
     "CouplingResult",
     "couple",
@@ -47,7 +48,11 @@ class SolidParticipant(Protocol):
 
 
 class FluidParticipant(Protocol):
-    """The fluid side: takes an interface profile, returns loads (an object with a scalar ``force``, N)."""
+    """The fluid side: takes an interface profile, returns loads (an object with a scalar ``force``, N).
+
+    A fluid that can solve to a requested settling tolerance also has ``set_tolerance(t)`` and reports
+    the tolerance of each returned load as ``load.tolerance`` (used by ``InexactFluid``).
+    """
 
     def solve(self, profile: np.ndarray) -> Any: ...
     def get_state(self) -> Any: ...
@@ -195,6 +200,39 @@ def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0, firs
     raise ValueError(f"unknown acceleration {name!r}; allowed: constant, aitken, iqn-ils")
 
 
+@dataclass(frozen=True)
+class InexactFluid:
+    """Fluid tolerance per coupling iteration: loose while the interface is far from converged.
+
+    An inexact-Newton rule: the fluid of iteration k is solved to ``factor`` times the interface residual
+    of iteration k-1, clipped to [final, loosest]. The first iterations' flow fields are thrown away
+    with their geometry, so settling them to the final tolerance buys nothing; a converged iterate must
+    have a flow settled to ``final``. The secant columns then carry a fluid error of about ``factor``
+    times the residual they resolve.
+    """
+
+    final: float
+    loosest: float = 1e-4
+    factor: float = 5e-4
+
+    def __post_init__(self):
+        if not 0.0 < self.final <= self.loosest:
+            raise ValueError(f"fluid tolerances: need 0 < final ({self.final!r}) <= loosest ({self.loosest!r})")
+        if not self.factor > 0.0:
+            raise ValueError(f"fluid tolerance factor {self.factor!r} must be positive")
+
+    def tolerance(self, residual: float | None) -> float:
+        """The tolerance for the next fluid solve, after an interface residual (None: nothing known yet)."""
+        if residual is None or not math.isfinite(residual):
+            return self.loosest
+        return min(self.loosest, max(self.final, self.factor * residual))
+
+    def settled(self, load: Any) -> bool:
+        """True when a load was computed to the final tolerance (or carries no tolerance: exact)."""
+        t = getattr(load, "tolerance", None)
+        return t is None or t <= self.final * (1.0 + 1e-9)
+
+
 @dataclass
 class CouplingResult:
     """Outcome of one coupled solve: the committed interface, the last load and the history."""
@@ -219,6 +257,7 @@ def couple(
     length_scale: float = 1e-3,
     on_iteration: Callable[[dict], None] | None = None,
     raise_on_failure: bool = False,
+    inexact: InexactFluid | None = None,
 ) -> CouplingResult:
     """Iterate fluid -> solid to a steady fixed point of the interface profile.
 
@@ -228,6 +267,8 @@ def couple(
     vanishing load does not make the test unreachable. ``initial`` is the first iterate (default: the
     solid's interface at entry), for instance a prediction from the previous pH stage. On failure both
     participants are rolled back to the checkpoint taken at entry, so nothing half-done is committed.
+    ``inexact`` (with a fluid that has ``set_tolerance``) solves the early iterations' flow loosely; an
+    iterate then counts as converged only if its flow was settled to ``inexact.final``.
     """
     checkpoint = (copy.deepcopy(solid.get_state()), copy.deepcopy(fluid.get_state()))
     accelerator.reset()
@@ -239,9 +280,13 @@ def couple(
     floor = 1e-3 * length_scale * math.sqrt(x.size / 2)
     history: list[dict] = []
     force_prev: float | None = None
+    res_prev: float | None = None
     load = None
+    adaptive = inexact is not None and callable(getattr(fluid, "set_tolerance", None))
     try:
         for k in range(1, max_iterations + 1):
+            if adaptive:
+                fluid.set_tolerance(inexact.tolerance(res_prev))
             load = fluid.solve(x.reshape(shape))
             x_tilde = np.asarray(solid.solve(load), dtype=float).ravel()
             if not np.all(np.isfinite(x_tilde)):
@@ -259,12 +304,15 @@ def couple(
                 "force": force,
                 "max_displacement": float(np.abs(x_tilde - ref).max()),
             }
+            if adaptive:
+                entry["fluid_tolerance"] = getattr(load, "tolerance", None)
             history.append(entry)
             if on_iteration is not None:
                 on_iteration(entry)
-            if res < tolerance and dforce < tolerance:
+            settled = not adaptive or inexact.settled(load)
+            if res < tolerance and dforce < tolerance and settled:
                 return CouplingResult(True, k, x_tilde.reshape(shape), load, history, "converged")
-            force_prev = force
+            force_prev, res_prev = force, res
             x = accelerator.next(x.ravel(), x_tilde).reshape(shape)
     except Exception:
         solid.set_state(checkpoint[0])

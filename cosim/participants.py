@@ -38,6 +38,7 @@ class FlowLoad:
     flow: Any  # cosim.foam.FlowResult, or None for a blocked (closed) valve
     closed: bool
     contact_theta: float | None = None
+    tolerance: float | None = None  # the fluid's settling tolerance for this load (None: exact, e.g. blocked)
 
 
 def surface_force(flow: Any) -> float:
@@ -159,21 +160,30 @@ class FluidParticipant:
         self.iterations = 0
         self.wall_time_s = 0.0
         self._last: tuple[np.ndarray, FlowLoad] | None = None
+        self._tolerance: float | None = None  # requested by the coupling loop; None = the solver's own
 
     def seed(self, profile: np.ndarray, load: FlowLoad) -> None:
         """Remember an already computed solve (the no-FSI flow) for its profile."""
         self._last = (np.array(profile, copy=True), load)
 
+    def set_tolerance(self, tolerance: float) -> None:
+        """Settle the next flow solves to ``tolerance`` (relative, flow rate and gel force)."""
+        self._tolerance = float(tolerance)
+
     def solve(self, profile: np.ndarray) -> FlowLoad:
         profile = np.asarray(profile, dtype=float)
         if self._last is not None and self._last[0].shape == profile.shape and np.array_equal(self._last[0], profile):
-            return self._last[1]
+            cached = self._last[1]
+            if cached.tolerance is None or self._tolerance is None or cached.tolerance <= self._tolerance:
+                return cached
         if gap_of(profile, self.pipe_radius) <= self.closure_gap:
             _, theta_c = blocked_load(profile, inlet_pressure_pa=self.p_in, outlet_pressure_pa=self.p_out,
                                       pressure_reference=self.pressure_reference)
             area = np.pi * self.pipe_radius**2
             load = FlowLoad(force=(self.p_in - self.p_out) * area, flow=None, closed=True, contact_theta=theta_c)
         else:
+            if self._tolerance is not None:
+                self.fluid.tolerance = self._tolerance
             flow = self.fluid.solve(resample_profile(profile), warm_start=True)
             self.solves += 1
             self.iterations += int(getattr(flow, "iterations", 0) or 0)
@@ -184,7 +194,8 @@ class FluidParticipant:
                     f"(gap {gap_of(profile, self.pipe_radius) * 1e3:.4f} mm)",
                     log=str(getattr(flow, "log", "")) or None,
                 )
-            load = FlowLoad(force=surface_force(flow), flow=flow, closed=False)
+            load = FlowLoad(force=surface_force(flow), flow=flow, closed=False,
+                            tolerance=getattr(self.fluid, "tolerance", None))
         self._last = (profile.copy(), load)
         return load
 

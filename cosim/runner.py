@@ -23,7 +23,7 @@ import numpy as np
 
 from . import casedir
 from .casedir import OutputWriteError
-from .coupling import couple, make_accelerator
+from .coupling import InexactFluid, couple, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
 from .participants import (
     FlowLoad,
@@ -486,7 +486,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             fluid_iterations_no_fsi=int(flow.iterations),
             fluid_time_no_fsi_s=float(flow.wall_time_s),
         )
-        first_load = FlowLoad(force=surface_force(flow), flow=flow, closed=False)
+        first_load = FlowLoad(force=surface_force(flow), flow=flow, closed=False, tolerance=fluid_solver.tolerance)
         _save_surface(sdir / "surface_no_fsi.csv", flow)
 
     if stage.fsi == "none" or not stage.swelling:
@@ -550,12 +550,15 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             reporter.line(
                 f"stage {stage.index} coupling {entry['iteration']}: residual {entry['residual']:.2e}, "
                 f"force change {entry['force_change']:.2e}, max displacement {entry['max_displacement'] * 1e6:.2f} um"
+                + (f", fluid settled to {entry['fluid_tolerance']:.1e}" if entry.get("fluid_tolerance") else "")
             )
 
         try:
+            inexact = (InexactFluid(final=_fluid_tolerance(scene.coupling.tolerance))
+                       if scene.coupling.inexact_fluid else None)
             res = couple(gel_part, fluid_part, acc, tolerance=scene.coupling.tolerance,
                          max_iterations=scene.coupling.max_iterations, reference=profile, initial=initial,
-                         length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration)
+                         length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration, inexact=inexact)
         except ValueError as exc:  # e.g. a non-finite fluid load rejected by solid.SurfaceLoad
             raise ConvergenceError(f"stage {stage.index}: invalid data in the coupling loop: {exc}") from exc
         casedir.atomic_write_text(sdir / "coupling_history.json", json.dumps(res.history, indent=2))
@@ -626,10 +629,14 @@ class _LazyFluid:
     def __init__(self, factory):
         self._factory = factory
         self._solver = None
+        self.tolerance: float | None = None  # passed on to the driver when it is built and at each solve
 
     def solve(self, profile, warm_start=True):
         if self._solver is None:
             self._solver = self._factory()
+        if self.tolerance is None:
+            self.tolerance = self._solver.tolerance
+        self._solver.tolerance = self.tolerance
         result = self._solver.solve(profile, warm_start=warm_start)
         if not result.converged:
             raise SolverError("flow solve inside the coupling loop did not converge", log=str(result.log))

@@ -1,7 +1,8 @@
 """Coupling benchmark: constant relaxation (0.5), Aitken and IQN-ILS side by side on the paper's stages.
 
-IQN-ILS runs twice: as the scene has it (stages start from the unloaded shape) and with the stage
-predictor (coupling.predictor = true).
+IQN-ILS runs three times: as the scene has it (stages start from the unloaded shape, early flow solves
+settled loosely), with every flow solve settled to the final tolerance (coupling.inexact_fluid = false,
+``iqn-ils-exact``) and with the stage predictor (coupling.predictor = true).
 
 Writes benchmarks/coupling.csv with, per accelerator and stage: coupling iterations, fluid solves and
 iterations, wall time, the time in the fluid solver and in the gel solver, and the time of one cold fluid
@@ -27,7 +28,7 @@ from cosim.progress import Reporter
 from cosim.runner import _fluid_solver, run_scene
 from cosim.scene import default_scene
 
-ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-predictor")
+ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-exact", "iqn-ils-predictor")
 
 
 def main(argv=None) -> int:
@@ -39,7 +40,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="benchmarks/coupling.csv")
     ap.add_argument("--accelerators", nargs="+", default=list(ACCELERATORS), choices=ACCELERATORS,
                     help="iqn-ils-predictor: IQN-ILS with each stage started from the previous stage's FSI "
-                    "displacement (coupling.predictor)")
+                    "displacement (coupling.predictor); iqn-ils-exact: every flow solve settled to the final "
+                    "tolerance (coupling.inexact_fluid = false)")
     ap.add_argument("--work", default=None, help="directory for the runs (default: a temporary one)")
     args = ap.parse_args(argv)
 
@@ -53,9 +55,10 @@ def main(argv=None) -> int:
     rep = Reporter()
     rows = []
     for acc in args.accelerators:
-        method, predictor = acc.removesuffix("-predictor"), acc.endswith("-predictor")
+        method = acc.removesuffix("-predictor").removesuffix("-exact")
         scene = base.replace("coupling", acceleration=method, relaxation=0.5, tolerance=args.tolerance,
-                             max_iterations=40, predictor=predictor)
+                             max_iterations=40, predictor=acc.endswith("-predictor"),
+                             inexact_fluid=not acc.endswith("-exact"))
         scene = parse_named(scene, f"bench-{acc}")
         t0 = time.perf_counter()
         outcome = run_scene(scene, work / acc, fresh=True, reporter=rep)
@@ -73,7 +76,8 @@ def main(argv=None) -> int:
             rows[-1]["fluid_iterations_per_coupling"] = " ".join(str(e.get("fluid_iterations", "")) for e in steps)
     # one cold fluid solve of each stage's no-FSI geometry (same mesh level and model)
     cold = {}
-    iqn_dirs = sorted((work / "iqn-ils").glob("stage-*"))
+    # the no-FSI geometry is the same in every run: take it from the first
+    iqn_dirs = sorted((work / args.accelerators[0]).glob("stage-*"))
     models = {s.index: s.flow_model for s in make_plan(base).stages}
     for d in iqn_dirs:
         prof = d / "profile_no_fsi.csv"

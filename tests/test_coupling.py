@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from cosim.coupling import IQNILS, Aitken, ConstantRelaxation, couple, make_accelerator
+from cosim.coupling import IQNILS, Aitken, ConstantRelaxation, InexactFluid, couple, make_accelerator
 
 
 class FakeLoad:
@@ -227,3 +227,64 @@ def test_first_step_of_iqn_ils_is_configurable():
     x, xt = np.zeros(4), np.ones(4)
     np.testing.assert_allclose(acc.next(x, xt), xt)  # no columns yet: the full step
     np.testing.assert_allclose(make_accelerator("iqn-ils", 0.5).next(x, xt), 0.5 * xt)
+
+
+class InexactLinearFluid(LinearFluid):
+    """The linear fluid solved only to a requested tolerance: its load carries a relative error of that size."""
+
+    def __init__(self, A, b, x0, final):
+        super().__init__(A, b, x0)
+        self.tolerance = final
+        self.requested: list[float] = []
+        self._rng = np.random.default_rng(7)
+
+    def set_tolerance(self, tolerance):
+        self.tolerance = tolerance
+
+    def solve(self, profile):
+        self.requested.append(self.tolerance)
+        load = super().solve(profile)
+        load.values = load.values * (1.0 + self.tolerance * self._rng.uniform(-1.0, 1.0, size=load.values.shape))
+        load.force = float(load.values.sum())
+        load.tolerance = self.tolerance
+        return load
+
+
+def test_inexact_fluid_rule_clips_to_its_bounds():
+    rule = InexactFluid(final=1e-5, loosest=1e-3, factor=0.05)
+    assert rule.tolerance(None) == 1e-3
+    assert rule.tolerance(1.0) == 1e-3
+    assert rule.tolerance(4e-3) == pytest.approx(2e-4)
+    assert rule.tolerance(float("nan")) == 1e-3
+    assert rule.tolerance(1e-5) == 1e-5
+    with pytest.raises(ValueError, match="final"):
+        InexactFluid(final=1e-2, loosest=1e-3)
+
+
+def test_inexact_fluid_converges_to_the_exact_fixed_point_with_a_settled_last_load():
+    """Early loads carry errors up to 1e-3; the converged iterate must still be the exact fixed point."""
+    fluid, solid, exact = _problem([-2.5, -1.2, 0.4])
+    inexact = InexactLinearFluid(fluid.A, fluid.b, fluid.x0, final=1e-8)
+    res = couple(solid, inexact, IQNILS(0.25), tolerance=1e-7, max_iterations=60, reference=solid.x0,
+                 inexact=InexactFluid(final=1e-8, loosest=1e-3))
+    assert res.converged, res.message
+    req = inexact.requested
+    assert req[0] == 1e-3 and req[-1] == 1e-8  # loose first, the final tolerance at the converged iterate
+    assert res.load.tolerance == 1e-8 and res.history[-1]["fluid_tolerance"] == 1e-8
+    err = np.linalg.norm(res.profile.ravel() - exact) / np.linalg.norm(exact - solid.x0)
+    assert err < 1e-5  # as for the exact fluid: the 1e-7 residual over (1 - rho), not the early 1e-3 errors
+
+
+def test_a_loose_load_never_counts_as_converged():
+    """With a final tolerance the fluid never reaches, the loop must not stop on an unsettled load."""
+
+    class StuckFluid(InexactLinearFluid):
+        def set_tolerance(self, tolerance):
+            self.tolerance = max(tolerance, 1e-4)  # cannot settle below 1e-4
+
+    fluid, solid, _ = _problem([0.3])
+    stuck = StuckFluid(fluid.A, fluid.b, fluid.x0, final=1e-4)
+    res = couple(solid, stuck, IQNILS(0.5), tolerance=1e-2, max_iterations=15, reference=solid.x0,
+                 inexact=InexactFluid(final=1e-6, loosest=1e-3))
+    assert not res.converged
+    assert all(h["fluid_tolerance"] >= 1e-4 for h in res.history)
