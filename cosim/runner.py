@@ -135,13 +135,14 @@ def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
 
 
 def _fluid_tolerance(coupling_tolerance: float) -> float:
-    """Fluid settling tolerance: a decade below the coupling's, floored at 1e-5.
+    """Fluid settling tolerance of a converged coupling iterate: two decades below the coupling's, floored at 1e-6.
 
-    Measured with scripts/bench_coupling.py (coarse, IQN-ILS, coupling 1e-4): two decades (1e-6) cost 1.3 to
-    2 times the fluid iterations per stage (runs near closure wander by a few 1e-5 and need continuations)
-    and did not save a single coupling iteration on any of the six stages (5-7 either way).
+    Measured with scripts/bench_coupling.py (coarse, IQN-ILS, coupling 1e-4, docs/coupling.md): with the
+    early iterations solved loosely (coupling.inexact_fluid) the final 1e-6 costs fewer SIMPLE iterations
+    per stage than 1e-5 for every solve did, and the coupling residual no longer stalls on fluid noise
+    (stages 4-6 took 6 iterations instead of 7-8). Below 1e-6 runs near closure wander (RANS limit cycle).
     """
-    return max(1e-5, 0.1 * coupling_tolerance)
+    return max(1e-6, 0.01 * coupling_tolerance)
 
 
 def _rigid_profile(scene: Scene, n: int = 121) -> np.ndarray:
@@ -486,7 +487,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             fluid_iterations_no_fsi=int(flow.iterations),
             fluid_time_no_fsi_s=float(flow.wall_time_s),
         )
-        first_load = FlowLoad(force=surface_force(flow), flow=flow, closed=False, tolerance=fluid_solver.tolerance)
+        first_load = FlowLoad(force=surface_force(flow), flow=flow, closed=False,
+                              tolerance=getattr(fluid_solver, "tolerance", None))
         _save_surface(sdir / "surface_no_fsi.csv", flow)
 
     if stage.fsi == "none" or not stage.swelling:
@@ -554,8 +556,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             )
 
         try:
-            inexact = (InexactFluid(final=_fluid_tolerance(scene.coupling.tolerance))
-                       if scene.coupling.inexact_fluid else None)
+            final = _fluid_tolerance(scene.coupling.tolerance)
+            inexact = InexactFluid(final=final, loosest=max(final, 1e-4)) if scene.coupling.inexact_fluid else None
             res = couple(gel_part, fluid_part, acc, tolerance=scene.coupling.tolerance,
                          max_iterations=scene.coupling.max_iterations, reference=profile, initial=initial,
                          length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration, inexact=inexact)
