@@ -131,6 +131,7 @@ def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
         progress=reporter,
         processes=fl.processes,
         timeout_s=fl.timeout_s,
+        mesh_motion=fl.mesh_motion,
     )
 
 
@@ -530,6 +531,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
             entry["fluid_time_s"] = round(fluid_part.wall_time_s - fluid_seen[1], 3)
             if entry["fluid_iterations"]:  # the simpleFoam runs of this solve: settings and iterations reached
                 flow = fluid_part.last_flow
+                entry["fluid_mesh"] = getattr(flow, "mesh", None)
                 entry["fluid_runs"] = [
                     f"{a.get('settings')}: {a.get('iterations')}" + ("" if a.get("converged") else f" ({a.get('why')})")
                     for a in (getattr(flow, "attempts", None) or [])

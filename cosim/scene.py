@@ -76,6 +76,9 @@ class Fluid:
     inlet: str = "total"
     processes: int = 1
     timeout_s: float = 1800.0
+    #: How a coupling iteration's mesh follows the gel: "regenerate" (blockMesh again, same topology) or
+    #: "moveMesh" (displacementLaplacian motion of the previous mesh, regenerated when its quality drops).
+    mesh_motion: str = "regenerate"
 
 
 @dataclass(frozen=True)
@@ -179,6 +182,7 @@ _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("gel", "core"): ("bonded", "none"),
     ("fluid", "model"): ("auto", "laminar", "kOmegaSST"),
     ("fluid", "inlet"): ("total", "static"),
+    ("fluid", "mesh_motion"): ("regenerate", "moveMesh"),
     ("effects", "fsi"): ("none", "one-way", "two-way", "auto"),
     ("effects", "pressure_reference"): ("outlet", "mean"),
     ("coupling", "acceleration"): ("constant", "aitken", "iqn-ils"),

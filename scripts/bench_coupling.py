@@ -2,7 +2,8 @@
 
 IQN-ILS runs three times: as the scene has it (stages start from the unloaded shape, early flow solves
 settled loosely), with every flow solve settled to the final tolerance (coupling.inexact_fluid = false,
-``iqn-ils-exact``) and with the stage predictor (coupling.predictor = true).
+``iqn-ils-exact``), with the stage predictor (coupling.predictor = true) and with the coupling
+iterations' meshes moved by moveMesh instead of regenerated (fluid.mesh_motion = "moveMesh").
 
 Writes benchmarks/coupling.csv with, per accelerator and stage: coupling iterations, fluid solves and
 iterations, wall time, the time in the fluid solver and in the gel solver, and the time of one cold fluid
@@ -28,7 +29,7 @@ from cosim.progress import Reporter
 from cosim.runner import _fluid_solver, run_scene
 from cosim.scene import default_scene
 
-ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-exact", "iqn-ils-predictor")
+ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-exact", "iqn-ils-predictor", "iqn-ils-movemesh")
 
 
 def main(argv=None) -> int:
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--accelerators", nargs="+", default=list(ACCELERATORS), choices=ACCELERATORS,
                     help="iqn-ils-predictor: IQN-ILS with each stage started from the previous stage's FSI "
                     "displacement (coupling.predictor); iqn-ils-exact: every flow solve settled to the final "
-                    "tolerance (coupling.inexact_fluid = false)")
+                    "tolerance (coupling.inexact_fluid = false); iqn-ils-movemesh: fluid.mesh_motion = 'moveMesh'")
     ap.add_argument("--work", default=None, help="directory for the runs (default: a temporary one)")
     args = ap.parse_args(argv)
 
@@ -55,10 +56,12 @@ def main(argv=None) -> int:
     rep = Reporter()
     rows = []
     for acc in args.accelerators:
-        method = acc.removesuffix("-predictor").removesuffix("-exact")
+        method = acc.removesuffix("-predictor").removesuffix("-exact").removesuffix("-movemesh")
         scene = base.replace("coupling", acceleration=method, relaxation=0.5, tolerance=args.tolerance,
                              max_iterations=40, predictor=acc.endswith("-predictor"),
                              inexact_fluid=not acc.endswith("-exact"))
+        if acc.endswith("-movemesh"):
+            scene = scene.replace("fluid", mesh_motion="moveMesh")
         scene = parse_named(scene, f"bench-{acc}")
         t0 = time.perf_counter()
         outcome = run_scene(scene, work / acc, fresh=True, reporter=rep)
@@ -74,6 +77,7 @@ def main(argv=None) -> int:
             steps = json.loads(hist.read_text()) if hist else []
             # fluid iterations of each coupling iteration (the first reuses the no-FSI flow: 0)
             rows[-1]["fluid_iterations_per_coupling"] = " ".join(str(e.get("fluid_iterations", "")) for e in steps)
+            rows[-1]["moved_meshes"] = sum(e.get("fluid_mesh") == "moveMesh" for e in steps)
     # one cold fluid solve of each stage's no-FSI geometry (same mesh level and model)
     cold = {}
     # the no-FSI geometry is the same in every run: take it from the first

@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import ConvergenceError, MeshError, SolverError
 from ._foamdict import write_foam_dict
 from .mesh import MESH_LEVELS, block_layout, normalise_profile, write_block_geometry
+from .motion import move_mesh
 from .results import GelSurface, Monitors, read_gel_surface, read_patch_fluxes
 from .run import log_tail, run_app
 
@@ -113,6 +114,8 @@ class FlowResult:
     settings: str = "default"
     warm_started: bool = False
     attempts: list[dict] = field(default_factory=list)
+    mesh: str = "blockMesh"  # how this solve's mesh was made: blockMesh, moveMesh, or blockMesh after a rejected move
+    mesh_time_s: float = 0.0
 
     def summary(self) -> dict[str, Any]:
         """Scalars as plain data (for JSON/CSV)."""
@@ -157,6 +160,9 @@ class FluidSolver:
     converged (simpleFoam stops when the flow rate is within 1x that of its running mean; the
     result must then vary by less than 10x over the last SETTLE_WINDOW iterations); ``residual_tolerance``
     bounds the initial residuals of p, Ux and Ur. ``wedge_angle_deg``: opening of the wedge mesh.
+    ``mesh_motion``: a warm solve on the same block topology regenerates the mesh with blockMesh
+    ("regenerate") or moves the previous one with moveMesh ("moveMesh", cosim.foam.motion; a moved mesh
+    outside the quality bounds there is regenerated).
     """
 
     def __init__(
@@ -182,6 +188,7 @@ class FluidSolver:
         residual_tolerance: float = 1e-3,
         max_attempts: int = len(_ATTEMPTS),
         processes: int = 1,
+        mesh_motion: str = "regenerate",
     ):
         if level not in MESH_LEVELS:
             raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
@@ -189,6 +196,8 @@ class FluidSolver:
             raise SolverError(f"inlet must be 'total' or 'static', got {inlet!r}")
         if model not in ("auto", "laminar", "kOmegaSST"):
             raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
+        if mesh_motion not in ("regenerate", "moveMesh"):
+            raise SolverError(f"mesh_motion must be 'regenerate' or 'moveMesh', got {mesh_motion!r}")
         if not 0 < wedge_angle_deg <= 10:
             raise SolverError(f"wedge angle must be in (0, 10] degrees, got {wedge_angle_deg!r}")
         self.case_dir = Path(case_dir)
@@ -216,6 +225,7 @@ class FluidSolver:
         if not 1 <= int(processes) <= 256:
             raise SolverError(f"processes must be in [1, 256], got {processes!r}")
         self.processes = int(processes)
+        self.mesh_motion = mesh_motion
 
     # ----------------------------------------------------------------------------------------- API
 
@@ -262,9 +272,33 @@ class FluidSolver:
         # a warm start keeps the numerics the previous solve needed: near closure the default settings
         # fail there every time, and each failed attempt costs a full run
         start_at = min(self._numerics, self.max_attempts - 1) if warm else 0
+        old_mesh = case / "_mesh"
+        shutil.rmtree(old_mesh, ignore_errors=True)
+        move_from = None
+        if (warm and self.mesh_motion == "moveMesh" and self._last is not None and prof is not None
+                and self._last.get("profile") is not None and np.shape(self._last["profile"]) == prof.shape
+                and (case / "constant" / "polyMesh").is_dir()):
+            move_from = self._last["profile"]
+            shutil.copytree(case / "constant" / "polyMesh", old_mesh)
         self._prepare(case, params, layout, _ATTEMPTS[start_at])
-        self._say(f"meshing ({layout.cells()} cells, level {self.level})")
-        self._mesh(case)
+        t_mesh = time.perf_counter()
+        mesh_kind = "blockMesh"
+        if move_from is not None:
+            self._say(f"moving the mesh ({layout.cells()} cells, level {self.level})")
+            shutil.copytree(old_mesh, case / "constant" / "polyMesh")
+            try:
+                ok, why = move_mesh(case, move_from, prof, timeout_s=min(self.timeout_s, 300)).acceptable()
+            except MeshError as exc:
+                ok, why = False, str(exc).splitlines()[0]
+            mesh_kind = "moveMesh" if ok else f"blockMesh (moved mesh rejected: {why})"
+            if not ok:
+                self._say(f"moved mesh rejected ({why}); regenerating it with blockMesh")
+                shutil.rmtree(case / "constant" / "polyMesh")
+        if not mesh_kind.startswith("moveMesh"):
+            self._say(f"meshing ({layout.cells()} cells, level {self.level})")
+            self._mesh(case)
+        mesh_time = time.perf_counter() - t_mesh
+        shutil.rmtree(old_mesh, ignore_errors=True)
         if warm:
             for f in stash.iterdir():
                 shutil.copy2(f, case / "0" / f.name)
@@ -321,6 +355,7 @@ class FluidSolver:
                 attempts.append(verdict)
                 if verdict["converged"]:
                     result = self._result(case, log, verdict, model, reason, layout, t0, warm, attempts)
+                    result.mesh, result.mesh_time_s = mesh_kind, mesh_time
                     break
                 self._say(f"attempt '{label}' did not converge: {verdict['why']}")
                 # a sane but unfinished run is a good start for the next one; a diverged one is not
@@ -349,11 +384,13 @@ class FluidSolver:
             "time": _fmt_time(attempts[-1]["iterations"]),
             "flow_rate": result.flow_rate_m3s,
             "numerics": chosen,
+            "profile": prof,
         }
         self._numerics = chosen
         shutil.rmtree(stash, ignore_errors=True)
         (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
-        (case / "cosim-fluid-warm.json").write_text(json.dumps(self._last, default=str))
+        (case / "cosim-fluid-warm.json").write_text(
+            json.dumps({k: v for k, v in self._last.items() if k != "profile"}, default=str))
         return result
 
     def _run_simplefoam(self, case: Path) -> Path:
@@ -470,7 +507,7 @@ class FluidSolver:
     def _prepare(self, case: Path, params: dict[str, Any], layout, attempt: dict[str, Any] = _ATTEMPTS[0]) -> None:
         """Empty the case (but the warm-start stash) and fill it from the template and the parameters."""
         for child in case.iterdir():
-            if child.name == "_warm":
+            if child.name in ("_warm", "_mesh"):
                 continue
             if child.is_dir():
                 shutil.rmtree(child)
