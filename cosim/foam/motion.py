@@ -38,10 +38,11 @@ __all__ = [
     "move_mesh",
 ]
 
-#: A moved mesh is accepted while checkMesh passes and it stays within these bounds; the regenerated
-#: blockMesh meshes reach about 55 degrees (O-grid corners) and skewness 1 on every level.
-MAX_NON_ORTHOGONALITY_DEG = 65.0
-MAX_SKEWNESS = 3.0
+#: A moved mesh is accepted while checkMesh passes and it stays within these bounds (checkMesh's own
+#: limits, beyond which it reports the mesh as failing). The regenerated blockMesh meshes (coarse) reach
+#: 55 degrees and skewness 0.8 at the stage-1 gel and 65 degrees and 1.25 at stage 6 (0.12 mm gap).
+MAX_NON_ORTHOGONALITY_DEG = 70.0
+MAX_SKEWNESS = 4.0
 
 _HEADER_END = re.compile(r"FoamFile\s*\{.*?\}", re.S)
 
