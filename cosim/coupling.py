@@ -125,17 +125,14 @@ class IQNILS(Accelerator):
 
     name = "iqn-ils"
 
-    def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50, reuse: int = 0,
-                 learn_first_step: bool = False):
+    def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50, reuse: int = 0):
         self.omega0 = omega0
         self.eps = eps
         self.max_columns = max_columns
         self.reuse = reuse
-        self.learn_first_step = learn_first_step
         self._old: list[tuple[list[np.ndarray], list[np.ndarray]]] = []
         self._V: list[np.ndarray] = []
         self._W: list[np.ndarray] = []
-        self._first_scale: float | None = None  # learnt from the previous converged problem
         self.reset()
 
     def reset(self) -> None:
@@ -146,39 +143,16 @@ class IQNILS(Accelerator):
         self._W = []
         self._r_prev: np.ndarray | None = None
         self._xt_prev: np.ndarray | None = None
-        self._first: tuple[np.ndarray, np.ndarray] | None = None  # first iterate and residual of this problem
         self.columns_used = 0
 
     def forget(self) -> None:
-        """Drop all history, reused columns and the learnt first step included (after a failed stage)."""
+        """Drop all history, reused columns included (after a failed stage)."""
         self._old = []
         self._V, self._W = [], []
-        self._first_scale = None
         self.reset()
-
-    def commit(self, x_converged: np.ndarray) -> None:
-        """Learn the first step of the next problem from this converged one (``learn_first_step``).
-
-        s = (x* - x1) . r1 / |r1|^2: how far along its first residual this problem's answer lay. In a
-        sequence of similar problems (the pH stages) the next first step x1 + s r1 then starts near
-        the answer; on the paper's stages s is 1.02-1.12 (the flow load grows as the gap closes).
-        """
-        if not self.learn_first_step or self._first is None:
-            return
-        x1, r1 = self._first
-        rr = float(r1 @ r1)
-        s = float((np.ravel(x_converged) - x1) @ r1) / rr if rr > 0 else math.nan
-        self._first_scale = s if math.isfinite(s) and 0.25 <= s <= 4.0 else None
 
     def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         r = x_tilde - x
-        if self._r_prev is None:
-            self._first = (x.copy(), r.copy())
-            if self._first_scale is not None and self._first_scale > 0:
-                # the learnt first step (the stored columns take over from the second step on)
-                self._r_prev, self._xt_prev = r.copy(), x_tilde.copy()
-                self.columns_used = 0
-                return x + self._first_scale * r
         if self._r_prev is not None:
             self._V.insert(0, r - self._r_prev)
             self._W.insert(0, x_tilde - self._xt_prev)
@@ -210,21 +184,19 @@ class IQNILS(Accelerator):
         return x_tilde + W[:, keep] @ alpha
 
 
-def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None,
-                     learn_first_step: bool = False) -> Accelerator:
+def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None
+                     ) -> Accelerator:
     """Accelerator by scene name: "constant", "aitken" or "iqn-ils".
 
     ``relaxation`` is the constant factor and Aitken's first one; IQN-ILS takes ``first_step`` (default
-    ``relaxation``) as its first step without columns and keeps the columns of ``reuse`` earlier problems;
-    ``learn_first_step`` makes its first step the one the previous converged problem would have needed.
+    ``relaxation``) as its first step without columns and keeps the columns of ``reuse`` earlier problems.
     """
     if name == "constant":
         return ConstantRelaxation(relaxation)
     if name == "aitken":
         return Aitken(relaxation)
     if name == "iqn-ils":
-        return IQNILS(relaxation if first_step is None else first_step, reuse=reuse,
-                      learn_first_step=learn_first_step)
+        return IQNILS(relaxation if first_step is None else first_step, reuse=reuse)
     raise ValueError(f"unknown acceleration {name!r}; allowed: constant, aitken, iqn-ils")
 
 
@@ -339,9 +311,6 @@ def couple(
                 on_iteration(entry)
             settled = not adaptive or inexact.settled(load)
             if res < tolerance and dforce < tolerance and settled:
-                commit = getattr(accelerator, "commit", None)
-                if callable(commit):
-                    commit(x_tilde)
                 return CouplingResult(True, k, x_tilde.reshape(shape), load, history, "converged")
             force_prev, res_prev = force, res
             x = accelerator.next(x.ravel(), x_tilde).reshape(shape)

@@ -242,8 +242,7 @@ def run_scene(
     prev_fluid_case: Path | None = None
     error: CosimError | None = None
     accel = make_accelerator(scene.coupling.acceleration, scene.coupling.relaxation,
-                             reuse=scene.coupling.reuse_stages, first_step=scene.coupling.first_step,
-                             learn_first_step=scene.coupling.learn_first_step)
+                             reuse=scene.coupling.reuse_stages, first_step=scene.coupling.first_step)
     reporter.start(len(plan.stages), f"scene '{scene.name}'")
     try:
         for stage in plan.stages:

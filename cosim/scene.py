@@ -117,9 +117,6 @@ class Coupling:
     #: over the six paper stages it saves 7 of 41 coupling iterations but its first flow solve is a full
     #: one, and it costs 16% more SIMPLE iterations for the same wall time (docs/coupling.md).
     predictor: bool = False
-    #: IQN-ILS's first step at a stage: the multiple of the first residual at which the previous stage's
-    #: answer lay (coupling.IQNILS.commit), instead of the previous stage's columns.
-    learn_first_step: bool = False
     #: Solve the early coupling iterations' flow loosely (inexact Newton, coupling.InexactFluid): to 5e-4
     #: times the previous interface residual, between 1e-4 and the final fluid tolerance (1e-2 times the
     #: coupling tolerance, at least 1e-6). A converged iterate always has a flow settled to the final one.

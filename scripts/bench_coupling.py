@@ -29,8 +29,7 @@ from cosim.progress import Reporter
 from cosim.runner import _fluid_solver, run_scene
 from cosim.scene import default_scene
 
-ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-exact", "iqn-ils-predictor", "iqn-ils-movemesh",
-                "iqn-ils-learn")
+ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-ils-exact", "iqn-ils-predictor", "iqn-ils-movemesh")
 
 
 def main(argv=None) -> int:
@@ -57,12 +56,10 @@ def main(argv=None) -> int:
     rep = Reporter()
     rows = []
     for acc in args.accelerators:
-        method = acc.removesuffix("-predictor").removesuffix("-exact").removesuffix("-movemesh").removesuffix("-learn")
+        method = acc.removesuffix("-predictor").removesuffix("-exact").removesuffix("-movemesh")
         scene = base.replace("coupling", acceleration=method, relaxation=0.5, tolerance=args.tolerance,
                              max_iterations=40, predictor=acc.endswith("-predictor"),
                              inexact_fluid=not acc.endswith("-exact"))
-        if acc.endswith("-learn"):
-            scene = scene.replace("coupling", learn_first_step=True)
         if acc.endswith("-movemesh"):
             scene = scene.replace("fluid", mesh_motion="moveMesh")
         scene = parse_named(scene, f"bench-{acc}")

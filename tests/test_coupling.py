@@ -288,30 +288,3 @@ def test_a_loose_load_never_counts_as_converged():
                  inexact=InexactFluid(final=1e-6, loosest=1e-3))
     assert not res.converged
     assert all(h["fluid_tolerance"] >= 1e-4 for h in res.history)
-
-
-def test_learnt_first_step_starts_a_similar_problem_near_its_answer():
-    """Two problems with the same coupling and a scaled load: the second's first step lands on its answer.
-
-    For x~ = x0 + C L with L = A (x - x0) + b, the answer is x0 + (1 - M)^-1 b; if M has one dominant
-    mode along b the answer lies at s = 1 / (1 - lambda) times the first residual, for any scale of b.
-    """
-    n = 8
-    rng = np.random.default_rng(3)
-    m = 2 * n
-    x0 = np.tile([1e-3, 0.5e-3], n)
-    u = rng.normal(size=m)
-    u /= np.linalg.norm(u)
-    A = 0.4 * np.outer(u, u)  # positive feedback along u (the load grows with the displacement)
-    solid = LinearSolid(np.eye(m), x0, n)
-    acc = IQNILS(1.0, learn_first_step=True)
-    first = couple(solid, LinearFluid(A, 1e-5 * u, x0), acc, tolerance=1e-10, max_iterations=20, reference=x0)
-    assert first.converged
-    assert acc._first_scale == pytest.approx(1 / (1 - 0.4), rel=1e-8)
-    solid.state = {"x": x0.copy(), "solves": 0}
-    second = couple(solid, LinearFluid(A, 2e-5 * u, x0), acc, tolerance=1e-10, max_iterations=20, reference=x0)
-    assert second.converged
-    assert second.history[1]["residual"] < 1e-8  # the learnt step already solved it
-    assert second.iterations < first.iterations
-    acc.forget()
-    assert acc._first_scale is None
