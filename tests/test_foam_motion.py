@@ -77,7 +77,7 @@ def test_movemesh_puts_the_gel_on_the_new_profile_and_matches_a_regenerated_mesh
     results = {}
     for motion in ("moveMesh", "regenerate"):
         fs = FluidSolver(tmp_path / motion, pipe_radius=R, upstream=U, downstream=D, level="coarse",
-                         tolerance=1e-6, mesh_motion=motion)
+                         tolerance=1e-5, mesh_motion=motion)
         fs.solve(prof)
         before = read_points(fs.case_dir)
         results[motion] = fs.solve(prof * 1.01)
@@ -103,7 +103,7 @@ def test_movemesh_puts_the_gel_on_the_new_profile_and_matches_a_regenerated_mesh
 def test_a_move_that_ruins_the_mesh_falls_back_to_blockmesh(tmp_path):
     """From a 1.1 mm to a 1.65 mm gel in one step: the moved gap cells fail the checks; blockMesh takes over."""
     fs = FluidSolver(tmp_path / "case", pipe_radius=R, upstream=U, downstream=D, level="coarse",
-                     tolerance=1e-4, mesh_motion="moveMesh")
+                     tolerance=1e-3, mesh_motion="moveMesh")
     fs.solve(normalise_profile(sphere_profile(1.1e-3, n=121), R))
     res = fs.solve(normalise_profile(sphere_profile(1.65e-3, n=121), R))
     assert res.mesh.startswith("blockMesh (moved mesh rejected: "), res.mesh
