@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ConvergenceError, MeshError, SolverError
 from ._foamdict import write_foam_dict
 from .mesh import MESH_LEVELS, block_layout, normalise_profile, write_block_geometry
-from .motion import move_mesh
+from .motion import mesh_quality, move_mesh
 from .results import GelSurface, Monitors, read_gel_surface, read_patch_fluxes
 from .run import log_tail, run_app
 
@@ -683,10 +683,9 @@ def check_mesh(case: str | Path, *, timeout_s: float = 300) -> Path:
     """Run checkMesh; MeshError (with the failed checks) unless it reports 'Mesh OK.'."""
     case = Path(case)
     log = run_app("checkMesh", case=case, timeout_s=timeout_s)
-    text = log.read_text(errors="replace")
-    if "Mesh OK." not in text:
-        failed = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("***")]
-        raise MeshError(f"checkMesh failed in {case}: {'; '.join(failed) or log_tail(log, 5)}", log=str(log))
+    quality = mesh_quality(log)
+    if not quality.ok:
+        raise MeshError(f"checkMesh failed in {case}: {'; '.join(quality.failed) or log_tail(log, 5)}", log=str(log))
     return log
 
 
