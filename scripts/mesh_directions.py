@@ -3,7 +3,8 @@
 Reruns coupled paper stages (gel medium, coupling tolerance 1e-4, outlet reference) on the medium fluid
 mesh with one family of block edges set to another count: across the gel-wall gap, along the gel, or in
 the inlet/outlet blocks. Prints a table (cells, r_FSI, flow rate, coupling iterations, wall time) and
-writes benchmarks/mesh_directions.csv. The variants are not mesh levels of the framework.
+writes benchmarks/mesh_directions.csv. The base is the uniform family's medium level (16 across the gap, 3936
+cells), from before the gap-first levels this experiment led to; the variants are not mesh levels.
 
     python scripts/mesh_directions.py --stages 1 4 [--variants medium gap24 gap30 along inout]
 """
@@ -23,8 +24,10 @@ from cosim.progress import Reporter
 from cosim.runner import run_scene
 from cosim.scene import load_scene
 
-MEDIUM = foam_mesh.MESH_LEVELS["medium"]
-XFINE = foam_mesh.MESH_LEVELS["xfine"]
+# the experiment behind the gap-first levels: the uniform family's medium and xfine (benchmarks/mesh_directions.csv)
+MEDIUM = foam_mesh.uniform_level("medium", 1.5)
+XFINE = foam_mesh.uniform_level("xfine", 3.0)
+LEVEL = foam_mesh.MESH_LEVELS["medium"]
 VARIANTS = {
     "medium": {},
     "gap24": {"n_gap": 24},
@@ -69,7 +72,7 @@ def main(argv=None) -> int:
                 rep.line(f"  r_FSI {rows[-1]['radius_fsi_mm']} mm, Q {rows[-1]['flow_rate_fsi_m3s']}, "
                          f"{rows[-1]['wall_time_s']:.0f} s")
     finally:
-        foam_mesh.MESH_LEVELS["medium"] = MEDIUM
+        foam_mesh.MESH_LEVELS["medium"] = LEVEL
         if rows:
             write_csv(rows, args.out)
     print("| stage | variant | cells | gap cells | r_FSI (mm) | Q_FSI (m^3/s) | coupling its | wall time (s) |")

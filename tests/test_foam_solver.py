@@ -201,3 +201,28 @@ def test_judge_accepts_a_settled_limit_cycle_and_not_a_drift(tmp_path, monkeypat
                                                                                                        fx[-3:])))
     assert fs._judge(tmp_path, 2000.0)["converged"]
     assert not fs._judge(tmp_path, 2000.0, earlier=(q[:-3], fx[:-3]))["converged"]
+
+
+def test_a_wider_limit_cycle_is_accepted_by_its_settled_mean_and_a_drift_is_not(tmp_path, monkeypatch):
+    """A period-2 wobble of 1.6e-5 relative (16x the 1e-6 tolerance: over the window test's 10x) with a
+    constant window mean is a settled limit cycle, which the solver accepts at a part's end; a drift whose
+    spread is as small is not (its window mean moves by 20x the tolerance), nor a wobble of 2e-4 (200x)."""
+    from cosim.foam import solver as foam_solver
+
+    fs = _solver(tmp_path, tolerance=1e-6)
+    fs._run_end_time = 400
+    k = np.arange(400)
+    cases = {
+        "cycle": 1.0 + 8e-6 * (-1.0) ** k,
+        "drift": 1.0 + 1e-6 * k,
+        "wide": 1.0 + 1e-4 * (-1.0) ** k,
+    }
+    verdicts = {}
+    for name, shape in cases.items():
+        monkeypatch.setattr(foam_solver.Monitors, "read", classmethod(
+            lambda cls, case, s=shape: _synthetic_monitors(6.6e-8 * s, 6.9e-8 * s)))
+        verdicts[name] = fs._judge(tmp_path, 2000.0)
+    assert not verdicts["cycle"]["converged"] and verdicts["cycle"]["limit_cycle"]
+    assert verdicts["cycle"]["flow_rate_spread"] == pytest.approx(1.6e-5, rel=0.01)
+    assert not verdicts["drift"]["limit_cycle"]
+    assert not verdicts["wide"]["limit_cycle"] and verdicts["wide"]["mean_change"] < 1e-9

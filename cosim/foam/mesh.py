@@ -69,7 +69,8 @@ class MeshLevel:
         return self.n_cap * (self.n_inlet + self.n_outlet) + 2 * self.n_gap * self.n_cap + self.n_gap * self.n_arc
 
 
-def _level(name: str, f: float) -> MeshLevel:
+def uniform_level(name: str, f: float) -> MeshLevel:
+    """Every block edge at f times the coarse level's count (the family of levels before the gap-first one)."""
     def n(base: int) -> int:
         return int(round(base * f))
 
@@ -79,14 +80,26 @@ def _level(name: str, f: float) -> MeshLevel:
     return MeshLevel(name, n_gap, n(16), n(24), n(24), n(48), n(16), n(100))
 
 
-# Refinement by a factor ~1.5 per level in each direction. The gel-wall gap carries most of the error
-# (docs/accuracy.md, "Where the error lives"): on the stage-1 medium mesh, 30 cells across the gap instead
-# of 16 moved r_FSI by 0.31%, the finer counts along the gel or in the inlet/outlet blocks by 0.03% or less.
+def gap_first_level(name: str, f: float) -> MeshLevel:
+    """f times the counts of the gap-first medium level: 24 cells across the gap, 24 / 36 along the gel,
+    24 / 48 axially in the inlet / outlet blocks (the coarse level's counts there)."""
+    def n(base: int) -> int:
+        return int(round(base * f))
+
+    return MeshLevel(name, 2 * int(round(12 * f)), n(24), n(36), n(24), n(48), n(24), n(150))
+
+
+# coarse is CI's level (1712 cells). The finer levels refine by a factor 1.4 per level in every direction
+# from a medium that puts its cells where the error is (docs/accuracy.md, "Where the error lives"): on
+# the stage-1 medium mesh of the uniform family (16 cells across the gap, 3936 cells), 30 across the gap
+# moved r_FSI by 0.31%, xfine's counts along the gel or in the inlet/outlet blocks by 0.03% or less, and
+# those blocks held two thirds of the cells. So medium has 24 across the gap and the coarse level's
+# inlet/outlet counts: 3744 cells.
 MESH_LEVELS: dict[str, MeshLevel] = {
-    "coarse": _level("coarse", 1.0),
-    "medium": _level("medium", 1.5),
-    "fine": _level("fine", 2.25),
-    "xfine": _level("xfine", 3.0),
+    "coarse": uniform_level("coarse", 1.0),
+    "medium": gap_first_level("medium", 1.0),
+    "fine": gap_first_level("fine", 1.4),
+    "xfine": gap_first_level("xfine", 1.96),
 }
 
 

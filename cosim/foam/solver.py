@@ -62,6 +62,13 @@ CONTINUATION_ITERATIONS = 3 * SETTLE_WINDOW
 # its fields in another part, judged with the earlier parts' history. Runs that settle on their own before
 # the first boundary are unchanged (every run of the default coarse paper study: at most 770).
 CHUNK_ITERATIONS = 1000
+# A run that ends a part (or its cap) in a limit cycle wider than the window test allows is still accepted
+# when its window mean has settled (moved by less than 2x the tolerance since the window before) and its
+# spread is below this many times the tolerance: the gel is loaded with the window mean. Without this, a
+# stage-1 flow on 36 cells across the gap with a gel-force spread of 1.1-1.8e-5 (tolerance 1e-6) went to
+# the relaxed numerics in the middle of a coupling loop, and the other discretisation moved the loop's fixed
+# point (docs/accuracy.md).
+LIMIT_CYCLE_SPREAD = 100.0
 _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
 
 # Iteration caps per level (SIMPLE iterations per attempt)
@@ -383,6 +390,13 @@ class FluidSolver:
                     # settled in spread, but the window mean still moves more than simpleFoam's own test allows
                     verdict["converged"] = False
                     verdict["why"] = f"window mean still changing by {verdict['mean_change']:.2g}"
+                if verdict["sane"] and not cont and its >= self._run_end_time and not verdict["converged"] \
+                        and verdict["limit_cycle"]:
+                    # ran to its part's end (or its cap) in a limit cycle whose window mean has settled
+                    verdict["converged"] = True
+                    verdict["why"] = (f"settled limit cycle: window mean steady to {verdict['mean_change']:.2g}, "
+                                      f"spread {max(verdict['flow_rate_spread'], verdict['force_spread']):.2g}")
+                    self._say(f"accepted a {verdict['why']}")
                 attempts.append(verdict)
                 if verdict["converged"]:
                     result = self._result(case, log, verdict, model, reason, layout, t0, warm, attempts)
@@ -660,6 +674,9 @@ class FluidSolver:
         settled = q_spread < settle and f_spread < settle
         stopped = it < self._run_end_time
         converged = sane and res_ok and settled
+        # a wider wobble whose window mean has settled (accepted only at a part's end, see LIMIT_CYCLE_SPREAD)
+        limit_cycle = (sane and res_ok and mean_change < 2.0 * self.tolerance
+                       and max(q_spread, f_spread) < LIMIT_CYCLE_SPREAD * max(self.tolerance, 1e-12))
         why = []
         if not finite:
             why.append("NaN/inf in the monitors")
@@ -684,6 +701,7 @@ class FluidSolver:
             "flow_rate_spread": q_spread,
             "force_spread": f_spread,
             "mean_change": mean_change,
+            "limit_cycle": limit_cycle,
             "series": (q_all, fx_all),
             "u_max": u_max,
             "why": "; ".join(why) or "ok",
