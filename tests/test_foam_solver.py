@@ -83,8 +83,8 @@ def test_haberman_sayre_sphere_coarse(tmp_path):
 
 @pytest.mark.foam
 def test_haberman_sayre_sphere_medium_within_two_percent(tmp_path):
-    """The issue's target: K_P within 2% on the medium mesh. Measured 0.9918 (coarse 0.9710, fine 0.9979,
-    xfine 1.0011); the Taylor-Hood reference of cosim.stokes_reference converges to 1.0046 K_P."""
+    """The issue's target: K_P within 2% on the medium mesh. Measured 0.9999 (coarse 0.9710, fine 1.0025,
+    xfine 1.0037); the Taylor-Hood reference of cosim.stokes_reference converges to 1.0046 K_P."""
     a = 0.5 * R
     fs = _solver(tmp_path, inlet_pressure_pa=0.01, model="laminar", inlet="static", level="medium")
     res = fs.solve(sphere_profile(a))
