@@ -264,6 +264,7 @@ def run_scene(
     accel = make_accelerator(scene.coupling.acceleration, scene.coupling.relaxation,
                              reuse=scene.coupling.reuse_stages, first_step=scene.coupling.first_step)
     reporter.start(len(plan.stages), f"scene '{scene.name}'")
+    running: tuple[Path, str] | None = None  # the stage directory and key of the stage being computed
     try:
         for stage in plan.stages:
             sdir = out / casedir.stage_dir_name(stage.index, stage.pH)
@@ -293,6 +294,7 @@ def run_scene(
                     continue
             sdir.mkdir(parents=True, exist_ok=True)
             casedir.write_status(sdir, {"key": key, "status": "running", "results": None})
+            running = (sdir, key)
             if stage.swelling and solver is None:
                 solver = _gel_solver(scene, any(s.contact for s in plan.stages))
             row = _run_stage(scene, stage, sdir, solver, prev_fluid_case, accel, reporter)
@@ -301,6 +303,7 @@ def run_scene(
             casedir.save_pickle(sdir / "accelerator.pkl", accel)
             clean = {k: _clean(v) for k, v in row.items()}
             casedir.write_status(sdir, {"key": key, "status": "done", "results": clean})
+            running = None
             rows.append(row)
             prev_key = key
             if (sdir / "fluid").is_dir():
@@ -322,7 +325,15 @@ def run_scene(
         reporter.line(f"stopped: {error}")
     finally:
         reporter.close()
+    if error is not None and running is not None:  # the failed stage says why in its status file
+        try:
+            casedir.write_status(running[0], {"key": running[1], "status": "failed", "results": None,
+                                              "error": str(error), "log": getattr(error, "log", None)})
+        except OSError:
+            pass  # a full disk: the error is still returned and reported
     extra = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm}
+    if error is not None:
+        extra["error"] = str(error).splitlines()[0]
     if error is None and rows and scene.effects.swelling and scene.effects.flow:
         extra["closure"] = _closure(scene, rows, solver, reporter)
     try:

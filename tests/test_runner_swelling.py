@@ -127,3 +127,28 @@ def test_fluid_numerics_names_the_fallback_and_says_so_for_first_order():
     flow = SimpleNamespace(settings="upwind", log="/case/log.simpleFoam")
     assert _numerics(flow, stage, rep, "with FSI") == "upwind"
     assert "stage 4" in buf.getvalue() and "first-order" in buf.getvalue() and "/case/log.simpleFoam" in buf.getvalue()
+
+
+def test_a_failed_stage_says_why_in_its_status_file(tmp_path, monkeypatch):
+    """A solver error in stage 2: stage 1 stays done, stage 2's status file holds the error and its log, and
+    results.json says the run is incomplete and why."""
+    from cosim import runner
+    from cosim.errors import ConvergenceError
+
+    real = runner._run_stage
+
+    def failing(scene, stage, *args, **kwargs):
+        if stage.index == 2:
+            raise ConvergenceError("stage 2: flow without FSI did not converge", log="/case/log.simpleFoam")
+        return real(scene, stage, *args, **kwargs)
+
+    monkeypatch.setattr(runner, "_run_stage", failing)
+    outcome = run_scene(parse_scene({**SWELL, "stages": {"pH": [3.0, 4.0, 5.0]}}), tmp_path / "out")
+    assert isinstance(outcome.error, ConvergenceError)
+    first, second = sorted((tmp_path / "out").glob("stage-*"))
+    assert json.loads((first / "status.json").read_text())["status"] == "done"
+    status = json.loads((second / "status.json").read_text())
+    assert status["status"] == "failed" and status["log"] == "/case/log.simpleFoam"
+    assert "did not converge" in status["error"]
+    res = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert not res["complete"] and "did not converge" in res["error"] and len(res["stages"]) == 1
