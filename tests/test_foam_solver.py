@@ -226,3 +226,23 @@ def test_a_wider_limit_cycle_is_accepted_by_its_settled_mean_and_a_drift_is_not(
     assert verdicts["cycle"]["flow_rate_spread"] == pytest.approx(1.6e-5, rel=0.01)
     assert not verdicts["drift"]["limit_cycle"]
     assert not verdicts["wide"]["limit_cycle"] and verdicts["wide"]["mean_change"] < 1e-9
+
+
+def test_a_run_accepted_in_a_limit_cycle_reports_its_window_means(tmp_path):
+    """The flow rate and drag of a run accepted as a settled limit cycle are the means over the loads' window
+    (what the gel is loaded with), not the last iteration's values; a settled run reports its last values."""
+    from types import SimpleNamespace
+
+    from cosim.foam.solver import SETTLE_WINDOW
+
+    fs = _solver(tmp_path, tolerance=1e-6)
+    k = np.arange(400)
+    wobble = 1.0 + 8e-6 * (-1.0) ** k
+    mon = _synthetic_monitors(6.6e-8 * wobble, 6.9e-8 * wobble)
+    layout = SimpleNamespace(gap_min=R, edges=[], cells=lambda: 100)
+    scale = 360.0 / fs.wedge_angle_deg
+    for cycle, expected in ((True, 6.6e-8 * wobble[-SETTLE_WINDOW:].mean()), (False, 6.6e-8 * wobble[-1])):
+        verdict = {"monitors": mon, "iterations": 400, "settings": "default", "cycle_mean": cycle}
+        res = fs._result(tmp_path, tmp_path / "log", verdict, "kOmegaSST", "test", layout, 0.0, False, [])
+        assert res.flow_rate_m3s == pytest.approx(expected * scale, rel=1e-12)
+        assert res.drag_n == pytest.approx(expected / 6.6e-8 * 6.9e-8 * scale, rel=1e-12)

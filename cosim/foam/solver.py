@@ -393,7 +393,7 @@ class FluidSolver:
                 if verdict["sane"] and not cont and its >= self._run_end_time and not verdict["converged"] \
                         and verdict["limit_cycle"]:
                     # ran to its part's end (or its cap) in a limit cycle whose window mean has settled
-                    verdict["converged"] = True
+                    verdict["converged"] = verdict["cycle_mean"] = True
                     verdict["why"] = (f"settled limit cycle: window mean steady to {verdict['mean_change']:.2g}, "
                                       f"spread {max(verdict['flow_rate_spread'], verdict['force_spread']):.2g}")
                     self._say(f"accepted a {verdict['why']}")
@@ -724,7 +724,13 @@ class FluidSolver:
             surface = read_gel_surface(case, time=it, density=self.density, wedge_angle_deg=self.wedge_angle_deg)
         else:
             surface = GelSurface.empty()
-        q = float(mon.flow_rate[-1]) * scale
+        # the last iteration's values; for a run accepted in a limit cycle the means over the loads' window
+        w = SETTLE_WINDOW if verdict.get("cycle_mean") else 1
+
+        def last(a: np.ndarray) -> float:
+            return float(np.mean(a[-w:], axis=0))
+
+        q = last(mon.flow_rate) * scale
         gap = layout.gap_min
         r_out = self.pipe_radius
         a_gap = math.pi * (r_out**2 - (r_out - gap) ** 2)
@@ -734,13 +740,13 @@ class FluidSolver:
             a.pop("series", None)
         return FlowResult(
             flow_rate_m3s=q,
-            drag_n=float(mon.gel_force[-1, 0]) * scale,
-            drag_pressure_n=float(mon.gel_pressure_force[-1, 0]) * scale,
-            drag_viscous_n=float(mon.gel_viscous_force[-1, 0]) * scale,
-            pipe_force_n=float(mon.pipe_force[-1, 0]) * scale,
-            inlet_pressure_force_n=-float(mon.inlet_p_area[-1]) * self.density * scale,
-            outlet_pressure_force_n=float(mon.outlet_p_area[-1]) * self.density * scale,
-            max_velocity_ms=float(mon.u_max[-1]),
+            drag_n=last(mon.gel_force[:, 0]) * scale,
+            drag_pressure_n=last(mon.gel_pressure_force[:, 0]) * scale,
+            drag_viscous_n=last(mon.gel_viscous_force[:, 0]) * scale,
+            pipe_force_n=last(mon.pipe_force[:, 0]) * scale,
+            inlet_pressure_force_n=-last(mon.inlet_p_area) * self.density * scale,
+            outlet_pressure_force_n=last(mon.outlet_p_area) * self.density * scale,
+            max_velocity_ms=last(mon.u_max),
             reynolds=reynolds,
             model=model,
             model_reason=reason,
