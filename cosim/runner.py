@@ -555,6 +555,7 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
         series: list[tuple[float, str]] = []
 
         fluid_seen = [0, 0.0]  # fluid iterations and seconds up to the previous coupling iteration
+        logged: list[dict] = []  # the history so far, on disk after every iteration (a failed loop keeps it)
 
         def log_iteration(entry: dict) -> None:
             k = entry["iteration"]
@@ -569,6 +570,8 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
                     for a in (getattr(flow, "attempts", None) or [])
                 ]
             fluid_seen[:] = [fluid_part.iterations, fluid_part.wall_time_s]
+            logged.append(entry)
+            casedir.atomic_write_text(sdir / "coupling_history.json", json.dumps(logged, indent=2, default=str))
             try:
                 solver.write_vtu(str(iter_dir / f"gel_{k:02d}.vtu"))
                 series.append((k, f"gel_{k:02d}.vtu"))
