@@ -385,13 +385,14 @@ class FluidSolver:
                 verdict["settings"] = label
                 # ended at a part boundary below the attempt's cap (not on simpleFoam's own test)
                 its = int(verdict.get("iterations", 0))
-                boundary = verdict["sane"] and not cont and its >= self._run_end_time and done + its < cap
-                if boundary and verdict["converged"] and verdict["mean_change"] >= 2.0 * self.tolerance:
+                # (a continuation always runs to its end: if it is not accepted, the run goes on in parts too,
+                # with the same numerics, instead of switching numerics in the middle of a coupling loop)
+                boundary = verdict["sane"] and its >= self._run_end_time and done + its < cap
+                if boundary and not cont and verdict["converged"] and verdict["mean_change"] >= 2.0 * self.tolerance:
                     # settled in spread, but the window mean still moves more than simpleFoam's own test allows
                     verdict["converged"] = False
                     verdict["why"] = f"window mean still changing by {verdict['mean_change']:.2g}"
-                if verdict["sane"] and not cont and its >= self._run_end_time and not verdict["converged"] \
-                        and verdict["limit_cycle"]:
+                if verdict["sane"] and its >= self._run_end_time and not verdict["converged"] and verdict["limit_cycle"]:
                     # ran to its part's end (or its cap) in a limit cycle whose window mean has settled
                     verdict["converged"] = verdict["cycle_mean"] = True
                     verdict["why"] = (f"settled limit cycle: window mean steady to {verdict['mean_change']:.2g}, "
