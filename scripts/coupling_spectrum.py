@@ -118,12 +118,13 @@ def main(argv=None) -> int:
               f"minimal-residual iterates {n_min}")
     print("| stage | iteration | real loop: residual / force change | IQN-ILS on the model | minimal residual |")
     print("| --- | --- | --- | --- | --- |")
+    def pair(r, a, b):
+        return "" if r[a] is None else f"{r[a]:.2e} / {r[b]:.2e}"
+
     for r in rows:
-        def pair(a, b):
-            return "" if r[a] is None else f"{r[a]:.2e} / {r[b]:.2e}"
-        print(f"| {r['stage']} | {r['iteration']} | {pair('real_residual', 'real_force_change')} | "
-              f"{pair('model_iqn_ils_residual', 'model_iqn_ils_force_change')} | "
-              f"{pair('minimal_residual', 'minimal_residual_force_change')} |")
+        print(f"| {r['stage']} | {r['iteration']} | {pair(r, 'real_residual', 'real_force_change')} | "
+              f"{pair(r, 'model_iqn_ils_residual', 'model_iqn_ils_force_change')} | "
+              f"{pair(r, 'minimal_residual', 'minimal_residual_force_change')} |")
     print(f"written {args.out}; Jacobians in {work}")
     return 0
 

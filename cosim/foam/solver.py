@@ -392,7 +392,8 @@ class FluidSolver:
                     # settled in spread, but the window mean still moves more than simpleFoam's own test allows
                     verdict["converged"] = False
                     verdict["why"] = f"window mean still changing by {verdict['mean_change']:.2g}"
-                if verdict["sane"] and its >= self._run_end_time and not verdict["converged"] and verdict["limit_cycle"]:
+                ran_out = verdict["sane"] and its >= self._run_end_time  # to its part's end, or its cap
+                if ran_out and not verdict["converged"] and verdict["limit_cycle"]:
                     # ran to its part's end (or its cap) in a limit cycle whose window mean has settled
                     verdict["converged"] = verdict["cycle_mean"] = True
                     verdict["why"] = (f"settled limit cycle: window mean steady to {verdict['mean_change']:.2g}, "
