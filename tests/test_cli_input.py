@@ -12,7 +12,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from cosim.cli import main
@@ -47,8 +47,10 @@ def _assert_clean_input_error(code, err, field, out: Path):
 def _toml_literal(v):
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, str):  # a TOML basic string: quote, backslash and control characters escaped
+        return '"' + "".join(
+            "\\" + c if c in '"\\' else f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in v
+        ) + '"'
     if isinstance(v, list):
         return "[" + ", ".join(_toml_literal(x) for x in v) + "]"
     return repr(v)
@@ -82,6 +84,7 @@ bad_mutation = st.one_of(
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(mutation=bad_mutation)
+@example(mutation=(("geometry", "core_radius_mm"), "a\x7f\U0001f600"))  # a DEL and an astral character
 def test_fuzzed_bad_scene_files_exit_2_and_write_nothing(mutation, tmp_path_factory, capsys):
     (section, key), value = mutation
     d = tmp_path_factory.mktemp("fuzz")
