@@ -112,9 +112,13 @@ def test_fuzzed_unknown_keys_exit_2(key, section, tmp_path_factory, capsys):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=st.text(max_size=40))
+@example(text="\r")  # valid TOML once read back: must be skipped, not run
+@example(text="x = \x7f")
 def test_fuzzed_broken_toml_exit_2(text, tmp_path_factory, capsys):
     try:
-        tomllib.loads(text)
+        # the file is read back with universal newlines: a lone "\r" becomes "\n" (so "\r" alone is an
+        # empty, valid scene, which would start the default run)
+        tomllib.loads(text.replace("\r\n", "\n").replace("\r", "\n"))
         return  # valid TOML by chance: covered by the other fuzzers
     except tomllib.TOMLDecodeError:
         pass
