@@ -600,7 +600,6 @@ def _run_stage(scene: Scene, stage: StagePlan, sdir: Path, solver: Any, prev_flu
                          length_scale=geo.gel_radius_mm * 1e-3, on_iteration=log_iteration, inexact=inexact)
         except ValueError as exc:  # e.g. a non-finite fluid load rejected by solid.SurfaceLoad
             raise ConvergenceError(f"stage {stage.index}: invalid data in the coupling loop: {exc}") from exc
-        casedir.atomic_write_text(sdir / "coupling_history.json", json.dumps(res.history, indent=2))
         if not res.converged:
             reporter.line(f"stage {stage.index}: {res.message}")
             if hasattr(acc, "forget"):

@@ -387,12 +387,12 @@ class FluidSolver:
                 its = int(verdict.get("iterations", 0))
                 # (a continuation always runs to its end: if it is not accepted, the run goes on in parts too,
                 # with the same numerics, instead of switching numerics in the middle of a coupling loop)
-                boundary = verdict["sane"] and its >= self._run_end_time and done + its < cap
+                ran_out = verdict["sane"] and its >= self._run_end_time  # to its part's end, or its cap
+                boundary = ran_out and done + its < cap
                 if boundary and not cont and verdict["converged"] and verdict["mean_change"] >= 2.0 * self.tolerance:
                     # settled in spread, but the window mean still moves more than simpleFoam's own test allows
                     verdict["converged"] = False
                     verdict["why"] = f"window mean still changing by {verdict['mean_change']:.2g}"
-                ran_out = verdict["sane"] and its >= self._run_end_time  # to its part's end, or its cap
                 if ran_out and not verdict["converged"] and verdict["limit_cycle"]:
                     # ran to its part's end (or its cap) in a limit cycle whose window mean has settled
                     verdict["converged"] = verdict["cycle_mean"] = True
