@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .foam.mesh import MESH_LEVELS
+from .ownership import claim
 from .progress import Reporter
 from .runner import run_scene
 from .scene import Scene, parse_scene
@@ -85,14 +86,24 @@ def accuracy_study(
     """Run the study into ``out`` (one directory per case) and return one row per case.
 
     ``split_levels`` (default: ``levels``) are the levels of the one-at-a-time ``fluid`` and ``solid``
-    studies, so that the most expensive level can be run for ``both`` alone.
+    studies, so that the most expensive level can be run for ``both`` alone. ``out`` is claimed for the
+    study (a marked directory, locked while it runs).
     """
+    lock = claim(out, "accuracy", field="--out")
+    try:
+        return _run_cases(base, lock.path, stages=stages, levels=levels, reference_level=reference_level,
+                          tolerances=tolerances, studies=studies, split_levels=split_levels,
+                          rep=reporter or Reporter())
+    finally:
+        lock.release()
+
+
+def _run_cases(base: Scene, out: Path, *, stages, levels, reference_level, tolerances, studies, split_levels,
+               rep: Reporter) -> list[dict]:
     from solid import GelShellSolver
 
     from .plan import gel_material
 
-    rep = reporter or Reporter()
-    out = Path(out)
     rows: list[dict] = []
     cases: list[tuple[str, str, str, float, int]] = []  # study, fluid level, solid level, tolerance, stage
     for st in stages:

@@ -21,7 +21,6 @@ import hashlib
 import json
 import os
 import pickle
-import shutil
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -101,36 +100,36 @@ def write_status(stage_dir: Path, status: dict) -> None:
     atomic_write_text(Path(stage_dir) / "status.json", json.dumps(status, indent=2, allow_nan=False))
 
 
-def prepare_output(out: Path, scene_name: str, scene_toml: str, *, fresh: bool) -> None:
-    """Claim ``out`` for ``scene_name``: refuse a directory of another scene unless ``fresh``.
+def prepare_output(out: Path, scene_name: str, scene_toml: str, *, fresh: bool, foam: bool = True):
+    """Claim ``out`` for a run of ``scene_name`` and return its lock, held (cosim.ownership.OutputLock).
 
-    Raises SceneError (bad input, exit 2) before anything is written when ``out`` belongs to another
-    scene or is a non-empty directory the framework did not create.
+    Raises SceneError (bad input, exit 2) before anything is written when ``out`` is not a directory cosim
+    created, belongs to another scene (unless ``fresh``), is in use by another process, or cannot hold an
+    OpenFOAM case (``foam``: a space, quote, ';', '#' or '$' in the path).
     """
-    out = Path(out)
-    owner = out / "run.json"
-    if out.exists() and not out.is_dir():
-        raise SceneError("--out", f"{out} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
-        try:
-            meta = json.loads(owner.read_text(encoding="utf-8"))
-            name = meta.get("scene")
-        except (OSError, ValueError, AttributeError):
-            name = None
-        if fresh:
-            if name is None:
-                raise SceneError(
-                    "--out",
-                    f"{out} is not empty and was not written by cosim; refusing to delete it even with --fresh",
-                )
-            shutil.rmtree(out)
-        elif name is None:
-            raise SceneError("--out", f"{out} is not empty and was not written by cosim; choose another --out")
-        elif name != scene_name:
+    from .ownership import check_output_path, claim
+
+    out = check_output_path(Path(out), "--out", foam=foam)
+    lock = claim(out, "run", fresh=fresh, field="--out", foam=foam)
+    try:
+        name = _run_scene_name(out)
+        if name is not None and name != scene_name:  # (with fresh the directory was emptied above)
             raise SceneError(
                 "--out",
                 f"{out} belongs to scene '{name}', not '{scene_name}'; use --fresh to overwrite or another --out",
             )
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(owner, json.dumps({"scene": scene_name, "format": 1}, indent=2))
-    atomic_write_text(out / "scene.toml", scene_toml)
+        atomic_write_text(out / "run.json", json.dumps({"scene": scene_name, "format": 1}, indent=2))
+        atomic_write_text(out / "scene.toml", scene_toml)
+    except BaseException:
+        lock.release()
+        raise
+    return lock
+
+
+def _run_scene_name(out: Path) -> str | None:
+    try:
+        meta = json.loads((out / "run.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    name = meta.get("scene") if isinstance(meta, dict) else None
+    return name if isinstance(name, str) else None

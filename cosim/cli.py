@@ -1,7 +1,8 @@
 """The ``cosim`` command line: run, plan, swell, flow, doctor.
 
 Exit codes: 0 success; 2 bad input (one line naming the field, nothing written); 3 a solver failed
-(what failed and where its log is; finished stages are kept).
+(what failed and where its log is; finished stages are kept); 4 output not written (full disk, read-only
+file system, permissions: the path and the OS error; finished stages are kept).
 """
 
 from __future__ import annotations
@@ -14,12 +15,13 @@ import sys
 import threading
 from pathlib import Path
 
+from .casedir import OutputWriteError
 from .errors import CosimError, SceneError
 from .scene import MESH_LEVELS, Scene, load_scene
 
 __all__ = ["main"]
 
-EXIT_OK, EXIT_INPUT, EXIT_SOLVER = 0, 2, 3
+EXIT_OK, EXIT_INPUT, EXIT_SOLVER, EXIT_OUTPUT = 0, 2, 3, 4
 
 
 class _InputError(Exception):
@@ -44,9 +46,22 @@ def _finite_float(name: str):
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected a number, got {text[:200]!r}") from None
         if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name}: must be finite, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        return value
+
+    return parse
+
+
+def _positive_int(name: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a positive integer, got {text[:200]!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
         return value
 
     return parse
@@ -83,13 +98,15 @@ def _cmd_run(args) -> int:
     if outcome.error is not None:
         from .casedir import OutputWriteError
 
-        what = "output not written" if isinstance(outcome.error, OutputWriteError) else "solver failed"
-        print(f"cosim: {what}: {outcome.error}", file=sys.stderr)
+        output = isinstance(outcome.error, OutputWriteError)
+        print(f"cosim: {'output not written' if output else 'solver failed'}: {outcome.error}", file=sys.stderr)
         if started:
-            print(f"cosim: finished stages are kept in {out}; rerun with --resume to continue", file=sys.stderr)
+            done = sum(1 for r in outcome.results.get("stages", []) if r)
+            print(f"cosim: {done} finished stage(s) are kept in {out}; rerun with --resume to continue",
+                  file=sys.stderr)
         else:
             print("cosim: nothing was run or written", file=sys.stderr)
-        return EXIT_SOLVER
+        return EXIT_OUTPUT if output else EXIT_SOLVER
     return EXIT_OK
 
 
@@ -268,14 +285,14 @@ def _build_parser() -> argparse.ArgumentParser:
     f.add_argument("--mesh", choices=MESH_LEVELS)
     f.add_argument("--scene", default=None)
     f.add_argument("--case", help="case directory to keep (default: a temporary one)")
-    f.add_argument("--np", type=int, help="MPI processes for the fluid solve")
+    f.add_argument("--np", type=_positive_int("--np"), help="MPI processes for the fluid solve (a positive integer)")
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=_cmd_flow)
 
     sw = sub.add_parser("sweep", help="run a parameter sweep (scenes in parallel on Dask)")
     sw.add_argument("sweep", help="sweep TOML file")
     sw.add_argument("--out", help="output directory (default runs/<sweep name>)")
-    sw.add_argument("--jobs", type=int, default=1, help="local Dask workers (default 1: serial)")
+    sw.add_argument("--jobs", type=_positive_int("--jobs"), default=1, help="local Dask workers (default 1: serial)")
     sw.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)")
     sw.add_argument("--fresh", action="store_true", help="rerun finished stages instead of reusing them")
     sw.add_argument("--quiet", action="store_true")
@@ -323,6 +340,9 @@ def main(argv: list[str] | None = None) -> int:
     except (_InputError, SceneError) as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OutputWriteError as exc:
+        print(f"cosim: output not written: {exc}", file=sys.stderr)
+        return EXIT_OUTPUT
     except CosimError as exc:
         print(f"cosim: solver failed: {exc}", file=sys.stderr)
         return EXIT_SOLVER

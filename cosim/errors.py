@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-__all__ = ["CosimError", "SceneError", "MeshError", "ConvergenceError", "SolverError", "FoamNotFoundError"]
+__all__ = ["show", "CosimError", "SceneError", "MeshError", "ConvergenceError", "SolverError", "FoamNotFoundError"]
+
+
+def show(value: object, limit: int = 200) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for messages that echo user input (50 MB stay one line)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 20]}... ({len(text)} characters)"
 
 
 class CosimError(Exception):

@@ -82,14 +82,15 @@ def _nearest_existing(path: Path) -> Path:
     return p
 
 
-def check_output_path(path: Path, field: str) -> Path:
+def check_output_path(path: Path, field: str, *, foam: bool = True) -> Path:
     """Check up front that ``path`` can hold an output directory; return it made absolute.
 
     Raises SceneError naming ``field`` and the reason (exit 2) before anything is written: a character
-    OpenFOAM cannot take, a dangling symlink, a component that is a file, a place that is not writable.
+    OpenFOAM cannot take (when the directory will hold OpenFOAM cases, ``foam``; control characters always),
+    a dangling symlink, a component that is a file, a place that is not writable.
     """
     path = Path(os.path.abspath(path))
-    bad = sorted({c for c in str(path) if c in _FORBIDDEN or not c.isprintable()})
+    bad = sorted({c for c in str(path) if (foam and c in _FORBIDDEN) or not c.isprintable()})
     if bad:
         shown = ", ".join(repr(c) for c in bad)
         raise SceneError(field, f"{_short(path)} contains {shown}; OpenFOAM case paths cannot hold "
@@ -119,8 +120,8 @@ def check_output_path(path: Path, field: str) -> Path:
     return path
 
 
-def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", meta: dict | None = None
-          ) -> OutputLock:
+def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", meta: dict | None = None,
+          foam: bool = True) -> OutputLock:
     """Take ``path`` as a directory of ``kind`` for this process; return its lock, held (release it when done).
 
     An existing directory is accepted when it is empty or carries a marker of the same kind; with
@@ -129,7 +130,7 @@ def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", m
     ``fresh`` through a symlink or on a protected directory (the current one, a parent of it, home, ``/``),
     a directory another process holds.
     """
-    path = check_output_path(path, field)
+    path = check_output_path(path, field, foam=foam)
     if path.exists():
         found = owner_kind(path)
         empty = not any(c.name != _LOCK for c in path.iterdir())
@@ -238,6 +239,12 @@ class OutputLock:
         fcntl.flock(self._fd, fcntl.LOCK_UN)
         os.close(self._fd)
         self._fd = None
+
+    def __del__(self) -> None:  # a lock dropped without release() must not outlive its owner object
+        try:
+            self.release()
+        except Exception:
+            pass
 
     def __enter__(self) -> OutputLock:
         return self.acquire() if self._fd is None else self

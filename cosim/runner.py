@@ -240,8 +240,20 @@ def run_scene(
     """Run every stage of ``scene`` into ``out``; returns the results (also written to ``out``).
 
     A solver failure stops the run after writing what is finished; the outcome then carries the error
-    (the CLI turns it into exit code 3) and the finished stages stay reusable with ``resume``.
+    (the CLI turns it into exit code 3) and the finished stages stay reusable with ``resume``. ``out`` is
+    claimed first (cosim.ownership): a directory cosim did not create, another scene's, or one another
+    process is writing, raises SceneError with nothing touched; it stays locked until the run returns.
     """
+    locks: list = []
+    try:
+        return _run_scene(scene, out, resume=resume, fresh=fresh, reporter=reporter, locks=locks)
+    finally:
+        for lock in locks:
+            lock.release()
+
+
+def _run_scene(scene: Scene, out: str | Path, *, resume: bool, fresh: bool, reporter: Reporter | None,
+               locks: list) -> RunOutcome:
     reporter = reporter or Reporter(quiet=True)
     out = Path(out)
     plan = make_plan(scene)
@@ -253,7 +265,8 @@ def run_scene(
         except CosimError as exc:
             return RunOutcome(out=out, results={"scene": scene.name, "stages": [], "complete": False},
                               reused_stages=0, error=exc)
-    casedir.prepare_output(out, scene.name, scene_to_toml(scene), fresh=fresh)
+    locks.append(casedir.prepare_output(out, scene.name, scene_to_toml(scene), fresh=fresh,
+                                        foam=plan.needs_openfoam))
     casedir.atomic_write_text(out / "plan.json", json.dumps(plan.to_dict(), indent=2))
     rows: list[dict] = []
     reused = 0
@@ -329,7 +342,7 @@ def run_scene(
         try:
             casedir.write_status(running[0], {"key": running[1], "status": "failed", "results": None,
                                               "error": str(error), "log": getattr(error, "log", None)})
-        except OSError:
+        except (OSError, OutputWriteError):
             pass  # a full disk: the error is still returned and reported
     extra = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm}
     if error is not None:

@@ -12,13 +12,17 @@ import difflib
 import hashlib
 import json
 import math
+import re
+import sys
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .errors import SceneError
+from solid.material import RANGES as MATERIAL_RANGES
+
+from .errors import SceneError, show
 
 __all__ = [
     "Scene",
@@ -34,6 +38,8 @@ __all__ = [
     "parse_scene",
     "default_scene",
     "scene_to_toml",
+    "check_name",
+    "NAME_PATTERN",
 ]
 
 MESH_LEVELS = ("coarse", "medium", "fine", "xfine")
@@ -198,12 +204,6 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("geometry", "pipe_radius_mm"): (0.0, math.inf, False, False),
     ("geometry", "upstream_mm"): (0.0, math.inf, False, False),
     ("geometry", "downstream_mm"): (0.0, math.inf, False, False),
-    ("gel", "Nv"): (0.0, math.inf, False, False),
-    ("gel", "chi"): (-math.inf, 1.5, False, True),
-    ("gel", "f"): (0.0, 1.0, True, True),
-    ("gel", "pKa"): (0.0, 14.0, True, True),
-    ("gel", "salt_vc"): (0.0, 1.0, False, False),
-    ("gel", "kT_over_v_pa"): (0.0, math.inf, False, False),
     ("gel", "reference_pH"): (0.0, 14.0, True, True),
     ("fluid", "inlet_pressure_pa"): (-1e7, 1e7, True, True),
     ("fluid", "outlet_pressure_pa"): (-1e7, 1e7, True, True),
@@ -216,7 +216,14 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
     ("coupling", "reuse_stages"): (0, 100, True, True),
+    # the gel's parameters: the material's own table (one source for the scene check and the solver)
+    **{("gel", name): bounds for name, bounds in MATERIAL_RANGES.items()},
 }
+
+#: Scene (and sweep) names: they become directory names, so a safe set only.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+#: Largest scene file read (a scene is a few hundred bytes; this stops /dev/zero and the like).
+MAX_SCENE_BYTES = 1 << 20
 
 
 def _suggest(word: str, options: list[str]) -> str:
@@ -227,13 +234,13 @@ def _suggest(word: str, options: list[str]) -> str:
 def _check_number(where: str, value: Any, want_int: bool) -> float | int:
     if isinstance(value, bool) or not isinstance(value, int | float):
         kind = "an integer" if want_int else "a number"
-        raise SceneError(where, f"expected {kind}, got {type(value).__name__} {value!r}")
+        raise SceneError(where, f"expected {kind}, got {type(value).__name__} {show(value)}")
     if want_int and not isinstance(value, int):
         if not float(value).is_integer():
-            raise SceneError(where, f"expected an integer, got {value!r}")
+            raise SceneError(where, f"expected an integer, got {show(value)}")
         value = int(value)
     if not math.isfinite(value):
-        raise SceneError(where, f"must be finite, got {value!r}")
+        raise SceneError(where, f"must be finite, got {show(value)}")
     return value if want_int else float(value)
 
 
@@ -247,7 +254,7 @@ def _check_range(section: str, key: str, value: float) -> None:
     if not (ok_lo and ok_hi):
         left = "[" if lo_inc else "("
         right = "]" if hi_inc else ")"
-        raise SceneError(f"{section}.{key}", f"{value!r} is outside {left}{lo:g}, {hi:g}{right}")
+        raise SceneError(f"{section}.{key}", f"{show(value)} is outside {left}{lo:g}, {hi:g}{right}")
 
 
 def _parse_section(section: str, cls: type, raw: Any) -> Any:
@@ -256,27 +263,27 @@ def _parse_section(section: str, cls: type, raw: Any) -> Any:
     known = {f.name: f for f in fields(cls)}
     values: dict[str, Any] = {}
     for key, value in raw.items():
-        where = f"{section}.{key}"
+        where = f"{section}.{key[:100]}"
         if key not in known:
-            raise SceneError(where, f"unknown key '{key}' in [{section}]" + _suggest(key, list(known)))
+            raise SceneError(where, f"unknown key {show(key)} in [{section}]" + _suggest(key[:200], list(known)))
         default = getattr(cls(), key)
         if isinstance(default, bool):
             if not isinstance(value, bool):
-                raise SceneError(where, f"expected true or false, got {value!r}")
+                raise SceneError(where, f"expected true or false, got {show(value)}")
         elif isinstance(default, str):
             if not isinstance(value, str):
-                raise SceneError(where, f"expected a string, got {type(value).__name__} {value!r}")
+                raise SceneError(where, f"expected a string, got {type(value).__name__} {show(value)}")
             choices = _CHOICES.get((section, key))
             if choices is not None and value not in choices:
                 shown = [c for c in choices if c]
-                raise SceneError(where, f"'{value}' is not allowed" + _suggest(value, shown))
+                raise SceneError(where, f"{show(value)} is not allowed" + _suggest(value[:200], shown))
         elif isinstance(default, tuple):
             if not isinstance(value, list | tuple) or len(value) == 0:
-                raise SceneError(where, f"expected a non-empty list of numbers, got {value!r}")
+                raise SceneError(where, f"expected a non-empty list of numbers, got {show(value)}")
             items = [_check_number(f"{where}[{i}]", v, False) for i, v in enumerate(value)]
             for i, v in enumerate(items):
                 if not 0.0 <= v <= 14.0:
-                    raise SceneError(f"{where}[{i}]", f"pH {v!r} is outside [0, 14]")
+                    raise SceneError(f"{where}[{i}]", f"pH {show(v)} is outside [0, 14]")
             value = tuple(items)
         elif isinstance(default, int | float):
             value = _check_number(where, value, isinstance(default, int))
@@ -293,18 +300,22 @@ def parse_scene(data: dict[str, Any]) -> Scene:
     parts: dict[str, Any] = {}
     for key, value in data.items():
         if key == "name":
-            if not isinstance(value, str) or not value.strip():
-                raise SceneError("name", f"expected a non-empty string, got {value!r}")
-            if any(c in value for c in "/\\\0"):
-                raise SceneError("name", f"must not contain path separators, got {value!r}")
-            parts["name"] = value
+            parts["name"] = check_name("name", value)
         elif key in _SECTIONS:
             parts[key] = _parse_section(key, _SECTIONS[key], value)
         else:
-            raise SceneError(key, f"unknown section '{key}'" + _suggest(key, known))
+            raise SceneError(key[:100], f"unknown section {show(key)}" + _suggest(key[:200], known))
     scene = Scene(**parts)
     _check_consistency(scene)
     return scene
+
+
+def check_name(field: str, value: Any) -> str:
+    """A scene or sweep name: 1-64 letters, digits, '.', '_' or '-', not starting with '.' or '-'."""
+    if not isinstance(value, str) or not NAME_PATTERN.fullmatch(value):
+        raise SceneError(field, f"expected 1-64 letters, digits, '.', '_' or '-', starting with a letter or "
+                                f"digit (it names the output directory), got {show(value)}")
+    return value
 
 
 def _check_consistency(scene: Scene) -> None:
@@ -325,27 +336,77 @@ def _check_consistency(scene: Scene) -> None:
             f"inlet pressure {scene.fluid.inlet_pressure_pa} Pa must exceed outlet pressure "
             f"{scene.fluid.outlet_pressure_pa} Pa for flow in +x",
         )
+    if scene.effects.flow:
+        _check_flow_scales(scene)
     if scene.effects.fsi != "none" and not scene.effects.flow:
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs flow = true")
     if not scene.effects.swelling and scene.effects.fsi != "none":
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs swelling = true (a gel to deform)")
 
 
+def _check_flow_scales(scene: Scene) -> None:
+    """The quantities the fluid case is written with must be finite, normal numbers (no inf in caseParameters).
+
+    Each is named by the scene field that makes it overflow or underflow.
+    """
+    g, fl = scene.geometry, scene.fluid
+    dp = fl.inlet_pressure_pa - fl.outlet_pressure_pa
+    nu = fl.viscosity_pa_s / fl.density
+    u_jet = math.sqrt(2.0 * abs(dp) / fl.density)
+    length = (g.upstream_mm + g.downstream_mm) * 1e-3
+    checks = [
+        ("fluid.density", "kinematic inlet pressure p/rho (m^2/s^2)", fl.inlet_pressure_pa / fl.density, False),
+        ("fluid.density", "kinematic outlet pressure p/rho (m^2/s^2)", fl.outlet_pressure_pa / fl.density, False),
+        ("fluid.density", "jet speed sqrt(2 dp/rho) (m/s)", u_jet, True),
+        ("fluid.viscosity_pa_s", "kinematic viscosity mu/rho (m^2/s)", nu, True),
+        ("fluid.viscosity_pa_s", "gap Reynolds number", u_jet * 2e-3 * g.pipe_radius_mm / nu if nu else math.inf,
+         True),
+        ("fluid.viscosity_pa_s", "Hagen-Poiseuille flow rate (m^3/s)",
+         math.pi * (g.pipe_radius_mm * 1e-3) ** 4 * dp / (8 * fl.viscosity_pa_s * length), True),
+        ("fluid.density", "turbulence inlet k (m^2/s^2)", 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2, True),
+    ]
+    for field_name, what, value, positive in checks:
+        if not math.isfinite(value) or (positive and value < sys.float_info.min) or (
+                value != 0.0 and abs(value) < sys.float_info.min):
+            raise SceneError(field_name, f"gives a {what} of {value!r}, which a fluid case cannot hold; "
+                                         "use SI values of ordinary size")
+
+
+def _read_scene_text(path: str | Path) -> tuple[str, str]:
+    """The text of a scene file, or of standard input for ``-``; at most MAX_SCENE_BYTES, BOM dropped."""
+    if str(path) == "-":
+        where, raw = "<stdin>", sys.stdin.buffer.read(MAX_SCENE_BYTES + 1)
+    else:
+        p = Path(path)
+        where = str(p)
+        if p.is_dir():
+            raise SceneError("scene", f"{show(where)} is a directory, not a scene file")
+        try:
+            with open(p, "rb") as fh:
+                raw = fh.read(MAX_SCENE_BYTES + 1)
+        except FileNotFoundError:
+            raise SceneError("scene", f"file not found: {show(where)}") from None
+        except OSError as exc:
+            raise SceneError("scene", f"cannot read {show(where)}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_SCENE_BYTES:
+        raise SceneError("scene", f"{show(where)} is larger than {MAX_SCENE_BYTES // 1024} KiB; a scene file is "
+                                  "a few hundred bytes of TOML")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise SceneError("scene", f"{show(where)} is not UTF-8 text: {exc.reason} at byte {exc.start}") from None
+    return where, text.replace("\r\n", "\n").replace("\r", "\n")
+
+
 def load_scene(path: str | Path | None = None) -> Scene:
-    """Read and validate a scene file; ``None`` gives the embedded paper scene."""
+    """Read and validate a scene file (``-``: standard input); ``None`` gives the embedded paper scene."""
     if path is None:
         return default_scene()
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError("scene", f"file not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError("scene", f"cannot read {p}: {exc}") from None
+    where, text = _read_scene_text(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError("scene", f"{p} is not valid TOML: {exc}") from None
+        raise SceneError("scene", f"{show(where)} is not valid TOML: {show(str(exc))[1:-1]}") from None
     return parse_scene(data)
 
 

@@ -31,7 +31,8 @@ from typing import Any
 
 from . import casedir
 from .errors import SceneError
-from .scene import Scene, default_scene, load_scene, parse_scene
+from .ownership import claim
+from .scene import Scene, check_name, default_scene, load_scene, parse_scene
 
 __all__ = ["Sweep", "load_sweep", "parse_sweep", "run_sweep"]
 
@@ -65,8 +66,9 @@ def parse_sweep(raw: dict, base_dir: Path | None = None) -> Sweep:
         if key not in ("name", "scene"):
             raise SceneError(f"sweep.{key}", f"unknown key '{key}' in [sweep]; allowed: name, scene")
     name = head.get("name", "sweep")
-    if not isinstance(name, str) or not name or any(c in name for c in "/\\\0"):
-        raise SceneError("sweep.name", f"expected a plain non-empty string, got {name!r}")
+    check_name("sweep.name", name)
+    if len(name) > 60:  # its scenes are named <name>-000, ...
+        raise SceneError("sweep.name", f"at most 60 characters, got {len(name)}")
     if "scene" in head:
         path = Path(head["scene"])
         base = load_scene(path if path.is_absolute() or base_dir is None else base_dir / path)
@@ -119,11 +121,21 @@ def _run_one(scene_data: dict, out: str, resume: bool) -> dict:
 
 def run_sweep(sweep: Sweep, out: str | Path, *, jobs: int = 1, scheduler: str | None = None,
               resume: bool = True, progress=None) -> list[dict]:
-    """Run all scenes of ``sweep`` into OUT/<scene name>/ and write OUT/sweep_summary.csv (+ figure)."""
+    """Run all scenes of ``sweep`` into OUT/<scene name>/ and write OUT/sweep_summary.csv (+ figure).
+
+    OUT is claimed for the sweep (a marked directory, locked while the sweep runs).
+    """
+    lock = claim(out, "sweep", field="--out")
+    try:
+        return _run_sweep_locked(sweep, lock.path, jobs=jobs, scheduler=scheduler, resume=resume, progress=progress)
+    finally:
+        lock.release()
+
+
+def _run_sweep_locked(sweep: Sweep, out: Path, *, jobs: int, scheduler: str | None, resume: bool, progress
+                      ) -> list[dict]:
     import dask
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     tasks = [dask.delayed(_run_one, pure=False)(s.to_dict(), str(out / s.name), resume) for s in sweep.scenes]
     if scheduler:
         from distributed import Client

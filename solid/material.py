@@ -20,12 +20,36 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["GelMaterial", "free_swelling_stretch", "MOLAR"]
+__all__ = ["GelMaterial", "free_swelling_stretch", "MOLAR", "RANGES", "range_error"]
 
 #: v times one mole per litre (v = 1e-28 m^3): converts a molar concentration into n = v c.
 MOLAR = 0.0602
 
 _MAX_ITER = 200
+
+#: Valid parameter ranges (lower, upper, lower inclusive, upper inclusive): the one table the material and
+#: the scene check both use. chi stays below 1/2: above it the neutral network has a volume phase transition.
+RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "Nv": (0.0, np.inf, False, False),
+    "chi": (0.0, 0.5, True, False),
+    "f": (0.0, 1.0, True, True),
+    "pKa": (0.0, 14.0, True, True),
+    "salt_vc": (0.0, 1.0, False, False),
+    "kT_over_v_pa": (0.0, np.inf, False, False),
+}
+
+
+def range_error(name: str, value: float) -> str:
+    """'' when ``value`` lies in the range of parameter ``name``, else the reason ('must lie in [0, 0.5)')."""
+    bounds = RANGES.get(name)
+    if bounds is None:
+        return ""
+    lo, hi, lo_inc, hi_inc = bounds
+    ok = (value >= lo if lo_inc else value > lo) and (value <= hi if hi_inc else value < hi)
+    if ok:
+        return ""
+    return f"must lie in {'[' if lo_inc else '('}{lo:g}, {hi:g}{']' if hi_inc else ')'}, got {value!r}"
+
 
 
 @dataclass(frozen=True)
@@ -48,13 +72,9 @@ class GelMaterial:
             value = getattr(self, fld.name)
             if not isinstance(value, int | float) or isinstance(value, bool) or not np.isfinite(value):
                 raise ValueError(f"GelMaterial.{fld.name} must be a finite number, got {value!r}")
-        for name in ("Nv", "salt_vc", "kT_over_v_pa"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"GelMaterial.{name} must be positive, got {getattr(self, name)!r}")
-        if not 0.0 <= self.f <= 1.0:
-            raise ValueError(f"GelMaterial.f must lie in [0, 1], got {self.f!r}")
-        if not 0.0 <= self.chi < 0.5:
-            raise ValueError(f"GelMaterial.chi must lie in [0, 0.5) (no phase transition), got {self.chi!r}")
+            reason = range_error(fld.name, value)
+            if reason:
+                raise ValueError(f"GelMaterial.{fld.name} {reason}")
 
     # ----------------------------------------------------------------------------------------------
     # bath and Donnan equilibrium

@@ -64,7 +64,7 @@ def test_output_ownership(tmp_path):
 def test_foreign_directory_is_never_deleted(tmp_path):
     (tmp_path / "precious.txt").write_text("x")
     for fresh in (False, True):
-        with pytest.raises(SceneError, match="not written by cosim"):
+        with pytest.raises(SceneError, match="not created by cosim"):
             casedir.prepare_output(tmp_path, "s", "", fresh=fresh)
     assert (tmp_path / "precious.txt").exists()
 

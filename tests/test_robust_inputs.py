@@ -185,7 +185,7 @@ def test_full_disk_after_first_stage_keeps_it_and_resume_finishes(tmp_path, monk
     assert [s["stage"] for s in _read_results(tmp_path)["stages"]] == [1, 2, 3]
 
 
-def test_full_disk_outside_casedir_exits_3_with_one_clear_line(tmp_path, monkeypatch, capsys):
+def test_full_disk_outside_casedir_exits_4_with_one_clear_line(tmp_path, monkeypatch, capsys):
     """A write the runner does not route through casedir (the gel VTU) fails with ENOSPC in stage 2."""
     calls = {"n": 0}
     real = GelShellSolver.write_vtu
@@ -200,7 +200,7 @@ def test_full_disk_outside_casedir_exits_3_with_one_clear_line(tmp_path, monkeyp
     scene = tmp_path / "disk.toml"
     scene.write_text(scene_to_toml(parse_scene(SWELL3)))
     out = tmp_path / "out"
-    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 3
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 4  # output not written
     err = capsys.readouterr().err
     assert "Traceback" not in err
     first = err.strip().splitlines()[0]

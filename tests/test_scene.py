@@ -47,7 +47,7 @@ def test_resolved_scene_round_trips_through_toml(tmp_path):
         ({"mesh": {"level": "ultra"}}, "mesh.level", "not allowed"),
         ({"meshh": {}}, "meshh", "did you mean 'mesh'"),
         ({"effects": {"flow": False}}, "effects.fsi", "needs flow"),
-        ({"name": ""}, "name", "non-empty"),
+        ({"name": ""}, "name", "1-64 letters"),
         ({"gel": 3}, "gel", "expected a table"),
     ],
 )
