@@ -19,7 +19,7 @@ from .casedir import OutputWriteError
 from .errors import CosimError, SceneError
 from .scene import MESH_LEVELS, Scene, load_scene
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser"]
 
 EXIT_OK, EXIT_INPUT, EXIT_SOLVER, EXIT_OUTPUT = 0, 2, 3, 4
 
@@ -34,11 +34,20 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _scene_with_overrides(args: argparse.Namespace) -> Scene:
-    scene = load_scene(getattr(args, "scene", None))
+    given, alias = getattr(args, "scene", None), getattr(args, "scene_option", None)
+    if given and alias:
+        raise _InputError("--scene: give the scene once (as SCENE or --scene)")
+    scene = load_scene(given or alias)
     level = getattr(args, "mesh", None)
     if level:
         scene = scene.replace("mesh", level=level, fluid_level="", solid_level="")
     return scene
+
+
+def _reporter(args: argparse.Namespace):
+    from .progress import Reporter
+
+    return Reporter(quiet=args.quiet, verbose=args.verbose)
 
 
 def _finite_float(name: str):
@@ -83,14 +92,13 @@ def _cmd_plan(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .progress import Reporter
     from .runner import run_scene
 
     scene = _scene_with_overrides(args)
     out = Path(args.out or f"runs/{scene.name}")
     if args.resume and args.fresh:
         raise _InputError("cosim run: --resume and --fresh exclude each other")
-    outcome = run_scene(scene, out, resume=args.resume, fresh=args.fresh, reporter=Reporter(quiet=args.quiet))
+    outcome = run_scene(scene, out, resume=args.resume, fresh=args.fresh, reporter=_reporter(args))
     started = (out / "run.json").exists()
     if not args.quiet and started:
         _print_table(outcome.results)
@@ -190,14 +198,13 @@ def _cmd_flow(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from .progress import Reporter
     from .sweep import load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
     if args.jobs < 1:
         raise SceneError("--jobs", f"must be at least 1, got {args.jobs}")
     out = Path(args.out or f"runs/{sweep.name}")
-    rep = Reporter(quiet=args.quiet)
+    rep = _reporter(args)
     rep.line(f"sweep '{sweep.name}': {len(sweep.scenes)} scene(s) on "
              + (f"scheduler {args.scheduler}" if args.scheduler else f"{args.jobs} local worker(s)"))
     rows = run_sweep(sweep, out, jobs=args.jobs, scheduler=args.scheduler, resume=not args.fresh, progress=rep)
@@ -207,16 +214,15 @@ def _cmd_sweep(args) -> int:
 
 def _cmd_accuracy(args) -> int:
     from .accuracy import accuracy_study, figure, table_markdown, write_csv
-    from .progress import Reporter
 
-    scene = load_scene(args.scene)
+    scene = _scene_with_overrides(args)
     for i, st in enumerate(args.stages):
         if not 1 <= st <= len(scene.stages.pH):
             raise SceneError(f"--stages[{i}]", f"stage {st} is not in 1..{len(scene.stages.pH)}")
     out = Path(args.out or f"runs/{scene.name}-accuracy")
     rows = accuracy_study(scene, out, stages=args.stages, levels=args.levels, reference_level=args.levels[0]
                           if len(args.levels) == 1 else args.reference_level, studies=tuple(args.studies),
-                          reporter=Reporter(quiet=args.quiet))
+                          reporter=_reporter(args))
     write_csv(rows, out / "accuracy_vs_cost.csv")
     figure(rows, out / "accuracy_vs_cost.png")
     print(table_markdown(rows))
@@ -248,73 +254,136 @@ def _cmd_doctor(args) -> int:
     return EXIT_OK
 
 
-def _build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="cosim", description="Fluid-structure co-simulation of a pH-sensitive hydrogel valve")
-    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+EXIT_CODES = """exit codes:
+  0  success
+  2  bad input: one line naming the field or argument; nothing written
+  3  a solver failed: what failed and where its log is; finished stages are kept (--resume continues)
+  4  output not written (full disk, read-only file system, permissions); finished stages are kept
+  130/143  interrupted (Ctrl-C / SIGTERM); finished stages are kept"""
 
-    def scene_args(sp, mesh=True):
-        sp.add_argument("scene", nargs="?", default=None, help="scene TOML file (default: the paper's valve)")
+_EXAMPLES = {
+    "run": "cosim run --mesh coarse --out runs/paper\n  cosim run my-valve.toml --resume\n"
+           "  cat my-valve.toml | cosim run - --out runs/piped",
+    "plan": "cosim plan\n  cosim plan my-valve.toml --json",
+    "swell": "cosim swell --ph 4.15 5.6\n  cosim swell my-valve.toml --ph 5 6 7 --core none --json",
+    "flow": "cosim flow --gel-radius-mm 1.1 --mesh coarse\n  cosim flow --gel-radius-mm 1.4 --model laminar "
+            "--inlet-pa 20 --case runs/flow-1.4 --json",
+    "sweep": "cosim sweep sweep.toml --out runs/sweep --jobs 2   (sweep.toml: docs/scale_out.md)",
+    "accuracy": "cosim accuracy --stages 1 6 --levels coarse medium fine",
+    "report": "cosim report runs/paper\n  cosim report runs/paper --figures /tmp/figs",
+    "doctor": "cosim doctor",
+}
+
+
+def _versions() -> str:
+    from importlib import metadata
+
+    from . import __version__
+
+    try:
+        skfem = metadata.version("scikit-fem")
+    except metadata.PackageNotFoundError:
+        skfem = "not installed"
+    try:
+        from .foam import find_openfoam
+
+        foam = find_openfoam().version
+    except CosimError:
+        foam = "not found (cosim doctor)"
+    return f"cosim {__version__} (OpenFOAM {foam}, scikit-fem {skfem})"
+
+
+class _VersionAction(argparse.Action):
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(_versions())
+        parser.exit(EXIT_OK)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = _Parser(prog="cosim", formatter_class=fmt,
+                description="Fluid-structure co-simulation of a pH-sensitive hydrogel valve "
+                            "(scikit-fem gel, OpenFOAM simpleFoam flow).",
+                epilog=EXIT_CODES + "\n\nrun 'cosim COMMAND --help' for a command's options and examples")
+    p.add_argument("--version", action=_VersionAction, help="print the versions of cosim, OpenFOAM and scikit-fem")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+
+    def command(name, help_text, func, *, scene=True, mesh=True):
+        sp = sub.add_parser(name, help=help_text, description=help_text[0].upper() + help_text[1:] + ".",
+                            formatter_class=fmt, epilog=f"example:\n  {_EXAMPLES[name]}\n\n{EXIT_CODES}")
+        if scene:
+            sp.add_argument("scene", nargs="?", default=None, metavar="SCENE",
+                            help="scene TOML file, '-' for standard input (default: the paper's valve)")
+            sp.add_argument("--scene", dest="scene_option", default=None, help=argparse.SUPPRESS)  # older spelling
         if mesh:
-            sp.add_argument("--mesh", choices=MESH_LEVELS, help="mesh level for gel and fluid")
+            sp.add_argument("--mesh", choices=MESH_LEVELS, metavar="LEVEL",
+                            help=f"mesh level of gel and fluid: {', '.join(MESH_LEVELS)} (default: the scene's)")
+        talk = sp.add_mutually_exclusive_group()
+        talk.add_argument("-q", "--quiet", action="store_true", help="no progress output (results and errors only)")
+        talk.add_argument("-v", "--verbose", action="store_true",
+                          help="more progress detail (every solver run, the settling judge's verdicts)")
+        sp.set_defaults(func=func)
+        return sp
 
-    r = sub.add_parser("run", help="run a scene's stages into a resumable output directory")
-    scene_args(r)
-    r.add_argument("--out", help="output directory (default runs/<scene name>)")
-    r.add_argument("--resume", action="store_true", help="reuse finished stages whose inputs match")
-    r.add_argument("--fresh", action="store_true", help="delete the output directory of another run first")
-    r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.set_defaults(func=_cmd_run)
+    r = command("run", "run a scene's stages into a resumable output directory", _cmd_run)
+    r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scene name>); created with a "
+                   "marker, and a directory cosim did not create is refused")
+    r.add_argument("--resume", action="store_true", help="reuse finished stages whose inputs and files match")
+    r.add_argument("--fresh", action="store_true",
+                   help="empty the output directory first (only a directory cosim created)")
 
-    pl = sub.add_parser("plan", help="show which effects and solvers each stage runs, and why")
-    scene_args(pl)
-    pl.add_argument("--json", action="store_true")
-    pl.set_defaults(func=_cmd_plan)
+    pl = command("plan", "show which effects and solvers each stage runs, and why", _cmd_plan)
+    pl.add_argument("--json", action="store_true", help="print the plan as one JSON object")
 
-    s = sub.add_parser("swell", help="gel swelling only (no OpenFOAM)")
-    s.add_argument("--ph", type=_finite_float("--ph"), nargs="+", required=True)
-    s.add_argument("--core", choices=("bonded", "none"))
-    s.add_argument("--scene", default=None)
-    s.add_argument("--mesh", choices=MESH_LEVELS)
-    s.add_argument("--json", action="store_true")
-    s.set_defaults(func=_cmd_swell)
+    s = command("swell", "gel swelling only, no OpenFOAM: outer radius against pH", _cmd_swell)
+    s.add_argument("--ph", type=_finite_float("--ph"), nargs="+", required=True, metavar="PH",
+                   help="pH values of the bath, each in [0, 14], solved in the order given")
+    s.add_argument("--core", choices=("bonded", "none"), help="gel bonded to the rigid core, or a free gel sphere "
+                   "(default: the scene's [gel] core)")
+    s.add_argument("--json", action="store_true", help="print the rows as JSON")
 
-    f = sub.add_parser("flow", help="flow past a rigid sphere on the axis (OpenFOAM)")
-    f.add_argument("--gel-radius-mm", type=_finite_float("--gel-radius-mm"))
-    f.add_argument("--inlet-pa", type=_finite_float("--inlet-pa"))
-    f.add_argument("--model", choices=("auto", "laminar", "kOmegaSST"))
-    f.add_argument("--mesh", choices=MESH_LEVELS)
-    f.add_argument("--scene", default=None)
-    f.add_argument("--case", help="case directory to keep (default: a temporary one)")
-    f.add_argument("--np", type=_positive_int("--np"), help="MPI processes for the fluid solve (a positive integer)")
-    f.add_argument("--json", action="store_true")
-    f.set_defaults(func=_cmd_flow)
+    f = command("flow", "flow past a rigid sphere on the pipe axis (one OpenFOAM solve)", _cmd_flow)
+    f.add_argument("--gel-radius-mm", type=_finite_float("--gel-radius-mm"), metavar="MM",
+                   help="sphere radius in mm, below the pipe radius (default: the scene's gel_radius_mm)")
+    f.add_argument("--inlet-pa", type=_finite_float("--inlet-pa"), metavar="PA",
+                   help="inlet gauge pressure in Pa, above the outlet's (default: the scene's)")
+    f.add_argument("--model", choices=("auto", "laminar", "kOmegaSST"),
+                   help="flow model; auto picks from the gap Reynolds number (default: the scene's)")
+    f.add_argument("--case", metavar="DIR", help="keep the OpenFOAM case in DIR (new, empty or made by cosim); "
+                   "default: a temporary case, removed at the end")
+    f.add_argument("--np", type=_positive_int("--np"), metavar="N",
+                   help="MPI processes for the fluid solve (default: the scene's fluid.processes)")
+    f.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
-    sw = sub.add_parser("sweep", help="run a parameter sweep (scenes in parallel on Dask)")
-    sw.add_argument("sweep", help="sweep TOML file")
-    sw.add_argument("--out", help="output directory (default runs/<sweep name>)")
-    sw.add_argument("--jobs", type=_positive_int("--jobs"), default=1, help="local Dask workers (default 1: serial)")
-    sw.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)")
+    sw = command("sweep", "run a parameter sweep, scenes in parallel", _cmd_sweep, scene=False, mesh=False)
+    sw.add_argument("sweep", metavar="SWEEP", help="sweep TOML file ([sweep], [grid], [set]; docs/scale_out.md)")
+    sw.add_argument("--out", metavar="DIR", help="output directory (default: runs/<sweep name>)")
+    sw.add_argument("--jobs", type=_positive_int("--jobs"), default=1, metavar="N",
+                    help="scenes at once on local workers (default 1: one after the other)")
+    sw.add_argument("--scheduler", metavar="ADDR", help="address of a running Dask scheduler (tcp://host:8786)")
     sw.add_argument("--fresh", action="store_true", help="rerun finished stages instead of reusing them")
-    sw.add_argument("--quiet", action="store_true")
-    sw.set_defaults(func=_cmd_sweep)
 
-    ac = sub.add_parser("accuracy", help="accuracy against cost: mesh levels and tolerances on a scene's stages")
-    ac.add_argument("scene", nargs="?", default=None)
-    ac.add_argument("--stages", type=int, nargs="+", default=[1])
-    ac.add_argument("--levels", nargs="+", choices=MESH_LEVELS, default=["coarse", "medium", "fine"])
-    ac.add_argument("--reference-level", choices=MESH_LEVELS, default="medium")
-    ac.add_argument("--studies", nargs="+", choices=("both", "fluid", "solid", "tolerance"), default=["both"])
-    ac.add_argument("--out")
-    ac.add_argument("--quiet", action="store_true")
-    ac.set_defaults(func=_cmd_accuracy)
+    ac = command("accuracy", "accuracy against cost: mesh levels and tolerances on a scene's stages",
+                 _cmd_accuracy, mesh=False)
+    ac.add_argument("--stages", type=int, nargs="+", default=[1], metavar="N",
+                    help="stage numbers (1-based) to study (default: 1)")
+    ac.add_argument("--levels", nargs="+", choices=MESH_LEVELS, default=["coarse", "medium", "fine"],
+                    metavar="LEVEL", help="mesh levels, coarse to fine (default: coarse medium fine)")
+    ac.add_argument("--reference-level", choices=MESH_LEVELS, default="medium", metavar="LEVEL",
+                    help="level held fixed in the one-sided studies (default: medium)")
+    ac.add_argument("--studies", nargs="+", choices=("both", "fluid", "solid", "tolerance"), default=["both"],
+                    help="both sides refined together, one side only, or the coupling tolerance (default: both)")
+    ac.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scene name>-accuracy)")
 
-    rp = sub.add_parser("report", help="figures (PNG) from a run directory")
-    rp.add_argument("out", metavar="OUT")
-    rp.add_argument("--figures", help="directory for the PNG files (default OUT/figures)")
-    rp.set_defaults(func=_cmd_report)
+    rp = command("report", "redraw the figures of a run directory", _cmd_report, scene=False, mesh=False)
+    rp.add_argument("out", metavar="OUT", help="run directory with a results.json (cosim run --out)")
+    rp.add_argument("--figures", metavar="DIR", help="directory for the figures (default: OUT/figures)")
 
-    d = sub.add_parser("doctor", help="find OpenFOAM and print its version, or how to install it")
-    d.set_defaults(func=_cmd_doctor)
+    command("doctor", "find OpenFOAM and print its version, or say how to install it", _cmd_doctor, scene=False,
+            mesh=False)
     return p
 
 
@@ -327,7 +396,7 @@ def _on_sigterm(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _build_parser()
+    parser = build_parser()
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)

@@ -12,9 +12,11 @@ __all__ = ["Reporter"]
 class Reporter:
     """Reports stages, coupling iterations and solver milestones to stderr."""
 
-    def __init__(self, stream: TextIO | None = None, *, quiet: bool = False, bar: bool | None = None):
+    def __init__(self, stream: TextIO | None = None, *, quiet: bool = False, verbose: bool = False,
+                 bar: bool | None = None):
         self.stream = stream or sys.stderr
         self.quiet = quiet
+        self.verbose = verbose and not quiet
         self.use_bar = (self.stream.isatty() if bar is None else bar) and not quiet
         self._bar = None
         self._t0 = time.monotonic()
@@ -35,6 +37,11 @@ class Reporter:
             self._bar.write(f"{stamp} {text}", file=self.stream)
         else:
             print(f"{stamp} {text}", file=self.stream, flush=True)
+
+    def detail(self, text: str) -> None:
+        """A line shown only with --verbose (every solver run, the settling judge's verdicts)."""
+        if self.verbose:
+            self.line(text)
 
     def advance(self, text: str = "") -> None:
         if self._bar is not None:
