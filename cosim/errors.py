@@ -43,9 +43,13 @@ class ConvergenceError(CosimError):
 class SolverError(CosimError):
     """An external solver (OpenFOAM application) failed, crashed or timed out."""
 
-    def __init__(self, message: str, *, log: str | None = None, tail: str = ""):
+    def __init__(self, message: str, *, log: str | None = None, tail: str = "", returncode: int | None = None):
         self.log = log
         self.tail = tail
+        #: the application's exit status (None: it did not exit on its own, e.g. a timeout)
+        self.returncode = returncode
+        #: the signal that ended it (a negative return code), else None
+        self.signal = -returncode if returncode is not None and returncode < 0 else None
         text = message
         if log:
             text += f" (log: {log})"

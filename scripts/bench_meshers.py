@@ -26,9 +26,8 @@ import numpy as np
 
 from cosim.accuracy import write_csv
 from cosim.errors import CosimError
-from cosim.foam import FluidSolver, run_app, sphere_profile
+from cosim.foam import FluidSolver, check_mesh, run_app, sphere_profile
 from cosim.foam.mesh import BlockLayout, write_block_geometry
-from cosim.foam.solver import check_mesh
 from cosim.scene import default_scene
 
 SNAPPY_DICT = """FoamFile {{ version 2.0; format ascii; class dictionary; object snappyHexMeshDict; }}
@@ -105,13 +104,13 @@ class SnappySolver(FluidSolver):
         self.background_cells_r = background_cells_r
         self.snappy_timeout_s = snappy_timeout_s
         self.mesh_time_s = 0.0
-        self._profile: np.ndarray | None = None
+        self.snap_profile: np.ndarray | None = None
 
     def solve(self, profile, warm_start=False):
-        self._profile = np.asarray(profile, dtype=float)
+        self.snap_profile = np.asarray(profile, dtype=float)
         return super().solve(profile, warm_start=False)
 
-    def _mesh(self, case: Path) -> None:
+    def mesh_case(self, case: Path) -> None:
         saved = case.parent / f"{case.name}-polyMesh"
         if saved.is_dir():  # meshed once already (mesh_only): reuse it instead of snapping again
             shutil.copytree(saved, case / "constant" / "polyMesh", dirs_exist_ok=True)
@@ -125,8 +124,8 @@ class SnappySolver(FluidSolver):
                    "gel": ("wall", []), "axis": ("empty", [(0, 1)])}
         layout = BlockLayout(v, [((0, 1, 2, 3), (nx, self.background_cells_r), [1.0, 1.0])], [], patches, gap_min=R)
         write_block_geometry(layout, case / "system" / "blockGeometry", thickness=h)
-        write_prismatic_stl(case / "constant" / "triSurface" / "gel.stl", self._profile, -0.5 * h, 1.5 * h)
-        a = float(np.max(self._profile[:, 1]))
+        write_prismatic_stl(case / "constant" / "triSurface" / "gel.stl", self.snap_profile, -0.5 * h, 1.5 * h)
+        a = float(np.max(self.snap_profile[:, 1]))
         # the gap level L: cells of h / 2^L, at least 6 across the gap, in a box over the equator; the
         # rest of the gel surface two levels coarser
         gap = R - a
@@ -152,17 +151,12 @@ class SnappySolver(FluidSolver):
 
 def mesh_only(fs: FluidSolver, profile: np.ndarray) -> float:
     """Write the case and mesh it as a solve would, without simpleFoam; return the meshing time (s)."""
-    from cosim.foam.mesh import MESH_LEVELS, block_layout, normalise_profile
+    from cosim.foam.mesh import normalise_profile
 
-    prof = normalise_profile(profile, fs.pipe_radius)
-    layout = block_layout(prof, pipe_radius=fs.pipe_radius, upstream=fs.upstream, downstream=fs.downstream,
-                          level=MESH_LEVELS[fs.level])
-    fs.case_dir.mkdir(parents=True, exist_ok=True)
     if isinstance(fs, SnappySolver):
-        fs._profile = prof
+        fs.snap_profile = normalise_profile(profile, fs.pipe_radius)
     t0 = time.perf_counter()
-    fs._prepare(fs.case_dir, fs._parameters("kOmegaSST", layout), layout)
-    fs._mesh(fs.case_dir)
+    fs.prepare_case(profile)
     return time.perf_counter() - t0
 
 

@@ -10,7 +10,7 @@ import pytest
 from cosim.errors import ConvergenceError, FoamNotFoundError, SolverError
 from cosim.foam import FluidSolver, check_mesh, find_openfoam, run_app, sphere_profile
 from cosim.foam import run as foam_run
-from cosim.foam.solver import patch_fluxes
+from cosim.foam.results import read_patch_fluxes
 from cosim.stokes_reference import haberman_sayre_poiseuille
 
 R, U, D = 1.7e-3, 6e-3, 15e-3
@@ -102,7 +102,7 @@ def test_stage1_auto_regime_momentum_balance_and_warm_start(tmp_path):
     assert res.converged and res.model == "kOmegaSST" and "auto" in res.model_reason
     assert res.max_velocity_ms < 2 * math.sqrt(2 * 2000 / RHO)
     assert 0.9e-5 < res.flow_rate_m3s < 1.3e-5  # physics.md: ~1.09e-5 m^3/s (time-averaged laminar)
-    flux = patch_fluxes(res, RHO, fs.wedge_angle_deg)
+    flux = read_patch_fluxes(res.case_dir, time=res.iterations, density=RHO, wedge_angle_deg=fs.wedge_angle_deg)
     forces_on_fluid = -(res.inlet_pressure_force_n + res.outlet_pressure_force_n) - res.drag_n - res.pipe_force_n
     momentum_out = flux["inlet"]["momentum_n"] + flux["outlet"]["momentum_n"]
     scale = abs(res.inlet_pressure_force_n)
@@ -127,15 +127,7 @@ def test_divergence_is_reported_with_the_log(tmp_path):
 def test_check_mesh_passes(tmp_path, level, a):
     """checkMesh reports no failed check at every level, stage geometry and a 2% gap."""
     fs = _solver(tmp_path, level=level)
-    from cosim.foam.mesh import MESH_LEVELS, block_layout
-
-    layout = block_layout(sphere_profile(a), pipe_radius=R, upstream=U, downstream=D, level=MESH_LEVELS[level])
-    fs._prepare(
-        fs.case_dir if fs.case_dir.mkdir(parents=True) is None else fs.case_dir,
-        fs._parameters("kOmegaSST", layout),
-        layout,
-    )
-    fs._mesh(fs.case_dir)  # runs checkMesh; raises MeshError on a failed check
+    fs.prepare_case(sphere_profile(a))  # runs checkMesh; raises MeshError on a failed check
     log = check_mesh(fs.case_dir)
     assert "Mesh OK." in log.read_text()
 
@@ -144,12 +136,14 @@ def test_check_mesh_passes(tmp_path, level, a):
 def test_a_run_cut_into_parts_ends_where_the_uncut_run_does(tmp_path, monkeypatch):
     """A run judged at chunk boundaries (here every 60 SIMPLE iterations) restarts from its own fields
     and gives the uncut run's flow rate and drag to within the settling tolerance (10x 1e-5)."""
+    from cosim.foam import case as foam_case
     from cosim.foam import solver as foam_solver
 
     prof = sphere_profile(1.1e-3)
     uncut = _solver(tmp_path / "uncut", tolerance=1e-5).solve(prof)
     assert uncut.iterations > 120  # long enough to be cut twice
-    monkeypatch.setattr(foam_solver, "CHUNK_ITERATIONS", 60)
+    monkeypatch.setattr(foam_solver, "CHUNK_ITERATIONS", 60)  # where the parts are cut
+    monkeypatch.setattr(foam_case, "CHUNK_ITERATIONS", 60)
     cut = _solver(tmp_path / "cut", tolerance=1e-5).solve(prof)
     assert cut.converged
     parts = [a["settings"] for a in cut.attempts]
@@ -172,77 +166,93 @@ def _synthetic_monitors(q, fx):
                     residuals={"p_initial": small, "Ux_initial": small, "Uy_initial": small})
 
 
-def test_judge_accepts_a_settled_limit_cycle_and_not_a_drift(tmp_path, monkeypatch):
+def _measure(q, fx, *, earlier=None, tolerance=1e-6):
+    from cosim.foam.settling import measure
+
+    return measure(_synthetic_monitors(q, fx), earlier=earlier, dp=2000.0, density=1000.0, pipe_radius=R,
+                   wedge_angle_deg=2.0, tolerance=tolerance, residual_tolerance=1e-3, end_time=400)
+
+
+def test_judge_accepts_a_settled_limit_cycle_and_not_a_drift():
     """The window test on synthetic monitors (no OpenFOAM): a period-2 wobble of 6e-6 relative (spread below
     10x the 1e-6 tolerance, window mean constant) is settled; a drift of 1e-6 per iteration is not, and its
     window mean moves by 20x the tolerance; a restart's short history is judged with the earlier part's."""
-    from cosim.foam import solver as foam_solver
+    from cosim.foam.settling import Progress, judge
 
-    fs = _solver(tmp_path, tolerance=1e-6)
-    fs._run_end_time = 400
     n = 400
     wobble = 1.0 + 3e-6 * (-1.0) ** np.arange(n)
     cases = {
         "cycle": (6.6e-8 * wobble, 6.9e-8 * wobble),
         "drift": (6.6e-8 * (1 + 1e-6 * np.arange(n)), 6.9e-8 * (1 + 1e-6 * np.arange(n))),
     }
-    verdicts = {}
-    for name, (q, fx) in cases.items():
-        monkeypatch.setattr(foam_solver.Monitors, "read", classmethod(lambda cls, case, q=q, fx=fx:
-                                                                      _synthetic_monitors(q, fx)))
-        verdicts[name] = fs._judge(tmp_path, 2000.0)
-    assert verdicts["cycle"]["converged"] and verdicts["cycle"]["mean_change"] < 1e-9
-    assert not verdicts["cycle"]["stopped_early"]  # it ran to its part's end
-    assert not verdicts["drift"]["converged"]
-    assert verdicts["drift"]["mean_change"] == pytest.approx(20e-6, rel=0.01)
+    windows = {name: _measure(q, fx) for name, (q, fx) in cases.items()}
+    assert windows["cycle"].settled and windows["cycle"].mean_change < 1e-9
+    assert not windows["cycle"].stopped_early  # it ran to its part's end
+    assert not windows["drift"].settled
+    assert windows["drift"].mean_change == pytest.approx(20e-6, rel=0.01)
+    # at a part boundary below the cap the settled cycle is accepted, the drift goes on in another part
+    at_boundary = Progress(end_time=400, cap=3000)
+    assert judge(windows["cycle"], at_boundary, tolerance=1e-6).outcome == "accept"
+    assert judge(windows["drift"], at_boundary, tolerance=1e-6).outcome == "next_part"
     # a restart that stopped after 3 iterations: alone its window would be 2 iterations wide
     q, fx = cases["drift"]
-    monkeypatch.setattr(foam_solver.Monitors, "read", classmethod(lambda cls, case: _synthetic_monitors(q[-3:],
-                                                                                                       fx[-3:])))
-    assert fs._judge(tmp_path, 2000.0)["converged"]
-    assert not fs._judge(tmp_path, 2000.0, earlier=(q[:-3], fx[:-3]))["converged"]
+    assert _measure(q[-3:], fx[-3:]).settled
+    assert not _measure(q[-3:], fx[-3:], earlier=(q[:-3], fx[:-3])).settled
 
 
-def test_a_wider_limit_cycle_is_accepted_by_its_settled_mean_and_a_drift_is_not(tmp_path, monkeypatch):
+def test_a_wider_limit_cycle_is_accepted_by_its_settled_mean_and_a_drift_is_not():
     """A period-2 wobble of 1.6e-5 relative (16x the 1e-6 tolerance: over the window test's 10x) with a
     constant window mean is a settled limit cycle, which the solver accepts at a part's end; a drift whose
     spread is as small is not (its window mean moves by 20x the tolerance), nor a wobble of 2e-4 (200x)."""
-    from cosim.foam import solver as foam_solver
+    from cosim.foam.settling import Progress, judge
 
-    fs = _solver(tmp_path, tolerance=1e-6)
-    fs._run_end_time = 400
     k = np.arange(400)
     cases = {
         "cycle": 1.0 + 8e-6 * (-1.0) ** k,
         "drift": 1.0 + 1e-6 * k,
         "wide": 1.0 + 1e-4 * (-1.0) ** k,
     }
-    verdicts = {}
-    for name, shape in cases.items():
-        monkeypatch.setattr(foam_solver.Monitors, "read", classmethod(
-            lambda cls, case, s=shape: _synthetic_monitors(6.6e-8 * s, 6.9e-8 * s)))
-        verdicts[name] = fs._judge(tmp_path, 2000.0)
-    assert not verdicts["cycle"]["converged"] and verdicts["cycle"]["limit_cycle"]
-    assert verdicts["cycle"]["flow_rate_spread"] == pytest.approx(1.6e-5, rel=0.01)
-    assert not verdicts["drift"]["limit_cycle"]
-    assert not verdicts["wide"]["limit_cycle"] and verdicts["wide"]["mean_change"] < 1e-9
+    windows = {name: _measure(6.6e-8 * shape, 6.9e-8 * shape) for name, shape in cases.items()}
+    assert not windows["cycle"].settled and windows["cycle"].limit_cycle
+    assert windows["cycle"].flow_rate_spread == pytest.approx(1.6e-5, rel=0.01)
+    assert not windows["drift"].limit_cycle
+    assert not windows["wide"].limit_cycle and windows["wide"].mean_change < 1e-9
+    at_cap = Progress(end_time=400, cap=400)
+    verdict = judge(windows["cycle"], at_cap, tolerance=1e-6)
+    assert verdict.outcome == "accept" and verdict.cycle_mean
+    assert judge(windows["wide"], at_cap, tolerance=1e-6).outcome == "escalate"
 
 
-def test_a_run_accepted_in_a_limit_cycle_reports_its_window_means(tmp_path):
+def test_a_run_accepted_in_a_limit_cycle_reports_its_window_means():
     """The flow rate and drag of a run accepted as a settled limit cycle are the means over the loads' window
     (what the gel is loaded with), not the last iteration's values; a settled run reports its last values."""
-    from types import SimpleNamespace
+    from cosim.foam import flow_result
+    from cosim.foam.settling import SETTLE_WINDOW
 
-    from cosim.foam.solver import SETTLE_WINDOW
-
-    fs = _solver(tmp_path, tolerance=1e-6)
     k = np.arange(400)
     wobble = 1.0 + 8e-6 * (-1.0) ** k
     mon = _synthetic_monitors(6.6e-8 * wobble, 6.9e-8 * wobble)
-    layout = SimpleNamespace(gap_min=R, edges=[], cells=lambda: 100)
-    scale = 360.0 / fs.wedge_angle_deg
+    scale = 360.0 / 2.0
     for cycle, expected in ((True, 6.6e-8 * wobble[-SETTLE_WINDOW:].mean()), (False, 6.6e-8 * wobble[-1])):
-        verdict = {"monitors": mon, "iterations": 400, "settings": "default", "cycle_mean": cycle}
-        res = fs._result(tmp_path, tmp_path / "log", verdict, "kOmegaSST", "test", layout, 0.0, False, [])
-        assert res.flow_rate_m3s == pytest.approx(expected * scale, rel=1e-12)
-        assert res.drag_n == pytest.approx(expected / 6.6e-8 * 6.9e-8 * scale, rel=1e-12)
+        res = flow_result(mon, cycle_mean=cycle, wedge_angle_deg=2.0, density=1000.0)
+        assert res["flow_rate_m3s"] == pytest.approx(expected * scale, rel=1e-12)
+        assert res["drag_n"] == pytest.approx(expected / 6.6e-8 * 6.9e-8 * scale, rel=1e-12)
+
+
+def test_the_ladder_after_each_outcome():
+    """The settling policy as data: a part keeps the rung and counts the iterations done, a continuation
+    counts itself, a signal reruns the same rung once, anything else takes the next rung."""
+    from cosim.foam.settling import LADDER, Progress, crashed, judge, next_progress
+
+    k = np.arange(400)
+    drift = _measure(6.6e-8 * (1 + 1e-6 * k), 6.9e-8 * (1 + 1e-6 * k))
+    p = Progress(end_time=400, cap=3000)
+    v = judge(drift, p, tolerance=1e-6)
+    assert v.outcome == "next_part" and next_progress(v, p).part == 2 and next_progress(v, p).done == 400
+    rerun = crashed(9, "killed", p, {"iterations": 10})
+    assert rerun.outcome == "rerun" and next_progress(rerun, p).interrupted
+    assert crashed(9, "killed", next_progress(rerun, p), {}).outcome == "escalate"  # only once
+    assert crashed(8, "SIGFPE", p, {}).outcome == "escalate"
+    assert next_progress(crashed(8, "SIGFPE", p, {}), p).rung == 1
+    assert [n.name for n in LADDER] == ["default", "relaxed", "upwind"]
+    assert rerun.record()["iterations"] == 10 and not rerun.record()["converged"]

@@ -5,10 +5,11 @@ structured blockMesh (``cosim.foam.mesh``), runs simpleFoam from the ``foam_temp
 returns a ``FlowResult`` with the flow rate, the forces and the per-face loads on the gel.
 """
 
+from .case import FoamCase, check_mesh
 from .mesh import MESH_LEVELS, MeshLevel, block_layout, sphere_profile
 from .results import GelSurface
 from .run import FoamInstall, find_openfoam, run_app
-from .solver import LAMINAR_RE_MAX, FlowResult, FluidSolver, check_mesh, choose_model
+from .solver import LAMINAR_RE_MAX, FlowResult, FluidSolver, choose_model, flow_result
 
 __all__ = [
     "FluidSolver",
@@ -19,6 +20,8 @@ __all__ = [
     "FoamInstall",
     "run_app",
     "check_mesh",
+    "FoamCase",
+    "flow_result",
     "choose_model",
     "block_layout",
     "MeshLevel",

@@ -177,39 +177,29 @@ def mesh_quality(log: str | Path) -> MeshQuality:
     )
 
 
-def move_mesh(case: str | Path, old_profile: np.ndarray, new_profile: np.ndarray, *, timeout_s: float) -> MeshQuality:
+def move_mesh(case: str | Path, old_profile: np.ndarray, new_profile: np.ndarray, *, motion_files: Path,
+              timeout_s: float) -> MeshQuality:
     """Move the case's mesh (constant/polyMesh) from ``old_profile`` to ``new_profile`` with moveMesh.
 
-    Copies the template's motion/ files (0/pointDisplacement, constant/dynamicMeshDict), writes the gel
-    patch's displacements into system/gelDisplacement, runs one motion step (``moveMesh
-    -noFunctionObjects`` with endTime 1; the controlDict is restored) and makes the moved points the
-    case's mesh. Returns checkMesh's quality of the moved mesh; raises MeshError if moveMesh fails.
+    Copies the template's motion files (``motion_files``: pointDisplacement, dynamicMeshDict), writes the gel
+    patch's displacements into system/gelDisplacement, runs one motion step (``moveMesh -noFunctionObjects``;
+    system/motionStep, which the template's controlDict includes if present, sets endTime 1) and makes the
+    moved points the case's mesh. Returns checkMesh's quality of the moved mesh; MeshError if moveMesh fails.
     """
-    from importlib import resources
-
-    from .solver import TEMPLATE
-
     case = Path(case)
     labels = patch_points(case, "gel")
     disp = profile_displacement(read_points(case)[labels], old_profile, new_profile)
-    template = resources.files("foam_templates").joinpath(TEMPLATE)
-    with resources.as_file(template) as src:
-        shutil.copy2(Path(src) / "motion" / "pointDisplacement", case / "0" / "pointDisplacement")
-        shutil.copy2(Path(src) / "motion" / "dynamicMeshDict", case / "constant" / "dynamicMeshDict")
+    shutil.copy2(Path(motion_files) / "pointDisplacement", case / "0" / "pointDisplacement")
+    shutil.copy2(Path(motion_files) / "dynamicMeshDict", case / "constant" / "dynamicMeshDict")
     values = Words(["nonuniform", "List<vector>", len(disp), [[float(c) for c in v] for v in disp]])
     write_foam_dict(case / "system" / "gelDisplacement", {"gelDisplacement": values}, header=False)
-    control = case / "system" / "controlDict"
-    saved = control.read_text()
-    one_step = re.sub(r"\bendTime\s+[^;]+;", "endTime 1;", saved, count=1)
-    one_step = re.sub(r"\bwriteInterval\s+[^;]+;", "writeInterval 1;", one_step, count=1)
-    one_step = re.sub(r"\bstartTime\s+[^;]+;", "startTime 0;", one_step, count=1)
-    control.write_text(one_step)
+    step = write_foam_dict(case / "system" / "motionStep", {"endTime": 1, "writeInterval": 1}, header=False)
     try:
         run_app("moveMesh", case=case, args=["-noFunctionObjects"], timeout_s=timeout_s)
     except SolverError as exc:
         raise MeshError(f"moveMesh failed in {case}: {exc}", log=exc.log) from None
     finally:
-        control.write_text(saved)
+        step.unlink(missing_ok=True)
     moved = case / "1" / "polyMesh" / "points"
     if not moved.is_file():
         raise MeshError(f"moveMesh wrote no moved points in {case} (expected {moved})",

@@ -124,7 +124,8 @@ def run_app(
             _kill_group(proc)
             raise
     if rc != 0:
-        raise SolverError(f"{' '.join(cmd)} failed with exit code {rc} in {case}", log=str(log), tail=log_tail(log))
+        raise SolverError(f"{' '.join(cmd)} failed with exit code {rc} in {case}", log=str(log), tail=log_tail(log),
+                          returncode=rc)
     return log
 
 

@@ -12,7 +12,7 @@ import math
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -20,15 +20,25 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConvergenceError, MeshError, SolverError
-from ._foamdict import write_foam_dict
-from .mesh import MESH_LEVELS, block_layout, normalise_profile, write_block_geometry
-from .motion import mesh_quality, move_mesh
-from .results import GelSurface, Monitors, read_gel_surface, read_patch_fluxes
-from .run import log_tail, run_app
+from .case import TEMPLATE, FoamCase
+from .mesh import MESH_LEVELS, block_layout, normalise_profile
+from .motion import move_mesh
+from .results import GelSurface, Monitors, read_gel_surface
+from .run import run_app
+from .settling import (
+    CHUNK_ITERATIONS,
+    CONTINUATION_ITERATIONS,
+    LADDER,
+    SETTLE_WINDOW,
+    Progress,
+    Verdict,
+    crashed,
+    judge,
+    measure,
+    next_progress,
+)
 
-__all__ = ["FluidSolver", "FlowResult", "choose_model", "LAMINAR_RE_MAX", "TEMPLATE"]
-
-TEMPLATE = "simpleFoam_wedge"
+__all__ = ["FluidSolver", "FlowResult", "choose_model", "flow_result", "LAMINAR_RE_MAX", "TEMPLATE"]
 
 # Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter)
 # up to which steady laminar simpleFoam is chosen by model="auto". Measured on this machine (coarse
@@ -40,64 +50,8 @@ TEMPLATE = "simpleFoam_wedge"
 # two behaviours, so the threshold is set conservatively low: laminar only in the creeping regime.
 LAMINAR_RE_MAX = 10.0
 
-_FIELDS = ("U", "p", "k", "omega", "nut", "phi")
-
-# Iterations over which a run must have settled, and over which the gel loads are averaged. The
-# runTimeControl mean in OpenFOAM is exponential with this memory: a longer window makes every warm
-# restart pay for the memory of its first iterations (SIMPLE here gains a decade in about 40
-# iterations; a 50-iteration memory fades by a decade only every 115).
-SETTLE_WINDOW = 20
-# A run that stopped on simpleFoam's own test (the running mean met the current value, which an
-# oscillating flow rate does at every crossing) but not on the window spread here continues for
-# this many iterations and is judged over its last window. It used to be 200: a 1e-4 flow-rate
-# wobble at stage 6 then cost 200 iterations where its first 50 had settled it.
-CONTINUATION_ITERATIONS = 3 * SETTLE_WINDOW
-# A run is cut into parts of at most this many SIMPLE iterations and judged at each part's end. A flow in
-# a small limit cycle (a period-2 wobble of the gel force, 6e-6 relative, on the stage-1 geometry at 30
-# cells across the gap) never meets simpleFoam's own test (running mean within 1x the tolerance of the
-# current value) but meets the window test here (spread below 10x the tolerance); uncut, such runs went
-# on to the level's cap (4000-6000 iterations) with the answer long settled. At a part's end a run is
-# accepted only if, besides the window test, its window mean moved by less than 2x the tolerance since
-# the window before (for a steady drift that is simpleFoam's own test); a run still drifting goes on from
-# its fields in another part, judged with the earlier parts' history. Runs that settle on their own before
-# the first boundary are unchanged (every run of the default coarse paper study: at most 770).
-CHUNK_ITERATIONS = 1000
-# A run that ends a part (or its cap) in a limit cycle wider than the window test allows is still accepted
-# when its window mean has settled (moved by less than 2x the tolerance since the window before) and its
-# spread is below this many times the tolerance: the gel is loaded with the window mean. Without this, a
-# stage-1 flow on 36 cells across the gap with a gel-force spread of 1.1-1.8e-5 (tolerance 1e-6) went to
-# the relaxed numerics in the middle of a coupling loop, and the other discretisation moved the loop's fixed
-# point (docs/accuracy.md).
-LIMIT_CYCLE_SPREAD = 100.0
-_SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
-
 # Iteration caps per level (SIMPLE iterations per attempt)
 _MAX_ITERATIONS = {"coarse": 3000, "medium": 4000, "fine": 6000, "xfine": 8000}
-
-# Numerical settings per attempt: the default, then more robust ones after a failure.
-_ATTEMPTS: tuple[dict[str, Any], ...] = (
-    {"name": "default"},
-    {
-        "name": "relaxed",
-        "consistent": "no",
-        "relaxU": 0.5,
-        "relaxP": 0.3,
-        "relaxTurb": 0.5,
-        "gradScheme": "cellLimited Gauss linear 1",
-        "snGradScheme": "limited corrected 0.5",
-    },
-    {
-        "name": "upwind",
-        "consistent": "no",
-        "relaxU": 0.5,
-        "relaxP": 0.2,
-        "relaxTurb": 0.5,
-        "divU": "bounded Gauss upwind",
-        "divTurb": "bounded Gauss upwind",
-        "gradScheme": "cellLimited Gauss linear 1",
-        "snGradScheme": "limited corrected 0.5",
-    },
-)
 
 
 @dataclass
@@ -203,7 +157,7 @@ class FluidSolver:
         check_mesh: bool = True,
         max_iterations: int | None = None,
         residual_tolerance: float = 1e-3,
-        max_attempts: int = len(_ATTEMPTS),
+        max_attempts: int = len(LADDER),
         processes: int = 1,
         mesh_motion: str = "regenerate",
     ):
@@ -235,11 +189,11 @@ class FluidSolver:
         self.check_mesh = check_mesh
         self.max_iterations = int(max_iterations or _MAX_ITERATIONS[level])
         self.residual_tolerance = float(residual_tolerance)
-        self.max_attempts = max(1, min(int(max_attempts), len(_ATTEMPTS)))
+        self.max_attempts = max(1, min(int(max_attempts), len(LADDER)))
         self._last: dict[str, Any] | None = None  # signature and time of the previous converged solve
         self._seed: Path | None = None  # fields of another case with the same block topology (warm start)
-        self._numerics = 0  # index in _ATTEMPTS of the settings the last converged solve used
-        self._run_end_time = self.max_iterations  # the endTime the last simpleFoam run was given
+        self._numerics = 0  # rung of LADDER the last converged solve used
+        self._case = FoamCase(self.case_dir)
         if not 1 <= int(processes) <= 256:
             raise SolverError(f"processes must be in [1, 256], got {processes!r}")
         self.processes = int(processes)
@@ -247,26 +201,20 @@ class FluidSolver:
 
     # ----------------------------------------------------------------------------------------- API
 
-    def solve(self, profile: np.ndarray | None, warm_start: bool = True) -> FlowResult:
-        """Mesh around ``profile`` ((n, 2) x, r in m; None = empty pipe), run simpleFoam, read the loads."""
+    def solve(self, profile: np.ndarray | None, warm_start: bool = True, *, tolerance: float | None = None
+              ) -> FlowResult:
+        """Mesh around ``profile`` ((n, 2) x, r in m; None = empty pipe), run simpleFoam, read the loads.
+
+        ``tolerance``: the relative settling of this solve (default: the solver's ``tolerance``).
+        """
+        if tolerance is not None:
+            self.tolerance = float(tolerance)
         t0 = time.perf_counter()
-        level = MESH_LEVELS[self.level]
         prof = None if profile is None else normalise_profile(profile, self.pipe_radius)
-        layout = block_layout(
-            prof,
-            pipe_radius=self.pipe_radius,
-            upstream=self.upstream,
-            downstream=self.downstream,
-            level=level,
-        )
-        dp = self.inlet_pressure_pa - self.outlet_pressure_pa
-        model, reason, _ = choose_model(
-            self.model,
-            gap_m=layout.gap_min,
-            pressure_drop_pa=dp,
-            density=self.density,
-            viscosity=self.viscosity,
-        )
+        layout = block_layout(prof, pipe_radius=self.pipe_radius, upstream=self.upstream,
+                              downstream=self.downstream, level=MESH_LEVELS[self.level])
+        model, reason, _ = choose_model(self.model, gap_m=layout.gap_min, pressure_drop_pa=self._dp(),
+                                        density=self.density, viscosity=self.viscosity)
         params = self._parameters(model, layout)
         # fields can be copied cell by cell when the block topology and the physics are unchanged
         signature = {
@@ -274,22 +222,66 @@ class FluidSolver:
             "empty": prof is None,
             "params": {k: v for k, v in params.items() if k not in ("settleFlowRate", "settleDrag")},
         }
-
-        case = self.case_dir
-        case.mkdir(parents=True, exist_ok=True)
-        stash = case / "_warm"
-        warm = bool(warm_start and self._last is not None and self._last["signature"] == signature)
-        if warm:
-            self._stash_fields(case / self._last["time"], stash)
-        elif warm_start and self._last is None and self._seed is not None:
-            seed = self._seed_fields(signature)
-            if seed is not None:
-                self._stash_fields(seed[0], stash)
-                warm = True
-                self._numerics = seed[1]
+        self.case_dir.mkdir(parents=True, exist_ok=True)
+        warm = self._stash_warm_start(signature, warm_start)
         # a warm start keeps the numerics the previous solve needed: near closure the default settings
         # fail there every time, and each failed attempt costs a full run
         start_at = min(self._numerics, self.max_attempts - 1) if warm else 0
+        mesh_kind, mesh_time = self._make_mesh(prof, layout, params, start_at, warm)
+        if warm:
+            self._case.unstash_fields()
+        self._last = None
+        result, rung = self._settle(params, layout, model, reason, t0, warm, start_at)
+        result.mesh, result.mesh_time_s = mesh_kind, mesh_time
+        self._remember(signature, result, rung, prof)
+        return result
+
+    def prepare_case(self, profile: np.ndarray | None) -> Path:
+        """Write and mesh the case around ``profile`` without running simpleFoam (checkMesh included when
+        the solver checks meshes); returns the case directory, ready to run by hand."""
+        prof = None if profile is None else normalise_profile(profile, self.pipe_radius)
+        layout = block_layout(prof, pipe_radius=self.pipe_radius, upstream=self.upstream,
+                              downstream=self.downstream, level=MESH_LEVELS[self.level])
+        model, _, _ = choose_model(self.model, gap_m=layout.gap_min, pressure_drop_pa=self._dp(),
+                                   density=self.density, viscosity=self.viscosity)
+        params = self._parameters(model, layout)
+        self.case_dir.mkdir(parents=True, exist_ok=True)
+        self._case.fill(params, layout, LADDER[0], self._cap(0), self._config(params, layout))
+        self.mesh_case(self.case_dir)
+        return self.case_dir
+
+    def mesh_case(self, case: Path) -> None:
+        """Mesh the filled case: blockMesh, extrudeMesh and (``check_mesh``) checkMesh. Another mesher is a
+        subclass that overrides this (scripts/bench_meshers.py meshes with snappyHexMesh)."""
+        self._case.mesh(timeout_s=min(self.timeout_s, 300), check=self.check_mesh)
+
+    def _dp(self) -> float:
+        return self.inlet_pressure_pa - self.outlet_pressure_pa
+
+    def _cap(self, rung: int) -> int:
+        """SIMPLE iterations a rung may take in all (the more robust numerics get twice the level's cap)."""
+        return self.max_iterations * LADDER[rung].cap_factor
+
+    def _stash_warm_start(self, signature: dict[str, Any], warm_start: bool) -> bool:
+        """Stash the fields a warm start begins from (the previous solve's, or a seed case's); True if any."""
+        if not warm_start:
+            return False
+        if self._last is not None:
+            if self._last["signature"] != signature:
+                return False
+            self._case.stash_fields(self.case_dir / self._last["time"])
+            return True
+        if self._seed is not None:
+            seed = self._seed_fields(signature)
+            if seed is not None:
+                self._case.stash_fields(seed[0])
+                self._numerics = seed[1]
+                return True
+        return False
+
+    def _make_mesh(self, prof, layout, params: dict[str, Any], rung: int, warm: bool) -> tuple[str, float]:
+        """Fill the case and mesh it: move the previous mesh (mesh_motion "moveMesh") or run blockMesh."""
+        case = self.case_dir
         old_mesh = case / "_mesh"
         shutil.rmtree(old_mesh, ignore_errors=True)
         move_from = None
@@ -298,14 +290,18 @@ class FluidSolver:
                 and (case / "constant" / "polyMesh").is_dir()):
             move_from = self._last["profile"]
             shutil.copytree(case / "constant" / "polyMesh", old_mesh)
-        self._prepare(case, params, layout, _ATTEMPTS[start_at])
+        self._case.fill(params, layout, LADDER[rung], self._cap(rung), self._config(params, layout))
         t_mesh = time.perf_counter()
         mesh_kind = "blockMesh"
+        timeout = min(self.timeout_s, 300)
         if move_from is not None:
             self._say(f"moving the mesh ({layout.cells()} cells, level {self.level})")
             shutil.copytree(old_mesh, case / "constant" / "polyMesh")
+            template = resources.files("foam_templates").joinpath(TEMPLATE)
             try:
-                ok, why = move_mesh(case, move_from, prof, timeout_s=min(self.timeout_s, 300)).acceptable()
+                with resources.as_file(template) as src:
+                    moved = move_mesh(case, move_from, prof, motion_files=Path(src) / "motion", timeout_s=timeout)
+                ok, why = moved.acceptable()
             except MeshError as exc:
                 ok, why = False, str(exc).splitlines()[0]
             mesh_kind = "moveMesh" if ok else f"blockMesh (moved mesh rejected: {why})"
@@ -314,152 +310,108 @@ class FluidSolver:
                 shutil.rmtree(case / "constant" / "polyMesh")
         if not mesh_kind.startswith("moveMesh"):
             self._say(f"meshing ({layout.cells()} cells, level {self.level})")
-            self._mesh(case)
-        mesh_time = time.perf_counter() - t_mesh
+            self.mesh_case(case)
         shutil.rmtree(old_mesh, ignore_errors=True)
-        if warm:
-            for f in stash.iterdir():
-                shutil.copy2(f, case / "0" / f.name)
-        self._last = None
+        return mesh_kind, time.perf_counter() - t_mesh
 
+    def _settle(self, params, layout, model: str, reason: str, t0: float, warm: bool, rung: int
+                ) -> tuple[FlowResult, int]:
+        """Run simpleFoam until a run is accepted (cosim.foam.settling); ConvergenceError past the ladder."""
+        progress = Progress(rung=rung, end_time=self._case.end_time, cap=self._cap(rung))
         attempts: list[dict] = []
-        result: FlowResult | None = None
-        start_fields_warm = warm
-        # each attempt: its settings, then up to two continuations with the same settings when a run
-        # stopped early (simpleFoam's own settling test) but the window check here is not yet met
-        first = True
-        chosen = start_at
-        index = start_at
-        interrupted = False  # simpleFoam was killed from outside once: rerun the same settings, once
-        while index < self.max_attempts:
-            attempt = _ATTEMPTS[index]
-            chosen = index
-            redo = False
-            cont = 0  # continuations after an early stop that the window check here did not accept
-            part = 1  # runs of this attempt cut at a chunk boundary (see CHUNK_ITERATIONS)
-            done = 0  # SIMPLE iterations of this attempt in the earlier parts
-            cap = self._attempt_cap(attempt)
-            next_part = False
-            earlier = None  # the flow rate and gel force of the earlier parts
-            while True:
-                if next_part:
-                    # the same run goes on from its fields, with simpleFoam's own stop (whose exact window, like
-                    # the loads' average, must fill again first: at least SETTLE_WINDOW iterations)
-                    self._reset_run(case, params, attempt, keep_fields=True,
-                                    end_time=min(CHUNK_ITERATIONS, cap - done))
-                elif not first:
-                    # a continuation runs a fixed, short stretch with the same numerics and is judged over its
-                    # last window: long runs near closure drift between the states of the RANS limit cycle
-                    self._reset_run(case, params, attempt, keep_fields=start_fields_warm,
-                                    settle_scale=1e-6 if cont else 1.0,
-                                    end_time=min(cap, CONTINUATION_ITERATIONS * cap // self.max_iterations)
-                                    if cont else None)
-                first = False
-                label = attempt["name"] + (f" (continued {cont})" if cont else "")
-                label += f" (part {part})" if part > 1 else ""
-                self._say(f"simpleFoam ({model}, {label}{', warm start' if start_fields_warm else ''})")
-                try:
-                    log = self._run_simplefoam(case)
-                except SolverError as exc:
-                    if "exit code -" not in str(exc):
-                        raise  # a fatal error or a timeout, not a divergence
-                    if not interrupted and any(f"exit code -{sig}" in str(exc) for sig in (9, 15)):
-                        # SIGKILL/SIGTERM from outside is not a divergence: the same numerics again, from
-                        # the template's fields (more robust numerics would also change the answer)
-                        interrupted = redo = True
-                        attempts.append({"converged": False, "sane": False, "settings": attempt["name"],
-                                         "why": f"simpleFoam was stopped by a signal: {str(exc).splitlines()[0]}",
-                                         **self._judge_partial(case)})
-                        self._say("simpleFoam was stopped by a signal; rerunning it with the same settings")
-                        start_fields_warm = False
-                        break
-                    # a crash (floating-point exception) is a diverged attempt: retry from a cold start
-                    verdict = {
-                        "converged": False,
-                        "sane": False,
-                        "why": f"simpleFoam crashed: {str(exc).splitlines()[0]}",
-                    }
-                    verdict.update(self._judge_partial(case))
-                else:
-                    verdict = self._judge(case, dp, earlier=earlier)
-                verdict["settings"] = label
-                # ended at a part boundary below the attempt's cap (not on simpleFoam's own test)
-                its = int(verdict.get("iterations", 0))
-                # (a continuation always runs to its end: if it is not accepted, the run goes on in parts too,
-                # with the same numerics, instead of switching numerics in the middle of a coupling loop)
-                ran_out = verdict["sane"] and its >= self._run_end_time  # to its part's end, or its cap
-                boundary = ran_out and done + its < cap
-                if boundary and not cont and verdict["converged"] and verdict["mean_change"] >= 2.0 * self.tolerance:
-                    # settled in spread, but the window mean still moves more than simpleFoam's own test allows
-                    verdict["converged"] = False
-                    verdict["why"] = f"window mean still changing by {verdict['mean_change']:.2g}"
-                if ran_out and not verdict["converged"] and verdict["limit_cycle"]:
-                    # ran to its part's end (or its cap) in a limit cycle whose window mean has settled
-                    verdict["converged"] = verdict["cycle_mean"] = True
-                    verdict["why"] = (f"settled limit cycle: window mean steady to {verdict['mean_change']:.2g}, "
-                                      f"spread {max(verdict['flow_rate_spread'], verdict['force_spread']):.2g}")
-                    self._say(f"accepted a {verdict['why']}")
-                attempts.append(verdict)
-                if verdict["converged"]:
-                    result = self._result(case, log, verdict, model, reason, layout, t0, warm, attempts)
-                    result.mesh, result.mesh_time_s = mesh_kind, mesh_time
-                    break
-                # a sane but unfinished run is a good start for the next one; a diverged one is not
-                start_fields_warm = verdict["sane"]
-                next_part = boundary
-                if next_part:  # go on from its fields with the same numerics, judged with its monitors
-                    earlier = verdict["series"]
-                    done += its
-                    part += 1
-                    continue
-                earlier = None
-                self._say(f"attempt '{label}' did not converge: {verdict['why']}")
-                # within 1% over the window: worth a short continuation. (It was 0.1%: at a 1e-4 fluid
-                # tolerance a stage-6 run that stopped at 0.12% switched to the relaxed numerics, ran 8000
-                # iterations without converging, and ended on first-order upwind, 0.4% off in r_FSI.)
-                nearly = (verdict["sane"] and verdict.get("stopped_early")
-                          and max(verdict.get("flow_rate_spread", 1), verdict.get("force_spread", 1)) < 1e-2)
-                cont += 1
-                if not nearly or cont > 2:
-                    break
-            if result is not None:
-                break
-            if not redo:
-                index += 1
-        if result is None:
-            last = attempts[-1]
-            raise ConvergenceError(
-                f"simpleFoam ({model}) did not converge in {case} after {len(attempts)} attempts "
-                f"({', '.join(a['settings'] + ': ' + a['why'] for a in attempts)})",
-                reached={k: v for k, v in last.items() if k != "series" and not isinstance(v, np.ndarray)},
-                log=str(case / "log.simpleFoam"),
-            )
+        earlier = None  # the flow rate and gel force of the earlier parts of the same run
+        fields_warm = warm
+        while True:
+            self._say(f"simpleFoam ({model}, {progress.label}{', warm start' if fields_warm else ''})")
+            verdict, log = self._run_once(progress, earlier)
+            attempts.append(verdict.record())
+            if verdict.outcome == "accept":
+                if verdict.cycle_mean:
+                    self._say(f"accepted a {verdict.reason}")
+                return self._result(log, verdict, model, reason, layout, t0, warm, attempts), progress.rung
+            if verdict.outcome == "rerun":
+                self._say("simpleFoam was stopped by a signal; rerunning it with the same settings")
+            elif verdict.outcome != "next_part":
+                self._say(f"attempt '{verdict.label}' did not converge: {verdict.reason}")
+            # a sane but unfinished run is a good start for the next one; a diverged one is not
+            fields_warm = verdict.window is not None and verdict.window.sane
+            earlier = verdict.window.series if verdict.outcome == "next_part" else None
+            progress = next_progress(verdict, progress)
+            if progress.rung >= self.max_attempts:
+                raise self._not_converged(model, attempts)
+            self._restart(verdict, progress, params, fields_warm)
+            progress = replace(progress, end_time=self._case.end_time, cap=self._cap(progress.rung))
+
+    def _run_once(self, progress: Progress, earlier) -> tuple[Verdict, Path | None]:
+        """One simpleFoam run and the verdict on it."""
+        try:
+            log = self._run_simplefoam()
+        except SolverError as exc:
+            if exc.signal is None:
+                raise  # a fatal error or a timeout, not a divergence
+            return crashed(exc.signal, str(exc).splitlines()[0], progress, self._reached()), None
+        window = measure(Monitors.read(self.case_dir), earlier=earlier, dp=self._dp(), density=self.density,
+                         pipe_radius=self.pipe_radius, wedge_angle_deg=self.wedge_angle_deg,
+                         tolerance=self.tolerance, residual_tolerance=self.residual_tolerance,
+                         end_time=progress.end_time)
+        return judge(window, progress, tolerance=self.tolerance), log
+
+    def _restart(self, verdict: Verdict, progress: Progress, params: dict[str, Any], fields_warm: bool) -> None:
+        """Prepare the run after ``verdict``: another part, a short continuation, or a new start."""
+        numerics, cap = LADDER[progress.rung], self._cap(progress.rung)
+        if verdict.outcome == "next_part":
+            # the same run goes on from its fields, with simpleFoam's own stop (whose exact window, like
+            # the loads' average, must fill again first: at least SETTLE_WINDOW iterations)
+            self._case.restart(params, numerics, cap, keep_fields=True,
+                               end_time=min(CHUNK_ITERATIONS, cap - progress.done))
+        elif verdict.outcome == "continue":
+            # a continuation runs a fixed, short stretch with the same numerics and is judged over its
+            # last window: long runs near closure drift between the states of the RANS limit cycle
+            self._case.restart(params, numerics, cap, keep_fields=fields_warm, settle_scale=1e-6,
+                               end_time=min(cap, CONTINUATION_ITERATIONS * cap // self.max_iterations))
+        else:  # rerun (from the template's fields) or the next rung of the ladder
+            self._case.restart(params, numerics, cap, keep_fields=fields_warm)
+
+    def _reached(self) -> dict[str, Any]:
+        """What a crashed run reached (iterations), for the error report."""
+        try:
+            mon = Monitors.read(self.case_dir)
+            return {"iterations": int(mon.iteration[-1]), "u_max": float(mon.u_max[-1])}
+        except (SolverError, OSError, ValueError, IndexError):
+            return {"iterations": 0}
+
+    def _not_converged(self, model: str, attempts: list[dict]) -> ConvergenceError:
+        last = attempts[-1]
+        return ConvergenceError(
+            f"simpleFoam ({model}) did not converge in {self.case_dir} after {len(attempts)} attempts "
+            f"({', '.join(a['settings'] + ': ' + a['why'] for a in attempts)})",
+            reached={k: v for k, v in last.items() if not isinstance(v, np.ndarray)},
+            log=str(self.case_dir / "log.simpleFoam"),
+        )
+
+    def _remember(self, signature: dict[str, Any], result: FlowResult, rung: int, prof) -> None:
+        """Keep what the next solve warm-starts from, also on disk (the next stage's seed)."""
+        case = self.case_dir
         self._last = {
             "signature": signature,
-            "time": _fmt_time(attempts[-1]["iterations"]),
+            "time": str(int(result.attempts[-1]["iterations"])),
             "flow_rate": result.flow_rate_m3s,
-            "numerics": chosen,
+            "numerics": rung,
             "profile": prof,
         }
-        self._numerics = chosen
-        shutil.rmtree(stash, ignore_errors=True)
+        self._numerics = rung
+        shutil.rmtree(self._case.stash, ignore_errors=True)
         (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
         (case / "cosim-fluid-warm.json").write_text(
             json.dumps({k: v for k, v in self._last.items() if k != "profile"}, default=str))
-        return result
 
-    def _run_simplefoam(self, case: Path) -> Path:
+    def _run_simplefoam(self) -> Path:
         """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar."""
+        case = self.case_dir
         if self.processes == 1:
             return run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
-        for old in case.glob("processor*"):
-            shutil.rmtree(old)
-        (case / "system" / "decomposeParDict").write_text(
-            "FoamFile { version 2.0; format ascii; class dictionary; object decomposeParDict; }\n"
-            f"numberOfSubdomains {self.processes};\n"
-            # slabs along the pipe axis; Debian's build ships scotch only as a stub
-            f"method simple;\nsimpleCoeffs {{ n ({self.processes} 1 1); delta 0.001; }}\n"
-        )
+        self._case.remove_processor_dirs()
+        self._case.write_decomposition(self.processes)
         run_app("decomposePar", case=case, args=["-force"], timeout_s=self.timeout_s)
         # mpirun refuses root unless told; CI machines run as root. --oversubscribe: more ranks than cores is
         # allowed (slower, not wrong).
@@ -468,8 +420,7 @@ class FluidSolver:
                       env={"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
                            "OMPI_MCA_btl_vader_single_copy_mechanism": "none"})
         run_app("reconstructPar", case=case, args=["-latestTime"], timeout_s=self.timeout_s)
-        for old in case.glob("processor*"):
-            shutil.rmtree(old)
+        self._case.remove_processor_dirs()
         return log
 
     def warm_start_from(self, other_case: str | Path) -> None:
@@ -503,9 +454,19 @@ class FluidSolver:
         if self.progress is not None:
             self.progress(message)
 
+    def _config(self, params: dict[str, Any], layout) -> dict[str, Any]:
+        """The resolved configuration written into the case (cosim-fluid.json)."""
+        return {
+            "solver": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(self).items()
+                       if not k.startswith("_") and k != "progress"},
+            "caseParameters": params,
+            "cells": layout.cells(),
+            "gap_min_m": layout.gap_min,
+        }
+
     def _parameters(self, model: str, layout) -> dict[str, Any]:
         """The values written into system/caseParameters (kinematic pressures)."""
-        dp = self.inlet_pressure_pa - self.outlet_pressure_pa
+        dp = self._dp()
         u_jet = math.sqrt(2 * abs(dp) / self.density)
         q_est = min(
             math.pi * self.pipe_radius**4 * abs(dp) / (8 * self.viscosity * (self.upstream + self.downstream)),
@@ -540,256 +501,52 @@ class FluidSolver:
             "loadWindow": SETTLE_WINDOW,
         }
 
-    def _write_parameters(self, case: Path, params: dict[str, Any], attempt: dict[str, Any],
-                          end_time: int | None = None) -> None:
-        numerics = {
-            "consistent": "yes",
-            "relaxU": 0.9,
-            "relaxP": 1.0,
-            "relaxTurb": 0.7,
-            "divU": "bounded Gauss linearUpwind grad(U)",
-            "divTurb": "bounded Gauss limitedLinear 1",
-            "gradScheme": "Gauss linear",
-            "nNonOrthCorr": 1,
-            "snGradScheme": "corrected",
-            "pRelTol": 0.05,
-            "URelTol": 0.1,
-        }
-        numerics.update({k: v for k, v in attempt.items() if k != "name"})
-        if end_time is None:
-            end_time = min(self._attempt_cap(attempt), CHUNK_ITERATIONS)
-        end = int(end_time)
-        params = dict(params, endTime=end, writeInterval=end)
-        self._run_end_time = end
-        write_foam_dict(case / "system" / "caseParameters", {**params, **numerics})
-
-    def _attempt_cap(self, attempt: dict[str, Any]) -> int:
-        """SIMPLE iterations an attempt may take in all (the more robust numerics get twice the level's cap)."""
-        return self.max_iterations * (1 if attempt.get("name") == "default" else 2)
-
-    def _prepare(self, case: Path, params: dict[str, Any], layout, attempt: dict[str, Any] = _ATTEMPTS[0]) -> None:
-        """Empty the case (but the warm-start stash) and fill it from the template and the parameters."""
-        for child in case.iterdir():
-            if child.name in ("_warm", "_mesh"):
-                continue
-            if child.is_dir():
-                shutil.rmtree(child)
-            else:
-                child.unlink()
-        template = resources.files("foam_templates").joinpath(TEMPLATE)
-        with resources.as_file(template) as src:
-            for sub in ("0", "constant", "system"):
-                shutil.copytree(Path(src) / sub, case / sub)
-        self._write_parameters(case, params, attempt)
-        write_block_geometry(layout, case / "system" / "blockGeometry", thickness=_SLAB_THICKNESS)
-        config = {
-            "solver": {
-                k: (str(v) if isinstance(v, Path) else v)
-                for k, v in vars(self).items()
-                if not k.startswith("_") and k != "progress"
-            },
-            "caseParameters": params,
-            "cells": layout.cells(),
-            "gap_min_m": layout.gap_min,
-        }
-        (case / "cosim-fluid.json").write_text(json.dumps(config, indent=2))
-
-    def _mesh(self, case: Path) -> None:
-        t = min(self.timeout_s, 300)
-        try:
-            run_app("blockMesh", case=case, timeout_s=t)
-            run_app("extrudeMesh", case=case, timeout_s=t)
-        except SolverError as exc:
-            raise MeshError(f"meshing failed in {case}: {exc}", log=exc.log) from None
-        if self.check_mesh:
-            check_mesh(case, timeout_s=t)
-
-    def _stash_fields(self, src: Path, stash: Path) -> None:
-        shutil.rmtree(stash, ignore_errors=True)
-        stash.mkdir()
-        for name in _FIELDS:
-            if (src / name).is_file():
-                shutil.copy2(src / name, stash / name)
-
-    def _reset_run(
-        self, case: Path, params: dict[str, Any], attempt: dict[str, Any], keep_fields: bool, settle_scale: float = 1.0,
-        end_time: int | None = None,
-    ) -> None:
-        """Prepare a retry: new numerics; start from the last fields (if sane) or from the template's 0/."""
-        times = _time_dirs(case)
-        last = times[-1] if times else None
-        if keep_fields and last is not None and last.name != "0":
-            self._stash_fields(last, case / "_retry")
-        else:
-            shutil.rmtree(case / "_retry", ignore_errors=True)
-        for t in times:
-            shutil.rmtree(t)
-        shutil.rmtree(case / "postProcessing", ignore_errors=True)
-        template = resources.files("foam_templates").joinpath(TEMPLATE)
-        with resources.as_file(template) as src:
-            shutil.copytree(Path(src) / "0", case / "0")
-        if (case / "_retry").is_dir():
-            for f in (case / "_retry").iterdir():
-                shutil.copy2(f, case / "0" / f.name)
-            shutil.rmtree(case / "_retry")
-        params = dict(params, settleFlowRate=params["settleFlowRate"] * settle_scale,
-                      settleDrag=params["settleDrag"] * settle_scale)
-        self._write_parameters(case, params, attempt, end_time=end_time)
-
-    def _judge(self, case: Path, dp: float, earlier: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
-        """Converged = residuals small, flow rate and gel force settled over a window, fields sane.
-
-        ``earlier``: the flow rate and gel force of the earlier parts of the same run (a restart from their
-        fields), judged together with this part's.
-        """
-        mon = Monitors.read(case)
-        it = int(mon.iteration[-1])
-        u_limit = 5.0 * math.sqrt(2 * abs(dp) / self.density)
-        q_all, fx_all = mon.flow_rate, mon.gel_force[:, 0]
-        if earlier is not None:
-            q_all, fx_all = np.concatenate([earlier[0], q_all]), np.concatenate([earlier[1], fx_all])
-        n = len(q_all)
-        window = min(SETTLE_WINDOW, max(n // 2, 2))
-        q = q_all[-window:]
-        fx = fx_all[-window:]
-        res = {k: float(mon.residuals[f"{k}_initial"][-1]) for k in ("p", "Ux", "Uy")}
-        finite = bool(np.all(np.isfinite(mon.flow_rate)) and np.all(np.isfinite(mon.gel_force)))
-        finite = finite and bool(np.isfinite(mon.u_max[-1]))
-        u_max = float(mon.u_max[-1])
-        sane = finite and u_max < u_limit and float(mon.flow_rate[-1]) > 0
-
-        def spread(a: np.ndarray, scale: float) -> float:
-            return float((a.max() - a.min()) / scale) if scale > 0 else math.inf
-
-        q_spread = spread(q, abs(float(q.mean())))
-        f_scale = max(
-            abs(float(fx.mean())), 1e-3 * abs(dp) * math.pi * self.pipe_radius**2 * self.wedge_angle_deg / 360
-        )
-        f_spread = spread(fx, f_scale)
-        if n >= 2 * window:  # change of the window mean against the window before
-            mean_change = max(abs(float(q.mean() - q_all[-2 * window : -window].mean())) / abs(float(q.mean())),
-                              abs(float(fx.mean() - fx_all[-2 * window : -window].mean())) / f_scale)
-        else:
-            mean_change = math.inf
-        res_ok = max(res.values()) < self.residual_tolerance
-        settle = max(10.0 * self.tolerance, 1e-12)
-        settled = q_spread < settle and f_spread < settle
-        stopped = it < self._run_end_time
-        converged = sane and res_ok and settled
-        # a wider wobble whose window mean has settled (accepted only at a part's end, see LIMIT_CYCLE_SPREAD)
-        limit_cycle = (sane and res_ok and mean_change < 2.0 * self.tolerance
-                       and max(q_spread, f_spread) < LIMIT_CYCLE_SPREAD * max(self.tolerance, 1e-12))
-        why = []
-        if not finite:
-            why.append("NaN/inf in the monitors")
-        elif u_max >= u_limit:
-            why.append(f"max |U| = {u_max:.3g} m/s exceeds {u_limit:.3g} m/s = 5 sqrt(2 dp/rho): diverged")
-        elif float(mon.flow_rate[-1]) <= 0:
-            why.append(f"outlet flow rate {mon.flow_rate[-1]:.3g} m^3/s is not positive")
-        if not res_ok:
-            why.append(
-                "residuals " + ", ".join(f"{k} {v:.2g}" for k, v in res.items()) + f" above {self.residual_tolerance:g}"
-            )
-        if not settled:
-            why.append(
-                f"flow rate / gel force still changing by {q_spread:.2g} / {f_spread:.2g} over {window} iterations"
-            )
-        return {
-            "converged": converged,
-            "sane": sane,
-            "iterations": it,
-            "stopped_early": stopped,
-            "residuals": res,
-            "flow_rate_spread": q_spread,
-            "force_spread": f_spread,
-            "mean_change": mean_change,
-            "limit_cycle": limit_cycle,
-            "series": (q_all, fx_all),
-            "u_max": u_max,
-            "why": "; ".join(why) or "ok",
-            "monitors": mon,
-        }
-
-    def _judge_partial(self, case: Path) -> dict[str, Any]:
-        """What a crashed run reached (iterations), for the error report."""
-        try:
-            mon = Monitors.read(case)
-            return {"iterations": int(mon.iteration[-1]), "u_max": float(mon.u_max[-1])}
-        except (SolverError, OSError, ValueError, IndexError):
-            return {"iterations": 0}
-
-    def _result(self, case, log, verdict, model, reason, layout, t0, warm, attempts) -> FlowResult:
-        mon: Monitors = verdict["monitors"]
-        scale = 360.0 / self.wedge_angle_deg
-        it = verdict["iterations"]
+    def _result(self, log, verdict: Verdict, model, reason, layout, t0, warm, attempts) -> FlowResult:
+        mon: Monitors = verdict.window.monitors
+        it = verdict.window.iterations
         if layout.gap_min < self.pipe_radius and len(layout.edges) > 0:
-            surface = read_gel_surface(case, time=it, density=self.density, wedge_angle_deg=self.wedge_angle_deg)
+            surface = read_gel_surface(self.case_dir, time=it, density=self.density,
+                                       wedge_angle_deg=self.wedge_angle_deg)
         else:
             surface = GelSurface.empty()
-        # the last iteration's values; for a run accepted in a limit cycle the means over the loads' window
-        w = SETTLE_WINDOW if verdict.get("cycle_mean") else 1
-
-        def last(a: np.ndarray) -> float:
-            return float(np.mean(a[-w:], axis=0))
-
-        q = last(mon.flow_rate) * scale
-        gap = layout.gap_min
-        r_out = self.pipe_radius
+        loads = flow_result(mon, cycle_mean=verdict.cycle_mean, wedge_angle_deg=self.wedge_angle_deg,
+                            density=self.density)
+        gap, r_out = layout.gap_min, self.pipe_radius
         a_gap = math.pi * (r_out**2 - (r_out - gap) ** 2)
-        reynolds = q / a_gap * 2 * gap * self.density / self.viscosity
-        for a in attempts:
-            a.pop("monitors", None)
-            a.pop("series", None)
         return FlowResult(
-            flow_rate_m3s=q,
-            drag_n=last(mon.gel_force[:, 0]) * scale,
-            drag_pressure_n=last(mon.gel_pressure_force[:, 0]) * scale,
-            drag_viscous_n=last(mon.gel_viscous_force[:, 0]) * scale,
-            pipe_force_n=last(mon.pipe_force[:, 0]) * scale,
-            inlet_pressure_force_n=-last(mon.inlet_p_area) * self.density * scale,
-            outlet_pressure_force_n=last(mon.outlet_p_area) * self.density * scale,
-            max_velocity_ms=last(mon.u_max),
-            reynolds=reynolds,
+            **loads,
+            reynolds=loads["flow_rate_m3s"] / a_gap * 2 * gap * self.density / self.viscosity,
             model=model,
             model_reason=reason,
             cells=layout.cells(),
             iterations=sum(int(a.get("iterations", 0)) for a in attempts),  # over all attempts
             converged=True,
             wall_time_s=time.perf_counter() - t0,
-            case_dir=case,
+            case_dir=self.case_dir,
             log=Path(log),
             surface=surface,
-            settings=verdict["settings"],
+            settings=verdict.label,
             warm_started=warm,
             attempts=attempts,
         )
 
 
-def check_mesh(case: str | Path, *, timeout_s: float = 300) -> Path:
-    """Run checkMesh; MeshError (with the failed checks) unless it reports 'Mesh OK.'."""
-    case = Path(case)
-    log = run_app("checkMesh", case=case, timeout_s=timeout_s)
-    quality = mesh_quality(log)
-    if not quality.ok:
-        raise MeshError(f"checkMesh failed in {case}: {'; '.join(quality.failed) or log_tail(log, 5)}", log=str(log))
-    return log
+def flow_result(mon: Monitors, *, cycle_mean: bool, wedge_angle_deg: float, density: float) -> dict[str, float]:
+    """The integral loads of an accepted run for the full pipe: the last iteration's values, or for a run
+    accepted in a limit cycle the means over the loads' window (what the gel is loaded with)."""
+    scale = 360.0 / wedge_angle_deg
+    w = SETTLE_WINDOW if cycle_mean else 1
 
+    def last(a: np.ndarray) -> float:
+        return float(np.mean(a[-w:], axis=0))
 
-def patch_fluxes(result: FlowResult, density: float, wedge_angle_deg: float) -> dict:
-    """Inlet/outlet pressure forces and momentum fluxes of a result's case (for the momentum balance)."""
-    return read_patch_fluxes(result.case_dir, time=result.iterations, density=density, wedge_angle_deg=wedge_angle_deg)
-
-
-def _fmt_time(iteration: int) -> str:
-    return str(int(iteration))
-
-
-def _time_dirs(case: Path) -> list[Path]:
-    out = []
-    for p in case.iterdir():
-        if p.is_dir():
-            try:
-                out.append((float(p.name), p))
-            except ValueError:
-                continue
-    return [p for _, p in sorted(out)]
+    return {
+        "flow_rate_m3s": last(mon.flow_rate) * scale,
+        "drag_n": last(mon.gel_force[:, 0]) * scale,
+        "drag_pressure_n": last(mon.gel_pressure_force[:, 0]) * scale,
+        "drag_viscous_n": last(mon.gel_viscous_force[:, 0]) * scale,
+        "pipe_force_n": last(mon.pipe_force[:, 0]) * scale,
+        "inlet_pressure_force_n": -last(mon.inlet_p_area) * density * scale,
+        "outlet_pressure_force_n": last(mon.outlet_p_area) * density * scale,
+        "max_velocity_ms": last(mon.u_max),
+    }

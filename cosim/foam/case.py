@@ -1,0 +1,170 @@
+"""One OpenFOAM case directory of the fluid driver: filled from the template, parameters written as data.
+
+Everything that touches the case's files lives here: copying the template, writing ``system/caseParameters``
+(the template's knobs; the numerics' defaults are the template's own values, read from it), the block
+geometry, ``decomposeParDict``, time directories, the warm-start stash, meshing and the mesh check. Every
+dictionary is written through ``write_foam_dict``; nothing edits a dictionary by string substitution.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ..errors import MeshError, SolverError
+from ._foamdict import write_foam_dict
+from .mesh import write_block_geometry
+from .motion import mesh_quality
+from .run import log_tail, run_app
+from .settling import CHUNK_ITERATIONS, Numerics
+
+__all__ = ["TEMPLATE", "FIELDS", "FoamCase", "template_parameters", "check_mesh", "time_dirs"]
+
+TEMPLATE = "simpleFoam_wedge"
+#: The fields a warm start copies from a converged solve.
+FIELDS = ("U", "p", "k", "omega", "nut", "phi")
+_SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
+# kept when a case is refilled: the warm-start stash, the previous mesh (moveMesh), the ownership marker
+_KEEP = ("_warm", "_mesh", ".cosim", ".cosim.lock")
+
+
+@lru_cache(maxsize=1)
+def template_parameters() -> dict[str, str]:
+    """The template's ``system/caseParameters`` entries (key -> value text, comments dropped), in file order."""
+    text = resources.files("foam_templates").joinpath(TEMPLATE, "system", "caseParameters").read_text()
+    entries: dict[str, str] = {}
+    depth = 0
+    for line in text.splitlines():
+        line = line.split("//", 1)[0]
+        if depth == 0 and (m := re.fullmatch(r"\s*(\w+)\s+([^;{}]+?)\s*;\s*", line)):
+            entries[m.group(1)] = m.group(2)
+        depth += line.count("{") - line.count("}")
+    return entries
+
+
+def time_dirs(case: Path) -> list[Path]:
+    """The case's time directories (0, 100, ...), in time order."""
+    out = []
+    for p in Path(case).iterdir():
+        if p.is_dir():
+            try:
+                out.append((float(p.name), p))
+            except ValueError:
+                continue
+    return [p for _, p in sorted(out)]
+
+
+def check_mesh(case: str | Path, *, timeout_s: float = 300) -> Path:
+    """Run checkMesh; MeshError (with the failed checks) unless it reports 'Mesh OK.'."""
+    case = Path(case)
+    log = run_app("checkMesh", case=case, timeout_s=timeout_s)
+    quality = mesh_quality(log)
+    if not quality.ok:
+        raise MeshError(f"checkMesh failed in {case}: {'; '.join(quality.failed) or log_tail(log, 5)}", log=str(log))
+    return log
+
+
+class FoamCase:
+    """A simpleFoam wedge case at ``path``; ``end_time`` is the endTime the last written parameters gave."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.end_time = 0
+
+    @property
+    def stash(self) -> Path:
+        return self.path / "_warm"
+
+    def fill(self, params: dict[str, Any], layout, numerics: Numerics, cap: int, config: dict[str, Any]) -> None:
+        """Empty the case (but what _KEEP names) and fill it from the template, the parameters and the layout."""
+        case = self.path
+        for child in case.iterdir():
+            if child.name in _KEEP:
+                continue
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+        template = resources.files("foam_templates").joinpath(TEMPLATE)
+        with resources.as_file(template) as src:
+            for sub in ("0", "constant", "system"):
+                shutil.copytree(Path(src) / sub, case / sub)
+        self.write_parameters(params, numerics, cap)
+        write_block_geometry(layout, case / "system" / "blockGeometry", thickness=_SLAB_THICKNESS)
+        (case / "cosim-fluid.json").write_text(json.dumps(config, indent=2))
+
+    def write_parameters(self, params: dict[str, Any], numerics: Numerics, cap: int,
+                         end_time: int | None = None) -> None:
+        """system/caseParameters: the parameters, the template's numerics with the rung's overrides, and an
+        endTime (default: the rung's cap, cut at CHUNK_ITERATIONS)."""
+        defaults = {k: v for k, v in template_parameters().items() if k not in params}
+        end = int(min(cap, CHUNK_ITERATIONS) if end_time is None else end_time)
+        self.end_time = end
+        entries = {**dict(params, endTime=end, writeInterval=end), **defaults, **numerics.overrides}
+        write_foam_dict(self.path / "system" / "caseParameters", entries)
+
+    def restart(self, params: dict[str, Any], numerics: Numerics, cap: int, *, keep_fields: bool,
+                settle_scale: float = 1.0, end_time: int | None = None) -> None:
+        """Prepare the next run: the rung's numerics; start from the last fields (if sane) or the template's 0/."""
+        case = self.path
+        times = time_dirs(case)
+        last = times[-1] if times else None
+        retry = case / "_retry"
+        if keep_fields and last is not None and last.name != "0":
+            self.stash_fields(last, retry)
+        else:
+            shutil.rmtree(retry, ignore_errors=True)
+        for t in times:
+            shutil.rmtree(t)
+        shutil.rmtree(case / "postProcessing", ignore_errors=True)
+        template = resources.files("foam_templates").joinpath(TEMPLATE)
+        with resources.as_file(template) as src:
+            shutil.copytree(Path(src) / "0", case / "0")
+        if retry.is_dir():
+            for f in retry.iterdir():
+                shutil.copy2(f, case / "0" / f.name)
+            shutil.rmtree(retry)
+        params = dict(params, settleFlowRate=params["settleFlowRate"] * settle_scale,
+                      settleDrag=params["settleDrag"] * settle_scale)
+        self.write_parameters(params, numerics, cap, end_time=end_time)
+
+    def stash_fields(self, src: Path, stash: Path | None = None) -> None:
+        """Copy the warm-start fields of time directory ``src`` into ``stash`` (default: the case's _warm)."""
+        stash = self.stash if stash is None else stash
+        shutil.rmtree(stash, ignore_errors=True)
+        stash.mkdir()
+        for name in FIELDS:
+            if (src / name).is_file():
+                shutil.copy2(src / name, stash / name)
+
+    def unstash_fields(self) -> None:
+        """The stashed fields become the initial fields (0/)."""
+        for f in self.stash.iterdir():
+            shutil.copy2(f, self.path / "0" / f.name)
+
+    def mesh(self, *, timeout_s: float, check: bool) -> None:
+        """blockMesh and extrudeMesh (the wedge), then checkMesh when ``check``; MeshError on a failure."""
+        try:
+            run_app("blockMesh", case=self.path, timeout_s=timeout_s)
+            run_app("extrudeMesh", case=self.path, timeout_s=timeout_s)
+        except SolverError as exc:
+            raise MeshError(f"meshing failed in {self.path}: {exc}", log=exc.log) from None
+        if check:
+            check_mesh(self.path, timeout_s=timeout_s)
+
+    def write_decomposition(self, processes: int) -> None:
+        """system/decomposeParDict: slabs along the pipe axis (Debian's build ships scotch only as a stub)."""
+        write_foam_dict(self.path / "system" / "decomposeParDict", {
+            "numberOfSubdomains": processes,
+            "method": "simple",
+            "simpleCoeffs": {"n": (processes, 1, 1), "delta": 0.001},
+        })
+
+    def remove_processor_dirs(self) -> None:
+        for old in self.path.glob("processor*"):
+            shutil.rmtree(old)
