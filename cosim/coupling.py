@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -61,9 +61,16 @@ class FluidParticipant(Protocol):
 
 
 class Accelerator:
-    """Turns the last iterate x and the solid's answer x~ = S(F(x)) into the next iterate."""
+    """Turns the last iterate x and the solid's answer x~ = S(F(x)) into the next iterate.
+
+    ``to_state`` gives the parameters and the history as named numeric arrays (for an npz file, no pickle);
+    ``Accelerator.from_state`` builds the same accelerator back from them, exactly, after checking them
+    against the schema of their kind.
+    """
 
     name = "base"
+    FORMAT = 1
+    _PARAMS: tuple[tuple[str, type], ...] = ()  # constructor arguments kept in the state, with their types
 
     def reset(self) -> None:
         """Forget the history (start of a new coupled problem)."""
@@ -71,11 +78,79 @@ class Accelerator:
     def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    @property
+    def parameters(self) -> dict[str, float | int]:
+        """The constructor's arguments (what ``make_accelerator`` set from the scene)."""
+        return {name: typ(getattr(self, name)) for name, typ in self._PARAMS}
+
+    def to_state(self) -> dict[str, np.ndarray]:
+        """Kind, format, parameters and history as named numeric arrays (``from_state`` inverts it exactly)."""
+        state = {"kind": np.asarray(self.name), "format": np.asarray(self.FORMAT)}
+        state.update({f"param_{name}": np.asarray(value) for name, value in self.parameters.items()})
+        state.update(self._history())
+        return state
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Any]) -> Accelerator:
+        """The accelerator ``to_state`` described; ValueError when the arrays break the schema of their kind
+        (unknown kind or format, missing or unexpected names, wrong dtypes, inconsistent shapes)."""
+        arrays = {name: np.asarray(a) for name, a in state.items()}
+        kind = arrays.pop("kind", None)
+        if kind is None or kind.dtype.kind != "U" or kind.shape != () or str(kind) not in _KINDS:
+            raise ValueError(f"is not an accelerator state (kind {None if kind is None else str(kind)[:40]!r}, "
+                             f"expected one of {sorted(_KINDS)})")
+        sub = _KINDS[str(kind)]
+        if cls is not Accelerator and sub is not cls:
+            raise ValueError(f"holds a {sub.name!r} accelerator, expected {cls.name!r}")
+        if int(_scalar(arrays, "format", int)) != sub.FORMAT:
+            raise ValueError(f"has accelerator format {arrays.get('format')}, expected {sub.FORMAT}")
+        params = {name: _scalar(arrays, f"param_{name}", typ) for name, typ in sub._PARAMS}
+        acc = sub(**params)
+        acc._restore(arrays)  # what is left: the history
+        return acc
+
+    def _history(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
+        _expect_names(arrays, set())
+
+
+def _scalar(arrays: dict[str, np.ndarray], name: str, typ: type) -> float | int:
+    """Pop a 0-d array of ``typ`` (float or int) from ``arrays``; ValueError when absent or of another kind."""
+    a = arrays.pop(name, None)
+    kinds = "iu" if typ is int else "f"
+    if a is None or a.shape != () or a.dtype.kind not in kinds or (typ is float and not np.isfinite(a)):
+        raise ValueError(f"has {name} {None if a is None else str(a)[:40]}, expected a finite {typ.__name__} scalar")
+    return typ(a)
+
+
+def _floats(arrays: dict[str, np.ndarray], name: str, ndim: int) -> np.ndarray | None:
+    """Pop an optional finite float array of ``ndim`` dimensions from ``arrays`` (None when absent)."""
+    a = arrays.pop(name, None)
+    if a is None:
+        return None
+    if a.ndim != ndim or a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+        raise ValueError(f"has {name} of shape {a.shape} and dtype {a.dtype}, expected {ndim}-d finite floats")
+    return np.array(a, dtype=float)
+
+
+def _expect_names(arrays: dict[str, np.ndarray], allowed: set[str]) -> None:
+    extra = sorted(set(arrays) - allowed)
+    if extra:
+        raise ValueError(f"has unexpected arrays {extra[:5]}")
+
+
+def _columns(cols: list[np.ndarray]) -> np.ndarray:
+    """Secant columns as the rows of one array ((0, 0) when there are none)."""
+    return np.stack(cols) if cols else np.zeros((0, 0))
+
 
 class ConstantRelaxation(Accelerator):
     """x_{k+1} = x_k + omega (x~_k - x_k)."""
 
     name = "constant"
+    _PARAMS = (("omega", float),)
 
     def __init__(self, omega: float = 0.5):
         if not 0.0 < omega <= 1.0:
@@ -90,6 +165,7 @@ class Aitken(Accelerator):
     """Aitken's dynamic relaxation: omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2."""
 
     name = "aitken"
+    _PARAMS = (("omega0", float), ("omega_max", float))
 
     def __init__(self, omega0: float = 0.5, omega_max: float = 1.0):
         self.omega0 = omega0
@@ -99,6 +175,17 @@ class Aitken(Accelerator):
     def reset(self) -> None:
         self.omega = self.omega0
         self._r_prev: np.ndarray | None = None
+
+    def _history(self) -> dict[str, np.ndarray]:
+        state = {"omega": np.asarray(float(self.omega))}
+        if self._r_prev is not None:
+            state["r_prev"] = self._r_prev.copy()
+        return state
+
+    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
+        self.omega = _scalar(arrays, "omega", float)
+        self._r_prev = _floats(arrays, "r_prev", 1)
+        _expect_names(arrays, set())
 
     def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         r = x_tilde - x
@@ -125,6 +212,7 @@ class IQNILS(Accelerator):
     """
 
     name = "iqn-ils"
+    _PARAMS = (("omega0", float), ("eps", float), ("max_columns", int), ("reuse", int))
 
     def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50, reuse: int = 0):
         self.omega0 = omega0
@@ -151,6 +239,40 @@ class IQNILS(Accelerator):
         self._old = []
         self._V, self._W = [], []
         self.reset()
+
+    def _history(self) -> dict[str, np.ndarray]:
+        state = {"V": _columns(self._V), "W": _columns(self._W), "columns_used": np.asarray(int(self.columns_used))}
+        if self._r_prev is not None:
+            state.update(r_prev=self._r_prev.copy(), xt_prev=self._xt_prev.copy())
+        for i, (v_old, w_old) in enumerate(self._old):
+            state.update({f"old_V_{i}": _columns(v_old), f"old_W_{i}": _columns(w_old)})
+        return state
+
+    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
+        V, W = _floats(arrays, "V", 2), _floats(arrays, "W", 2)
+        r_prev, xt_prev = _floats(arrays, "r_prev", 1), _floats(arrays, "xt_prev", 1)
+        used = _scalar(arrays, "columns_used", int)
+        n_old = sum(name.startswith("old_V_") for name in arrays)
+        old = [(_floats(arrays, f"old_V_{i}", 2), _floats(arrays, f"old_W_{i}", 2)) for i in range(n_old)]
+        _expect_names(arrays, set())
+        if V is None or W is None or V.shape != W.shape or V.shape[0] > self.max_columns:
+            shapes = [None if a is None else a.shape for a in (V, W)]
+            raise ValueError(f"has secant columns V, W of shapes {shapes}: expected equal shapes with at most "
+                             f"{self.max_columns} columns")
+        if (r_prev is None) != (xt_prev is None) or (r_prev is not None and r_prev.shape != xt_prev.shape):
+            raise ValueError("has r_prev and xt_prev of different shapes (or only one of them)")
+        if V.shape[0] and (r_prev is None or V.shape[1] != r_prev.size):
+            raise ValueError(f"has columns of {V.shape[1]} unknowns but no last residual of that size")
+        if len(old) > self.reuse or not 0 <= used <= self.max_columns:
+            raise ValueError(f"has {len(old)} reused problems (reuse = {self.reuse}) and {used} columns used")
+        for i, (v_old, w_old) in enumerate(old):
+            if (v_old is None or w_old is None or v_old.shape != w_old.shape
+                    or not 0 < v_old.shape[0] <= self.max_columns):
+                raise ValueError(f"has reused problem {i} with inconsistent columns")
+        self._V, self._W = [v.copy() for v in V], [w.copy() for w in W]
+        self._old = [([v.copy() for v in v_old], [w.copy() for w in w_old]) for v_old, w_old in old]
+        self._r_prev, self._xt_prev = r_prev, xt_prev
+        self.columns_used = used
 
     def _record(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         """The residual x~ - x; its change and x~'s since the last call become the newest columns."""
@@ -206,10 +328,24 @@ class IQNIMVJ(IQNILS):
     """
 
     name = "iqn-imvj"
+    _PARAMS = (("omega0", float), ("eps", float), ("max_columns", int))
 
     def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50):
         self._J: np.ndarray | None = None
         super().__init__(omega0, eps, max_columns, reuse=0)
+
+    def _history(self) -> dict[str, np.ndarray]:
+        state = super()._history()
+        if self._J is not None:
+            state["J"] = self._J.copy()
+        return state
+
+    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
+        J = _floats(arrays, "J", 2)
+        if J is not None and J.shape[0] != J.shape[1]:
+            raise ValueError(f"has a prior Jacobian J of shape {J.shape}, expected a square one")
+        super()._restore(arrays)
+        self._J = J
 
     def reset(self) -> None:
         if getattr(self, "_V", None):
@@ -256,6 +392,9 @@ class IQNIMVJ(IQNILS):
             alpha = scipy.linalg.solve_triangular(R, -Q.T @ r)
             step = step + (W - J0 @ V) @ alpha
         return x_tilde + step
+
+
+_KINDS: dict[str, type[Accelerator]] = {c.name: c for c in (ConstantRelaxation, Aitken, IQNILS, IQNIMVJ)}
 
 
 def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None

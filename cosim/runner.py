@@ -11,6 +11,9 @@ The stage's results, its status and the gel state are written atomically before 
 from __future__ import annotations
 
 import csv
+import functools
+import hashlib
+import importlib.metadata
 import io
 import json
 import math
@@ -40,11 +43,13 @@ from .progress import Reporter
 from .report import export_fluid_vtu, write_pvd
 from .scene import Scene, scene_to_toml
 
-__all__ = ["run_scene", "RunOutcome", "RESULT_FIELDS", "CLOSURE_GAP_FRACTION", "flow_area_reduction"]
+__all__ = ["run_scene", "RunOutcome", "RESULT_FIELDS", "CLOSURE_GAP_FRACTION", "flow_area_reduction", "code_versions"]
 
 # A gap below this fraction of the pipe radius counts as a closed valve: no CFD, blocked-flow loads.
 CLOSURE_GAP_FRACTION = 0.01
-_FORMAT = 1
+_FORMAT = 2  # the stage directory's layout (2: npz state files and verified file lists in status.json)
+_GEL_STATE = "solid_state.npz"
+_ACCELERATOR_STATE = "accelerator.npz"
 
 RESULT_FIELDS = (
     "stage",
@@ -206,6 +211,74 @@ def _stage_inputs(scene: Scene, stage: StagePlan) -> dict:
             "format": _FORMAT}
 
 
+def code_versions(stage: StagePlan) -> dict[str, str]:
+    """The code a stage's results depend on, part of its key: this package's version and, for a stage that
+    runs the flow, the OpenFOAM version and a hash of the case templates. An upgrade reruns the stage."""
+    versions = {"hydrogel-cosim": _package_version()}
+    if "openfoam" in stage.solvers:
+        from .foam import find_openfoam
+
+        versions["openfoam"] = str(find_openfoam().version)
+        versions["foam_templates"] = _template_digest()
+    return versions
+
+
+def _package_version() -> str:
+    try:
+        return importlib.metadata.version("hydrogel-cosim")
+    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        from . import __version__
+
+        return __version__
+
+
+@functools.cache
+def _template_digest() -> str:
+    """sha256 over the files of the ``foam_templates`` package (relative path and content, sorted by path)."""
+    from importlib import resources
+
+    def walk(node: Any, prefix: str):
+        for child in node.iterdir():
+            if child.is_dir():
+                if child.name != "__pycache__":
+                    yield from walk(child, f"{prefix}{child.name}/")
+            elif not child.name.endswith(".pyc"):
+                yield f"{prefix}{child.name}", child
+
+    digest = hashlib.sha256()
+    for rel, item in sorted(walk(resources.files("foam_templates"), ""), key=lambda t: t[0]):
+        data = item.read_bytes()
+        digest.update(f"{rel}\0{len(data)}\0".encode())
+        digest.update(data)
+    return digest.hexdigest()
+
+
+def _load_saved(sdir: Path, stage: StagePlan, solver: Any, accel: Any) -> tuple[Any, Any]:
+    """The gel state and accelerator a finished stage saved, checked against their schemas and this run's
+    gel mesh and accelerator settings. StateFileError (the stage is rerun) for anything else."""
+    from solid import SolidState
+
+    from .coupling import Accelerator
+
+    state = None
+    if stage.swelling:
+        state = _read_state(sdir / _GEL_STATE, lambda a: SolidState.from_arrays(a, dofs=solver.dofs))
+    saved = _read_state(sdir / _ACCELERATOR_STATE, Accelerator.from_state)
+    if saved.name != accel.name or saved.parameters != accel.parameters:
+        raise casedir.StateFileError(sdir / _ACCELERATOR_STATE, f"holds a {saved.name} accelerator "
+                                     f"{saved.parameters}, this run uses {accel.name} {accel.parameters}")
+    return state, saved
+
+
+def _read_state(path: Path, parse: Any) -> Any:
+    """``parse`` applied to the arrays of an npz state file; its ValueError becomes a StateFileError."""
+    arrays = casedir.load_arrays(path)
+    try:
+        return parse(arrays)
+    except ValueError as exc:
+        raise casedir.StateFileError(path, str(exc)) from None
+
+
 def _results_dict(scene: Scene, plan: Plan, rows: list[dict], extra: dict) -> dict:
     return {
         "scene": scene.name,
@@ -268,41 +341,41 @@ def run_scene(
     try:
         for stage in plan.stages:
             sdir = out / casedir.stage_dir_name(stage.index, stage.pH)
-            key = casedir.stage_key(_stage_inputs(scene, stage), prev_key)
-            status = casedir.read_status(sdir) if resume else None
-            state_file = sdir / "solid_state.pkl"
-            if status and status.get("status") == "done" and status.get("key") == key:
+            code = code_versions(stage)
+            key = casedir.stage_key(_stage_inputs(scene, stage), prev_key, code)
+            check = casedir.check_stage(sdir, key, code) if resume else casedir.StageCheck("run")
+            if check.outcome == "reuse":
+                if stage.swelling:
+                    solver = solver or _gel_solver(scene, any(s.contact for s in plan.stages))
                 try:
-                    row = dict(status["results"])
-                    state = casedir.load_pickle(state_file) if stage.swelling else None
-                    acc_file = sdir / "accelerator.pkl"
-                    saved_accel = casedir.load_pickle(acc_file) if acc_file.exists() else None
-                except Exception as exc:  # truncated or corrupted files: rerun the stage
-                    reporter.line(f"stage {stage.index}: saved files unreadable ({exc}); rerunning it")
+                    state, saved_accel = _load_saved(sdir, stage, solver, accel)
+                except casedir.StateFileError as exc:
+                    check = casedir.StageCheck("rerun", str(exc))
                 else:
                     if stage.swelling:
-                        solver = solver or _gel_solver(scene, any(s.contact for s in plan.stages))
                         solver.set_state(state)
-                    if saved_accel is not None:
-                        accel = saved_accel
-                    rows.append(row)
+                    accel = saved_accel
+                    rows.append(dict(check.results))
                     reused += 1
                     prev_key = key
                     if (sdir / "fluid").is_dir():
                         prev_fluid_case = sdir / "fluid"
                     reporter.advance(f"stage {stage.index} pH {stage.pH:g}: reused")
                     continue
+            if check.outcome == "rerun":
+                reporter.line(f"stage {stage.index}: {check.reason}; rerunning it")
             sdir.mkdir(parents=True, exist_ok=True)
+            before = casedir.snapshot(sdir)
             casedir.write_status(sdir, {"key": key, "status": "running", "results": None})
             running = (sdir, key)
             if stage.swelling and solver is None:
                 solver = _gel_solver(scene, any(s.contact for s in plan.stages))
             row = _run_stage(scene, stage, sdir, solver, prev_fluid_case, accel, reporter)
             if stage.swelling:
-                casedir.save_pickle(state_file, solver.get_state())
-            casedir.save_pickle(sdir / "accelerator.pkl", accel)
+                casedir.save_arrays(sdir / _GEL_STATE, solver.get_state().to_arrays())
+            casedir.save_arrays(sdir / _ACCELERATOR_STATE, accel.to_state())
             clean = {k: _clean(v) for k, v in row.items()}
-            casedir.write_status(sdir, {"key": key, "status": "done", "results": clean})
+            casedir.mark_done(sdir, key, clean, before=before, code=code)
             running = None
             rows.append(row)
             prev_key = key

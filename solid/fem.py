@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import meshio
@@ -147,6 +148,50 @@ class SolidState:
     u: NDArray
     pH: float
     load: SurfaceLoad | None = None
+
+    KIND = "gel-state"
+    FORMAT = 1
+
+    def to_arrays(self) -> dict[str, NDArray]:
+        """The state as named numeric arrays (for an npz file); ``from_arrays`` reads them back exactly."""
+        arrays = {"kind": np.asarray(self.KIND), "format": np.asarray(self.FORMAT),
+                  "u": np.asarray(self.u, dtype=float).copy(), "pH": np.asarray(float(self.pH))}
+        if self.load is not None:
+            arrays.update(load_theta=self.load.theta.copy(), load_pressure_pa=self.load.pressure_pa.copy(),
+                          load_shear_pa=self.load.shear_pa.copy())
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, NDArray], *, dofs: int | None = None) -> SolidState:
+        """A state from ``to_arrays`` output, checked against the schema: kind and format, exactly the
+        expected names, finite float data, ``u`` of ``dofs`` entries (when given). ValueError otherwise."""
+        arrays = {name: np.asarray(a) for name, a in arrays.items()}
+        load_names = {"load_theta", "load_pressure_pa", "load_shear_pa"}
+        names = set(arrays)
+        if names - load_names != {"kind", "format", "u", "pH"} or names & load_names not in (set(), load_names):
+            raise ValueError(f"is not a gel state: arrays {sorted(names)}, expected kind, format, u, pH "
+                             "and optionally all of load_theta, load_pressure_pa, load_shear_pa")
+        kind, fmt = arrays["kind"], arrays["format"]
+        if kind.dtype.kind != "U" or kind.shape != () or str(kind) != cls.KIND:
+            raise ValueError(f"holds kind {str(kind)[:40]!r}, expected {cls.KIND!r}")
+        if fmt.dtype.kind not in "iu" or fmt.shape != () or int(fmt) != cls.FORMAT:
+            raise ValueError(f"has format {str(fmt)[:40]}, expected {cls.FORMAT}")
+        for name in names - {"kind", "format"}:
+            if arrays[name].dtype.kind != "f" or not np.all(np.isfinite(arrays[name])):
+                raise ValueError(f"has {name} of dtype {arrays[name].dtype} or with non-finite values")
+        u, pH = arrays["u"], arrays["pH"]
+        if u.ndim != 1 or (dofs is not None and u.shape != (dofs,)):
+            raise ValueError(f"has u of shape {u.shape}, expected ({dofs if dofs is not None else 'n'},) "
+                             "(the gel mesh's DOFs)")
+        if pH.shape != () or not 0.0 <= float(pH) <= 14.0:
+            raise ValueError(f"has pH {str(pH)[:40]}, expected a scalar in [0, 14]")
+        load = None
+        if load_names <= names:
+            try:
+                load = SurfaceLoad(arrays["load_theta"], arrays["load_pressure_pa"], arrays["load_shear_pa"])
+            except ValueError as exc:
+                raise ValueError(f"has an invalid load ({exc})") from None
+        return cls(u=np.array(u, dtype=float), pH=float(pH), load=load)
 
 
 class _StepFailure(Exception):

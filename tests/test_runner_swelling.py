@@ -72,7 +72,7 @@ def test_corrupted_stage_is_rerun(tmp_path):
     scene = parse_scene({**SWELL, "stages": {"pH": [3.0, 4.0, 5.0]}})
     first = run_scene(scene, tmp_path).results
     stage2 = sorted(tmp_path.glob("stage-02-*"))[0]
-    (stage2 / "solid_state.pkl").write_bytes(b"\x80\x05truncated")
+    (stage2 / "solid_state.npz").write_bytes(b"PK\x03\x04truncated")
     again = run_scene(scene, tmp_path, resume=True)
     assert again.reused_stages == 2  # stage 2 rerun, stages 1 and 3 reused
     for s0, s1 in zip(first["stages"], again.results["stages"], strict=True):

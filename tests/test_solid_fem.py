@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pickle
-
 import meshio
 import numpy as np
 import pytest
@@ -164,8 +162,8 @@ def test_state_is_a_deep_copy(swollen_coarse):
     assert np.array_equal(solver.get_state().u, saved) and solver.pH == 5.0
     with pytest.raises(ValueError, match="state.u"):
         solver.set_state(SolidState(u=np.zeros(3), pH=5.0))
-    # checkpoints survive pickling (the runner stores them in the case directory)
-    restored = pickle.loads(pickle.dumps(solver.get_state()))
+    # checkpoints survive their npz arrays (the runner stores them in the case directory)
+    restored = SolidState.from_arrays(solver.get_state().to_arrays(), dofs=solver.dofs)
     assert np.array_equal(restored.u, saved) and restored.pH == 5.0
 
 
