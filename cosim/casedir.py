@@ -213,7 +213,9 @@ class StageCheck:
 
 
 def _key_reason(status: dict, code: Mapping[str, Any]) -> str:
-    old = status.get("code") if isinstance(status.get("code"), dict) else {}
+    old = status.get("code")
+    if not isinstance(old, dict):
+        return "written by an older cosim (no code versions recorded)"
     changed = [f"{name} {old[name]} -> {code[name]}" for name in code if name in old and old[name] != code[name]]
     if changed:
         return "written by other code (" + ", ".join(changed) + ")"

@@ -156,6 +156,17 @@ def test_status_without_file_list_reruns(out):
     assert "stage 1: status.json has no file list" in text
 
 
+def test_stage_of_an_older_cosim_reruns_and_says_so(out):
+    path = _stage(out, 1) / "status.json"
+    status = json.loads(path.read_text())
+    del status["code"]
+    status["key"] = "written-by-format-1"
+    path.write_text(json.dumps(status))
+    outcome, text = _resume(out)
+    assert outcome.reused_stages == 2
+    assert "stage 1: written by an older cosim (no code versions recorded); rerunning it" in text
+
+
 # -- state files: wrong, damaged or hostile data ---------------------------------------------------------
 def test_pickle_in_place_of_the_state_runs_no_code(out, finished, tmp_path):
     probe = tmp_path / "probe"
