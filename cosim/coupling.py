@@ -102,8 +102,9 @@ class Accelerator:
         sub = _KINDS[str(kind)]
         if cls is not Accelerator and sub is not cls:
             raise ValueError(f"holds a {sub.name!r} accelerator, expected {cls.name!r}")
-        if int(_scalar(arrays, "format", int)) != sub.FORMAT:
-            raise ValueError(f"has accelerator format {arrays.get('format')}, expected {sub.FORMAT}")
+        fmt = _scalar(arrays, "format", int)
+        if fmt != sub.FORMAT:
+            raise ValueError(f"has accelerator format {fmt}, expected {sub.FORMAT}")
         params = {name: _scalar(arrays, f"param_{name}", typ) for name, typ in sub._PARAMS}
         acc = sub(**params)
         acc._restore(arrays)  # what is left: the history
@@ -113,7 +114,7 @@ class Accelerator:
         return {}
 
     def _restore(self, arrays: dict[str, np.ndarray]) -> None:
-        _expect_names(arrays, set())
+        _expect_empty(arrays)
 
 
 def _scalar(arrays: dict[str, np.ndarray], name: str, typ: type) -> float | int:
@@ -135,10 +136,10 @@ def _floats(arrays: dict[str, np.ndarray], name: str, ndim: int) -> np.ndarray |
     return np.array(a, dtype=float)
 
 
-def _expect_names(arrays: dict[str, np.ndarray], allowed: set[str]) -> None:
-    extra = sorted(set(arrays) - allowed)
-    if extra:
-        raise ValueError(f"has unexpected arrays {extra[:5]}")
+def _expect_empty(arrays: dict[str, np.ndarray]) -> None:
+    """What is left of a state once every expected array was popped: nothing, or the state is not ours."""
+    if arrays:
+        raise ValueError(f"has unexpected arrays {sorted(arrays)[:5]}")
 
 
 def _columns(cols: list[np.ndarray]) -> np.ndarray:
@@ -185,7 +186,7 @@ class Aitken(Accelerator):
     def _restore(self, arrays: dict[str, np.ndarray]) -> None:
         self.omega = _scalar(arrays, "omega", float)
         self._r_prev = _floats(arrays, "r_prev", 1)
-        _expect_names(arrays, set())
+        _expect_empty(arrays)
 
     def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         r = x_tilde - x
@@ -254,7 +255,7 @@ class IQNILS(Accelerator):
         used = _scalar(arrays, "columns_used", int)
         n_old = sum(name.startswith("old_V_") for name in arrays)
         old = [(_floats(arrays, f"old_V_{i}", 2), _floats(arrays, f"old_W_{i}", 2)) for i in range(n_old)]
-        _expect_names(arrays, set())
+        _expect_empty(arrays)
         if V is None or W is None or V.shape != W.shape or V.shape[0] > self.max_columns:
             shapes = [None if a is None else a.shape for a in (V, W)]
             raise ValueError(f"has secant columns V, W of shapes {shapes}: expected equal shapes with at most "
