@@ -8,6 +8,7 @@ the FlowResult summary the solver returned for it (``result.json``).
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import shutil
@@ -16,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.errors import SolverError
+from cosim.foam.polymesh import face_centres_and_areas, mesh_instance, patch_geometry, read_points
 from cosim.foam.results import Monitors, read_columns, read_gel_surface, read_patch_fluxes, read_solver_info
 
 DATA = Path(__file__).parent / "data" / "foam" / "stage1_coarse"
@@ -83,3 +86,83 @@ def test_patch_fluxes(case):
     flux = read_patch_fluxes(case, time=exp["final_time"], density=1000.0, wedge_angle_deg=2.0)
     assert flux["inlet"]["pressure_n"] == pytest.approx(exp["inlet_pressure_force_n"], rel=1e-4)
     assert flux["inlet"]["momentum_n"] < 0 < flux["outlet"]["momentum_n"]
+
+
+def _pyvista_patch(case: Path, patch: str, time: float):
+    """The float32 geometry the results reader used before (pyvista's OpenFOAM reader), as a reference."""
+    import pyvista as pv
+
+    (case / "case.foam").touch()
+    reader = pv.OpenFOAMReader(str(case / "case.foam"))
+    reader.cell_to_point_creation = False
+    reader.set_active_time_value(min(reader.time_values, key=lambda t: abs(t - time)))
+    reader.disable_all_patch_arrays()
+    reader.enable_patch_array(f"patch/{patch}")
+    poly = reader.read()["boundary"][patch]
+    area = poly.compute_cell_sizes(length=False, area=True, volume=False).cell_data["Area"]
+    normals = poly.compute_normals(cell_normals=True, point_normals=False, auto_orient_normals=False)
+    return np.asarray(area, dtype=float), np.asarray(normals.cell_data["Normals"], dtype=float)
+
+
+def _write_moved_points(case: Path, time: str, scale: tuple[float, float, float]) -> Path:
+    """The constant mesh's points scaled per axis, written as ``<time>/polyMesh/points`` (ascii)."""
+    constant = case / "constant" / "polyMesh" / "points.gz"
+    pts = read_points(constant) * np.asarray(scale)
+    head = gzip.decompress(constant.read_bytes()).decode().partition(f"\n{len(pts)}\n(")[0]
+    moved = case / time / "polyMesh" / "points"
+    moved.parent.mkdir(parents=True, exist_ok=True)
+    body = "\n".join("({!r} {!r} {!r})".format(*map(float, p)) for p in pts)
+    moved.write_text(f"{head}\n{len(pts)}\n(\n{body}\n)\n")
+    return moved
+
+
+def test_float64_gel_geometry_matches_the_float32_reader(case):
+    """Face by face, in the same order: areas to 1e-6 relative, unit normals to 2e-6 (float32 round-off)."""
+    geo = patch_geometry(case, "gel", 204.0)
+    assert geo.centre.dtype == np.float64 and geo.area_vector.dtype == np.float64
+    area, normal = _pyvista_patch(case, "gel", 204.0)
+    assert len(area) == len(geo.area) == _expected()["gel_faces"]
+    np.testing.assert_allclose(geo.area, area, rtol=1e-6)
+    np.testing.assert_allclose(geo.normal, normal, rtol=0, atol=2e-6)
+    # the centres are OpenFOAM's own Cf: those the raw surface output was written at
+    raw = np.loadtxt(case / "postProcessing" / "gelSurface" / "surface" / "204" / "p_patch_gel.raw")
+    np.testing.assert_allclose(geo.centre, raw[:, :3], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("patch", ["inlet", "outlet", "pipe"])
+def test_float64_geometry_of_other_patches(case, patch):
+    geo = patch_geometry(case, patch, 204.0)
+    area, normal = _pyvista_patch(case, patch, 204.0)
+    np.testing.assert_allclose(geo.area, area, rtol=3e-6)
+    np.testing.assert_allclose(geo.normal, normal, rtol=0, atol=2e-6)
+
+
+def test_face_geometry_of_a_planar_polygon_is_exact():
+    """A unit square split oddly and a right triangle: centres and area vectors in closed form."""
+    pts = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+    geo = face_centres_and_areas(pts, [[0, 1, 2, 3], [0, 1, 4]])
+    np.testing.assert_allclose(geo.centre, [[1, 0.5, 0], [2 / 3, 0, 1 / 3]], atol=1e-15)
+    np.testing.assert_allclose(geo.area_vector, [[0, 0, 2], [0, -1, 0]], atol=1e-15)
+
+
+def test_geometry_follows_the_polymesh_of_the_reported_time(case):
+    """A mesh moved into a time directory is the one the fields of that time (and later) belong to."""
+    constant = case / "constant" / "polyMesh" / "points.gz"
+    moved = _write_moved_points(case, "150", (1.0, 1.1, 1.1))
+    assert mesh_instance(case, "points", 100.0) == constant
+    assert mesh_instance(case, "points", 204.0) == moved
+    assert mesh_instance(case, "faces", 204.0).parent == constant.parent
+    before = patch_geometry(case, "gel", 100.0)
+    after = patch_geometry(case, "gel", 204.0)
+    # y and z scaled by 1.1: the radial coordinate of the centres by 1.1, the areas by 1.1 to 1.21
+    np.testing.assert_allclose(after.centre[:, 1], 1.1 * before.centre[:, 1], rtol=1e-12)
+    ratio = after.area / before.area
+    assert np.all(ratio > 1.1 - 1e-9) and np.all(ratio < 1.21 + 1e-9)
+    area, _ = _pyvista_patch(case, "gel", 204.0)  # the reader too takes the moved points (float32 round-off)
+    np.testing.assert_allclose(after.area, area, rtol=2e-6)
+
+
+def test_gel_surface_rejects_raw_output_of_another_mesh(case):
+    _write_moved_points(case, "204", (1.2, 1.0, 1.0))
+    with pytest.raises(SolverError, match="does not match the polyMesh"):
+        read_gel_surface(case, time=204.0, density=1000.0, wedge_angle_deg=2.0)

@@ -9,9 +9,8 @@ dr sin phi) at the point's angle phi about the axis, so front and back points st
 The mesh must then still pass checkMesh and the quality bounds below; otherwise the caller
 regenerates it with blockMesh (same topology, the fields are copied cell by cell either way).
 
-The polyMesh readers here read OpenFOAM's ASCII ``points``, ``faces`` and ``boundary`` files of a
-case this package wrote itself (``writeFormat ascii`` in the template); the flow results are read
-with pyvista (``results.py``).
+The ASCII ``points``, ``faces`` and ``boundary`` files of a case this package wrote itself
+(``writeFormat ascii`` in the template) are read with ``polymesh.py``, as are the result geometries.
 """
 
 from __future__ import annotations
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshError, SolverError
+from . import polymesh
 from ._foamdict import Words, write_foam_dict
 from .run import log_tail, run_app
 
@@ -44,56 +44,9 @@ __all__ = [
 MAX_NON_ORTHOGONALITY_DEG = 70.0
 MAX_SKEWNESS = 4.0
 
-_HEADER_END = re.compile(r"FoamFile\s*\{.*?\}", re.S)
-
-
-def _body(path: Path) -> str:
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise MeshError(f"cannot read {path}: {exc}") from None
-    m = _HEADER_END.search(text)
-    text = text[m.end():] if m else text
-    return re.sub(r"//.*", "", text)
-
-
-def _list_body(path: Path) -> tuple[int, str]:
-    """The count and the text between the outer parentheses of an OpenFOAM list file."""
-    body = _body(path)
-    m = re.search(r"(\d+)\s*\(", body)
-    if not m:
-        raise MeshError(f"{path}: no list found (binary format? the template writes ascii)")
-    start, end = m.end(), body.rindex(")")
-    return int(m.group(1)), body[start:end]
-
-
 def read_points(case: str | Path, time: str = "constant") -> np.ndarray:
     """The mesh points (n, 3), m, from ``<case>/<time>/polyMesh/points``."""
-    path = Path(case) / time / "polyMesh" / "points"
-    n, inner = _list_body(path)
-    values = np.array(inner.replace("(", " ").replace(")", " ").split(), dtype=float)
-    if values.size != 3 * n:
-        raise MeshError(f"{path}: expected {n} points, read {values.size / 3:g}")
-    return values.reshape(n, 3)
-
-
-def _read_faces(case: Path) -> list[list[int]]:
-    path = case / "constant" / "polyMesh" / "faces"
-    n, inner = _list_body(path)
-    faces = [[int(v) for v in m.group(2).split()] for m in re.finditer(r"(\d+)\s*\(([^()]*)\)", inner)]
-    if len(faces) != n:
-        raise MeshError(f"{path}: expected {n} faces, read {len(faces)}")
-    return faces
-
-
-def _read_patch(case: Path, patch: str) -> tuple[int, int]:
-    body = _body(case / "constant" / "polyMesh" / "boundary")
-    m = re.search(rf"\b{re.escape(patch)}\s*\{{([^}}]*)\}}", body)
-    if not m:
-        raise MeshError(f"{case}: no patch '{patch}' in constant/polyMesh/boundary")
-    n = re.search(r"nFaces\s+(\d+)", m.group(1))
-    s = re.search(r"startFace\s+(\d+)", m.group(1))
-    return int(n.group(1)), int(s.group(1))
+    return polymesh.read_points(polymesh.polymesh_file(Path(case) / time / "polyMesh", "points"))
 
 
 def patch_points(case: str | Path, patch: str) -> np.ndarray:
@@ -101,9 +54,9 @@ def patch_points(case: str | Path, patch: str) -> np.ndarray:
 
     That is the order of a patch's values in a point field's ``boundaryField`` (PrimitivePatch::meshPoints).
     """
-    case = Path(case)
-    n, start = _read_patch(case, patch)
-    faces = _read_faces(case)[start:start + n]
+    mesh = Path(case) / "constant" / "polyMesh"
+    n, start = polymesh.read_patch_range(polymesh.polymesh_file(mesh, "boundary"), patch)
+    faces = polymesh.read_faces(polymesh.polymesh_file(mesh, "faces"))[start:start + n]
     seen: dict[int, None] = {}
     for f in faces:
         for p in f:

@@ -1,8 +1,9 @@
 """Reading a finished case: function-object columns (numpy), raw gel-surface files and patch geometry.
 
 No OpenFOAM field file is parsed by hand: per-iteration integrals come from the function objects'
-plain ``.dat`` columns, per-face gel values from their ``.raw`` surface output (full precision), and
-face areas and normals from pyvista's OpenFOAM reader (float32 geometry, relative error ~1e-6).
+plain ``.dat`` columns, per-face gel values from their ``.raw`` surface output (full precision), face
+centres, areas and normals in float64 from the polyMesh the fields belong to (``polymesh.py``), and
+the inlet and outlet p and U from pyvista's OpenFOAM reader (float32 values).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SolverError
+from .polymesh import patch_geometry
 
 __all__ = [
     "GelSurface",
@@ -148,39 +150,25 @@ def _read_raw(path: Path) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(len(rows), -1)
 
 
-def _reader(case: Path):
+def _patch_fields(case: Path, time: float, patches: list[str]) -> dict[str, dict[str, np.ndarray | None]]:
+    """Boundary values of p and U on some patches at ``time`` (pyvista's reader, patch face order)."""
     import pyvista as pv
 
     foam = case / "case.foam"
     foam.touch()
     reader = pv.OpenFOAMReader(str(foam))
     reader.cell_to_point_creation = False
-    return reader
-
-
-def _patch_geometry(case: Path, time: float, patches: list[str]) -> dict:
-    """Face centres, unit normals (out of the fluid), areas and cell data of some patches (wedge)."""
-    reader = _reader(case)
     times = reader.time_values
     if times:
         reader.set_active_time_value(min(times, key=lambda t: abs(t - time)))
     reader.disable_all_patch_arrays()
     for name in patches:
         reader.enable_patch_array(f"patch/{name}")
-    mesh = reader.read()
-    boundary = mesh["boundary"]
+    boundary = reader.read()["boundary"]
     out = {}
     for name in patches:
-        poly = boundary[name]
-        sized = poly.compute_cell_sizes(length=False, area=True, volume=False)
-        normals = poly.compute_normals(cell_normals=True, point_normals=False, auto_orient_normals=False)
-        out[name] = {
-            "centre": np.asarray(poly.cell_centers().points, dtype=float),
-            "area": np.asarray(sized.cell_data["Area"], dtype=float),
-            "normal": np.asarray(normals.cell_data["Normals"], dtype=float),
-            "U": np.asarray(poly.cell_data["U"], dtype=float) if "U" in poly.cell_data else None,
-            "p": np.asarray(poly.cell_data["p"], dtype=float) if "p" in poly.cell_data else None,
-        }
+        data = boundary[name].cell_data
+        out[name] = {key: np.asarray(data[key], dtype=float) if key in data else None for key in ("p", "U")}
     return out
 
 
@@ -199,17 +187,22 @@ def read_gel_surface(case: str | Path, *, time: float, density: float, wedge_ang
     wraw = _read_raw(wfile)
     if len(praw) == 0:
         return GelSurface.empty()
-    geo = _patch_geometry(case, float(cands[0].name), ["gel"])["gel"]
-    if len(geo["area"]) != len(praw):
-        raise SolverError(f"gel patch has {len(geo['area'])} faces but {len(praw)} raw values in {cands[0]}")
-    # match the raw rows (exact centres) to the reader's faces by nearest centre
+    geo = patch_geometry(case, "gel", float(cands[0].name))
+    if len(geo.centre) != len(praw):
+        raise SolverError(f"gel patch has {len(geo.centre)} faces but {len(praw)} raw values in {cands[0]}")
+    # match the raw rows to the patch faces by centre (both OpenFOAM's own Cf, equal to round-off)
     c_raw = praw[:, :3]
-    d = np.linalg.norm(geo["centre"][:, None, :2] - c_raw[None, :, :2], axis=2)
+    d = np.linalg.norm(geo.centre[:, None, :] - c_raw[None, :, :], axis=2)
     order = np.argmin(d, axis=0)
+    miss = float(d[order, np.arange(len(order))].max())
+    scale_m = float(np.abs(c_raw).max())
+    if miss > 1e-6 * scale_m or len(np.unique(order)) != len(order):
+        raise SolverError(f"gel raw output in {cands[0]} does not match the polyMesh it belongs to "
+                          f"(largest centre distance {miss:.3g} m)")
     half = math.radians(wedge_angle_deg) / 2
-    area360 = geo["area"][order] * (math.pi / half) * (half / math.sin(half))
-    n_fluid = geo["normal"][order][:, :2]  # out of the fluid = into the gel
-    n_gel = -n_fluid / np.linalg.norm(n_fluid, axis=1, keepdims=True)
+    area360 = geo.area[order] * (math.pi / half) * (half / math.sin(half))
+    n_gel = -geo.normal[order][:, :2]  # the area vectors point out of the fluid, into the gel
+    n_gel /= np.linalg.norm(n_gel, axis=1, keepdims=True)
     x = c_raw[:, 0]
     # the flat wedge face's centroid sits at the chord: r_true ~ y / cos(half)
     r = c_raw[:, 1] / math.cos(half)
@@ -238,14 +231,18 @@ def read_patch_fluxes(case: str | Path, *, time: float, density: float, wedge_an
     Returns ``{patch: {"pressure_n": int p n_x dA, "momentum_n": int rho U_x (U.n) dA}}`` with n out of
     the fluid, for the axial momentum balance.
     """
-    geo = _patch_geometry(Path(case), time, ["inlet", "outlet"])
+    case = Path(case)
+    fields = _patch_fields(case, time, ["inlet", "outlet"])
     scale = 360.0 / wedge_angle_deg
     out = {}
-    for name, g in geo.items():
-        n = g["normal"]
-        a = g["area"]
-        p = density * g["p"]
-        u = g["U"]
+    for name, f in fields.items():
+        geo = patch_geometry(case, name, time)
+        if f["p"] is None or f["U"] is None or len(f["p"]) != len(geo.centre):
+            raise SolverError(f"{case}: no p and U on patch '{name}' at time {time:g} matching its "
+                              f"{len(geo.centre)} faces")
+        n, a = geo.normal, geo.area
+        p = density * f["p"]
+        u = f["U"]
         un = np.sum(u * n, axis=1)
         out[name] = {
             "pressure_n": float(scale * np.sum(p * n[:, 0] * a)),
