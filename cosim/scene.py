@@ -18,6 +18,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from .errors import SceneError
 
 __all__ = [
@@ -355,22 +357,6 @@ def default_scene() -> Scene:
     return parse_scene(tomllib.loads(text))
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(value)
-
-
 def scene_to_toml(scene: Scene) -> str:
-    """The resolved scene as a TOML file that ``load_scene`` reads back to the same Scene."""
-    data = scene.to_dict()
-    lines = [f"name = {_toml_value(data['name'])}", ""]
-    for section in _SECTIONS:
-        lines.append(f"[{section}]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in data[section].items()]
-        lines.append("")
-    return "\n".join(lines)
+    """The resolved scene as a TOML file that ``load_scene`` reads back to the same Scene (tomli-w)."""
+    return tomli_w.dumps(scene.to_dict())

@@ -5,6 +5,8 @@ from __future__ import annotations
 import tomllib
 
 import pytest
+from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import strategies as st
 
 from cosim.errors import SceneError
 from cosim.scene import Scene, default_scene, load_scene, parse_scene, scene_to_toml
@@ -77,3 +79,75 @@ def test_replace_validates_again():
 
 def test_scene_toml_is_valid_toml():
     tomllib.loads(scene_to_toml(default_scene()))
+
+
+# --- scene_to_toml round trips (tomli-w) -----------------------------------------------------------
+
+# Any text tomllib accepts in a string: every Unicode scalar value (hypothesis' text() leaves out the
+# surrogates, which no TOML file can hold), control characters, DEL and astral characters included.
+any_name = st.text(max_size=30)
+
+
+@settings(max_examples=300, deadline=None)
+@given(name=any_name)
+@example(name="\x7f")
+@example(name="\x00\x1f\r\n\t\b\f")
+@example(name="\U0001f600\U0010ffff")
+@example(name='"""\\\'\'\'')
+@example(name="\u2028\u2029\ufeff")
+def test_any_name_round_trips_through_the_toml_writer(name):
+    s = Scene(name=name)  # built directly: the writer must not depend on what parse_scene accepts
+    text = scene_to_toml(s)
+    assert tomllib.loads(text) == s.to_dict()
+    # as load_scene reads a file: utf-8, universal newlines
+    assert tomllib.loads(text.encode("utf-8").decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")) == s.to_dict()
+
+
+def _finite(lo: float, hi: float) -> st.SearchStrategy[float]:
+    return st.floats(min_value=lo, max_value=hi, allow_nan=False, allow_infinity=False, exclude_min=True)
+
+
+@st.composite
+def valid_scenes(draw) -> Scene:
+    """Scenes that parse_scene accepts, with values over their whole ranges (subnormal, huge, -0.0)."""
+    core = draw(_finite(0.0, 1e3))
+    gel = draw(_finite(core, 1e6).filter(lambda g: g > core))
+    pipe = draw(_finite(gel, 1e300).filter(lambda p: p > gel))
+    swelling, flow = draw(st.booleans()), draw(st.booleans())
+    fsi = draw(st.sampled_from(["none", "one-way", "two-way", "auto"] if swelling and flow else ["none"]))
+    level = st.sampled_from(["coarse", "medium", "fine", "xfine"])
+    data = {
+        "name": draw(st.text(alphabet=st.characters(blacklist_characters="/\\\0"), min_size=1, max_size=12)
+                     .filter(str.strip)),
+        "geometry": {"core_radius_mm": core, "gel_radius_mm": gel, "pipe_radius_mm": pipe,
+                     "upstream_mm": draw(_finite(0.0, 1e9)), "downstream_mm": draw(_finite(0.0, 1e9))},
+        "gel": {"Nv": draw(_finite(0.0, 1.0)), "chi": draw(st.floats(-1e3, 1.5)), "f": draw(st.floats(0.0, 1.0)),
+                "pKa": draw(st.floats(0.0, 14.0)), "core": draw(st.sampled_from(["bonded", "none"]))},
+        "fluid": {"inlet_pressure_pa": draw(st.floats(0.0, 1e7)), "outlet_pressure_pa": draw(st.floats(-1e7, -0.0)),
+                  "model": draw(st.sampled_from(["auto", "laminar", "kOmegaSST"])),
+                  "processes": draw(st.integers(1, 256)), "timeout_s": draw(_finite(0.0, 1e6))},
+        "stages": {"pH": draw(st.lists(st.floats(0.0, 14.0), min_size=1, max_size=8))},
+        "effects": {"swelling": swelling, "flow": flow, "fsi": fsi,
+                    "pressure_reference": draw(st.sampled_from(["outlet", "mean"])),
+                    "wall_shear": draw(st.booleans()), "contact": draw(st.booleans())},
+        "coupling": {"relaxation": draw(_finite(0.0, 1.0)), "tolerance": draw(_finite(0.0, 0.5)),
+                     "max_iterations": draw(st.integers(1, 10000)), "reuse_stages": draw(st.integers(0, 100)),
+                     "inexact_fluid": draw(st.booleans())},
+        "mesh": {"level": draw(level), "fluid_level": draw(st.one_of(st.just(""), level))},
+    }
+    try:
+        return parse_scene(data)
+    except SceneError:  # a combination the cross-checks refuse (e.g. the name rules): not a valid scene
+        assume(False)
+        raise
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(scene=valid_scenes())
+def test_full_scenes_round_trip_through_toml(scene, tmp_path_factory):
+    text = scene_to_toml(scene)
+    assert tomllib.loads(text) == scene.to_dict()  # bit-exact floats, ints stay ints
+    path = tmp_path_factory.mktemp("scene") / "scene.toml"
+    path.write_text(text, encoding="utf-8")
+    assert load_scene(path) == scene
+    assert load_scene(path).digest() == scene.digest()
