@@ -10,12 +10,17 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 __all__ = [
     "paper_table",
     "make_figures",
+    "build_figures",
+    "figure_caption",
+    "COLOURS",
+    "PNG_DPI",
     "paper_comparison_markdown",
     "closure_estimate",
     "write_pvd",
@@ -86,8 +91,11 @@ def export_fluid_vtu(case: str | Path, path: str | Path) -> None:
     _latest_fluid_mesh(case).cast_to_unstructured_grid().save(str(path))
 
 
-def render_stage(stage_dir: str | Path, png: str | Path) -> Path | None:
-    """Off-screen picture of one stage: flow speed around the deformed gel, mirrored about the axis."""
+def render_stage(stage_dir: str | Path, png: str | Path, *, caption: str = "") -> Path | None:
+    """Off-screen picture of one stage: flow speed around the deformed gel, mirrored about the axis.
+
+    ``caption`` (mesh level, load transfer) goes below the title line.
+    """
     import pyvista as pv
 
     stage_dir = Path(stage_dir)
@@ -114,7 +122,8 @@ def render_stage(stage_dir: str | Path, png: str | Path) -> Path | None:
         plotter.add_mesh(gel.reflect((0, 1, 0), point=(0, 0, 0)), color="tomato", show_edges=True)
     plotter.view_xy()
     plotter.camera.zoom(2.4)
-    plotter.add_text(f"{stage_dir.name}: flow speed and deformed gel (mm)", font_size=10)
+    title = f"{stage_dir.name}: flow speed and deformed gel (mm)"
+    plotter.add_text(f"{title}\n{caption}" if caption else title, font_size=10)
     plotter.screenshot(str(png))
     plotter.close()
     return Path(png)
@@ -128,123 +137,238 @@ def _stage_dirs(out: Path) -> list[Path]:
     return sorted(p for p in Path(out).glob("stage-*") if p.is_dir())
 
 
-def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swelling=None) -> list[Path]:
-    """Write the study's PNG figures into ``figdir`` (default OUT/figures); returns their paths."""
+#: Okabe-Ito colours (distinguishable with colour-vision deficiencies and in greyscale print by lightness):
+#: this work dark, the paper's values the lighter tone of the same hue; every line of an axes has its own.
+COLOURS = {
+    "no_fsi": "#0072B2",  # blue
+    "fsi": "#D55E00",  # vermillion
+    "paper_no_fsi": "#56B4E9",  # sky blue
+    "paper_fsi": "#E69F00",  # orange
+    "model": "#009E73",  # bluish green
+    "closure_fsi": "#CC79A7",  # reddish purple
+    "closure_no_fsi": "#0072B2",
+    "wall": "#000000",
+}
+
+#: Raster resolution of the PNG files; the PDF beside each is vector.
+PNG_DPI = 200
+
+_LOAD_TRANSFER = {
+    "outlet": "gel loaded by the pressure above the outlet pressure (the paper's transfer)",
+    "mean": "gel loaded by the pressure above its area-weighted mean on the gel",
+}
+
+
+def figure_caption(res: dict) -> str:
+    """One line naming the mesh level(s) and the load transfer of a run (from its results.json)."""
+    mesh = res.get("mesh_level") or {}
+    fluid, solid = mesh.get("fluid"), mesh.get("solid")
+    if fluid and fluid == solid:
+        mesh_text = f"mesh {fluid}"
+    else:
+        mesh_text = f"mesh: fluid {fluid or '?'}, gel {solid or '?'}"
+    ref = res.get("pressure_reference")
+    load = _LOAD_TRANSFER.get(ref, f"pressure_reference = {ref}") if ref else "load transfer not recorded"
+    return f"{mesh_text}; {load}"
+
+
+def _stage_label(pH: float) -> str:
+    return f"pH {pH:.2f}"
+
+
+def _stage_dir_map(out: Path, stages: list[dict]) -> list[tuple[dict, Path]]:
+    """(results row, stage directory) pairs, matched by the stage number in the directory name."""
+    by_number = {}
+    for d in _stage_dirs(out):
+        parts = d.name.split("-")
+        if len(parts) >= 2 and parts[1].isdigit():
+            by_number[int(parts[1])] = d
+    return [(s, by_number[s["stage"]]) for s in stages if s.get("stage") in by_number]
+
+
+def _grid(plt, n: int, *, width: float = 3.0, height: float = 2.4, **kw):
+    """Small multiples: one panel per stage, three to a row, shared axes."""
+    ncols = min(3, max(n, 1))
+    nrows = math.ceil(max(n, 1) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width * ncols, height * nrows + 0.7), squeeze=False,
+                             sharex=True, sharey=True, layout="constrained", **kw)
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat[:n]
+
+
+def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
+    """The study's matplotlib figures by file stem (not saved); each names mesh level and load transfer."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    figdir = Path(figdir) if figdir else out / "figures"
-    figdir.mkdir(parents=True, exist_ok=True)
     res = _load(out)
     st = res["stages"]
     paper = paper_table()
     pH = [s["pH"] for s in st]
-    written: list[Path] = []
+    p_pH = [r["pH"] for r in paper]
+    caption = figure_caption(res)
+    figs: dict[str, Any] = {}
+    c = COLOURS
 
     def has(key):
         return any(s.get(key) is not None for s in st)
 
-    def save(fig, name):
-        path = figdir / name
-        fig.tight_layout()
-        fig.savefig(path, dpi=130)
-        plt.close(fig)
-        written.append(path)
+    def single(title: str, figsize=(6, 4)):
+        fig, ax = plt.subplots(figsize=figsize, layout="constrained")
+        ax.set_title(f"{title}\n{caption}", fontsize=9)
+        ax.grid(alpha=0.3)
+        return fig, ax
+
+    def paper_pair(ax, key_no, key_fsi):
+        ax.plot(p_pH, [r[key_no] for r in paper], "--x", color=c["paper_no_fsi"], label="paper, no FSI")
+        ax.plot(p_pH, [r[key_fsi] for r in paper], ":+", color=c["paper_fsi"], label="paper, FSI")
 
     if free_swelling is not None:
         ph_grid, radius_grid = free_swelling
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot(ph_grid, radius_grid, "-", label="free swelling (no core)")
-        ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", label="bonded shell (FE), stages")
-        ax.plot([r["pH"] for r in paper], [r["radius_no_fsi_mm"] for r in paper], "kx", label="paper, no FSI")
+        fig, ax = single("Free swelling of the gel")
+        ax.plot(ph_grid, radius_grid, "-", color=c["model"], label="free swelling (no core)")
+        ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", color=c["no_fsi"], label="bonded shell (FE), stages")
+        ax.plot(p_pH, [r["radius_no_fsi_mm"] for r in paper], "x", color=c["paper_no_fsi"], label="paper, no FSI")
         if res.get("pipe_radius_mm"):
-            ax.axhline(res["pipe_radius_mm"], color="k", lw=1.5, label="pipe wall")
-        ax.set(xlabel="pH", ylabel="gel outer radius (mm)", title="Free swelling of the gel")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        save(fig, "free_swelling.png")
+            ax.axhline(res["pipe_radius_mm"], color=c["wall"], lw=1.5, label="pipe wall")
+        ax.set(xlabel="pH", ylabel="gel outer radius (mm)")
+        ax.legend(fontsize=8)
+        figs["free_swelling"] = fig
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o-", label="this work, no FSI")
+    fig, ax = single("Effective gel radius")
+    ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
     if has("radius_fsi_mm"):
-        ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", label=f"this work, FSI ({res['pressure_reference']} ref.)")
-    ax.plot([r["pH"] for r in paper], [r["radius_no_fsi_mm"] for r in paper], "k--x", label="paper, no FSI")
-    ax.plot([r["pH"] for r in paper], [r["radius_fsi_mm"] for r in paper], "k:+", label="paper, FSI")
-    ax.set(xlabel="pH", ylabel="effective radius (mm)", title="Effective gel radius")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    save(fig, "effective_radius.png")
+        ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
+    paper_pair(ax, "radius_no_fsi_mm", "radius_fsi_mm")
+    ax.set(xlabel="pH", ylabel="effective radius (mm)")
+    ax.legend(fontsize=8)
+    figs["effective_radius"] = fig
 
     if not has("far"):
-        return written
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(pH, [None if s["far"] is None else 100 * s["far"] for s in st], "s-", label="this work")
-    ax.plot([r["pH"] for r in paper], [r["far_percent"] for r in paper], "k--x", label="paper")
-    closure = res.get("closure", {})
-    if closure.get("pH_fsi_extrapolated"):
-        ax.axvline(closure["pH_fsi_extrapolated"], color="C1", ls=":",
-                   label=f"closure with FSI ~ pH {closure['pH_fsi_extrapolated']:.2f}")
-    if closure.get("pH_no_fsi"):
-        ax.axvline(closure["pH_no_fsi"], color="C0", ls=":", label=f"closure without FSI pH {closure['pH_no_fsi']:.2f}")
-    ax.set(xlabel="pH", ylabel="FAR (%)", title="Flow-area reduction by FSI")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    save(fig, "far.png")
+        return figs
+    fig, ax = single("Flow-area reduction by FSI")
+    ax.plot(pH, [None if s["far"] is None else 100 * s["far"] for s in st], "s-", color=c["fsi"], label="this work")
+    ax.plot(p_pH, [r["far_percent"] for r in paper], "--x", color=c["paper_fsi"], label="paper")
+    # the axis spans the stages and the paper's points; a closure beyond them is named at the right edge
+    lo, hi = min(pH + p_pH), max(pH + p_pH)
+    pad = 0.04 * (hi - lo or 1.0)
+    ax.set_xlim(lo - pad, hi + pad)
+    closure = res.get("closure") or {}
+    beyond = []
+    for key, words, colour in (("pH_fsi_extrapolated", "closure with FSI ~ pH", c["closure_fsi"]),
+                               ("pH_no_fsi", "closure without FSI at pH", c["closure_no_fsi"])):
+        at = closure.get(key)
+        if not at:
+            continue
+        if lo - pad <= at <= hi + pad:
+            ax.axvline(at, color=colour, ls=":", label=f"{words} {at:.2f}")
+        else:
+            beyond.append((f"{words} {at:.2f} \u2192" if at > hi else f"\u2190 {words} {at:.2f}", colour, at > hi))
+    for i, (text, colour, right) in enumerate(beyond):
+        ax.annotate(text, xy=(0.98 if right else 0.02, 0.04 + 0.07 * i), xycoords="axes fraction",
+                    ha="right" if right else "left", va="bottom", fontsize=8, color=colour)
+    ax.set(xlabel="pH", ylabel="FAR (%)")
+    ax.legend(fontsize=8, loc="upper left")
+    figs["far"] = fig
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(pH, [s["max_velocity_no_fsi_ms"] for s in st], "o-", label="this work, no FSI")
-    ax.plot(pH, [s["max_velocity_fsi_ms"] for s in st], "s-", label="this work, FSI")
-    ax.plot([r["pH"] for r in paper], [r["velocity_no_fsi"] for r in paper], "k--x", label="paper, no FSI")
-    ax.plot([r["pH"] for r in paper], [r["velocity_fsi"] for r in paper], "k:+", label="paper, FSI")
-    ax.set(xlabel="pH", ylabel="maximum speed (m/s)", title="Maximum flow speed")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    save(fig, "max_velocity.png")
+    fig, ax = single("Maximum flow speed")
+    ax.plot(pH, [s["max_velocity_no_fsi_ms"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
+    ax.plot(pH, [s["max_velocity_fsi_ms"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
+    paper_pair(ax, "velocity_no_fsi", "velocity_fsi")
+    ax.set(xlabel="pH", ylabel="maximum speed (m/s)")
+    ax.legend(fontsize=8)
+    figs["max_velocity"] = fig
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(pH, [_ml_min(s["flow_rate_no_fsi_m3s"]) for s in st], "o-", label="no FSI (rigid swollen gel)")
-    ax.plot(pH, [_ml_min(s["flow_rate_fsi_m3s"]) for s in st], "s-", label="with FSI")
-    ax.set(xlabel="pH", ylabel="flow rate (ml/min)", title="Valve characteristic: flow rate against pH")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    save(fig, "flow_rate.png")
+    fig, ax = single("Valve characteristic: flow rate against pH")
+    ax.plot(pH, [_ml_min(s["flow_rate_no_fsi_m3s"]) for s in st], "o-", color=c["no_fsi"],
+            label="no FSI (rigid swollen gel)")
+    ax.plot(pH, [_ml_min(s["flow_rate_fsi_m3s"]) for s in st], "s-", color=c["fsi"], label="with FSI")
+    ax.set(xlabel="pH", ylabel="flow rate (ml/min)")
+    ax.legend(fontsize=8)
+    figs["flow_rate"] = fig
 
-    dirs = _stage_dirs(out)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for d in dirs:
-        for name, ls in (("surface_no_fsi.csv", "--"), ("surface_fsi.csv", "-")):
-            f = d / name
-            if f.exists():
-                data = np.genfromtxt(f, delimiter=",", names=True)
+    pairs = _stage_dir_map(out, st)
+    surfaces = []
+    for s, d in pairs:
+        curves = []
+        for name, ls, colour, what in (("surface_no_fsi.csv", "--", c["no_fsi"], "no FSI"),
+                                       ("surface_fsi.csv", "-", c["fsi"], "FSI")):
+            if (d / name).exists():
+                data = np.genfromtxt(d / name, delimiter=",", names=True)
                 if data.size:
-                    ax.plot(np.degrees(data["theta"]), data["pressure_pa"], ls,
-                            label=f"{d.name.split('-')[-1]} {'FSI' if ls == '-' else 'no FSI'}")
-    if not ax.lines:
-        plt.close(fig)
-        return written
-    ax.set(xlabel="polar angle from the downstream pole (deg)", ylabel="static pressure (Pa, gauge)",
-           title="Pressure along the gel surface")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    save(fig, "surface_pressure.png")
+                    curves.append((np.degrees(data["theta"]), data["pressure_pa"], ls, colour, what))
+        if curves:
+            surfaces.append((s["pH"], curves))
+    if surfaces:
+        fig, axes = _grid(plt, len(surfaces))
+        for ax, (p, curves) in zip(axes, surfaces, strict=True):
+            for theta, pressure, ls, colour, what in curves:
+                ax.plot(theta, pressure, ls, color=colour, label=what)
+            ax.set_title(_stage_label(p), fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"Static pressure (Pa, gauge) along the gel surface\n{caption}", fontsize=9)
+        fig.supxlabel("polar angle from the downstream pole (deg)", fontsize=9)
+        fig.supylabel("static pressure (Pa)", fontsize=9)
+        figs["surface_pressure"] = fig
 
-    fig, ax = plt.subplots(figsize=(7, 4))
     pipe = res.get("pipe_radius_mm")
-    for i, d in enumerate(dirs):
-        for name, ls in (("profile_no_fsi.csv", "--"), ("profile_fsi.csv", "-")):
-            f = d / name
-            if f.exists():
-                xy = np.genfromtxt(f, delimiter=",", skip_header=1) * 1e3
-                ax.plot(xy[:, 0], xy[:, 1], ls, color=f"C{i}", label=d.name.split("-")[-1] if ls == "-" else None)
-    if pipe:
-        ax.axhline(pipe, color="k", lw=2)
-    ax.set_aspect("equal")
-    ax.set(xlabel="x (mm, flow ->)", ylabel="r (mm)", title="Gel outlines (dashed: no FSI, solid: FSI)")
-    ax.legend(fontsize=7)
-    save(fig, "gel_outlines.png")
+    outlines = []
+    for s, d in pairs:
+        curves = []
+        for name, ls, colour, what in (("profile_no_fsi.csv", "--", c["no_fsi"], "no FSI"),
+                                       ("profile_fsi.csv", "-", c["fsi"], "FSI")):
+            if (d / name).exists():
+                xy = np.atleast_2d(np.genfromtxt(d / name, delimiter=",", skip_header=1)) * 1e3
+                curves.append((xy, ls, colour, what))
+        if curves:
+            outlines.append((s["pH"], curves))
+    if outlines:
+        fig, axes = _grid(plt, len(outlines), height=1.6)
+        for ax, (p, curves) in zip(axes, outlines, strict=True):
+            for xy, ls, colour, what in curves:
+                ax.plot(xy[:, 0], xy[:, 1], ls, color=colour, label=what)
+            if pipe:
+                ax.axhline(pipe, color=c["wall"], lw=1.5, label="pipe wall")
+            ax.set_aspect("equal")
+            ax.set_title(_stage_label(p), fontsize=9)
+        axes[0].legend(fontsize=7, loc="lower center")
+        fig.suptitle(f"Gel outlines\n{caption}", fontsize=9)
+        fig.supxlabel("x (mm, flow \u2192)", fontsize=9)
+        fig.supylabel("r (mm)", fontsize=9)
+        figs["gel_outlines"] = fig
+    return figs
+
+
+def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swelling=None) -> list[Path]:
+    """Write the study's figures into ``figdir`` (default OUT/figures), each as PDF (vector) and PNG.
+
+    Also writes the ParaView series of the stages (gel_stages.pvd, fluid_stages.pvd) into OUT and,
+    when a stage kept its fluid case, a rendering of the last one. Returns the written figure paths.
+    """
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    figdir = Path(figdir) if figdir else out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    # TrueType fonts in the PDF: text stays text (selectable, editable by a journal)
+    with matplotlib.rc_context({"pdf.fonttype": 42, "ps.fonttype": 42}):
+        for stem, fig in build_figures(out, free_swelling=free_swelling).items():
+            for suffix in (".pdf", ".png"):
+                path = figdir / f"{stem}{suffix}"
+                fig.savefig(path, dpi=PNG_DPI)
+                written.append(path)
+            plt.close(fig)
+    res = _load(out)
+    st = res["stages"]
+    dirs = _stage_dirs(out)
     gel_series = []
     for stage, d in zip(st, dirs, strict=False):
         name = next((n for n in ("gel_fsi.vtu", "gel_no_fsi.vtu") if (d / n).exists()), None)
@@ -259,7 +383,7 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
     last = [d for d in dirs if (d / "fluid").is_dir()]
     if last:
         try:
-            pic = render_stage(last[-1], figdir / "flow_and_gel.png")
+            pic = render_stage(last[-1], figdir / "flow_and_gel.png", caption=figure_caption(res))
             if pic:
                 written.append(pic)
         except Exception:  # a rendering problem (no OpenGL) never costs the results

@@ -1,10 +1,22 @@
-"""Report helpers: the paper's table, the closure estimate, the comparison table."""
+"""Report helpers: the paper's table, the closure estimate, the comparison table and the figures."""
 
 from __future__ import annotations
 
-import pytest
+import json
+from pathlib import Path
 
-from cosim.report import closure_estimate, paper_comparison_markdown, paper_table
+import numpy as np
+import pytest
+from matplotlib.colors import to_hex
+
+from cosim.report import (
+    build_figures,
+    closure_estimate,
+    figure_caption,
+    make_figures,
+    paper_comparison_markdown,
+    paper_table,
+)
 
 
 def test_paper_table_is_table_1():
@@ -28,3 +40,131 @@ def test_comparison_markdown_has_every_stage():
                        "max_velocity_fsi_ms": None}] * 6}
     md = paper_comparison_markdown({"run": res})
     assert md.count("\n") == 8 and "| 4.15 |" in md and "5.0" in md
+
+
+# --- figures on a small synthetic run directory ---------------------------------------------------
+
+PAPER_PH = [4.15, 4.55, 4.80, 5.05, 5.30, 5.60]
+
+
+def _synthetic_run(out: Path, *, mesh=("coarse", "coarse"), reference="mean", closure=(5.98, 6.83)) -> Path:
+    """A results.json and per-stage CSVs shaped like the runner's, for six stages with FSI."""
+    stages = []
+    for i, p in enumerate(PAPER_PH, start=1):
+        r_no, r_fsi = 1.1 + 0.1 * (i - 1), 1.12 + 0.1 * (i - 1)
+        a_no, a_fsi = 1.7**2 - r_no**2, 1.7**2 - r_fsi**2
+        stages.append({
+            "stage": i, "pH": p, "radius_no_fsi_mm": r_no, "radius_fsi_mm": r_fsi, "far": (a_no - a_fsi) / a_no,
+            "max_velocity_no_fsi_ms": 1.3 - 0.2 * i, "max_velocity_fsi_ms": 1.2 - 0.2 * i,
+            "flow_rate_no_fsi_m3s": 1e-6 / i, "flow_rate_fsi_m3s": 0.9e-6 / i,
+        })
+        d = out / f"stage-{i:02d}-pH{p:.2f}"
+        d.mkdir(parents=True)
+        theta = np.linspace(0.05, np.pi - 0.05, 20)
+        for name, r, dp in (("no_fsi", r_no, 0.0), ("fsi", r_fsi, 100.0)):
+            surface = np.column_stack([theta, 2000 * np.cos(theta) - dp * i])
+            np.savetxt(d / f"surface_{name}.csv", surface, delimiter=",", header="theta,pressure_pa", comments="")
+            outline = 1e-3 * r * np.column_stack([np.cos(theta[::-1]), np.sin(theta[::-1])])
+            np.savetxt(d / f"profile_{name}.csv", outline, delimiter=",", header="x_m,r_m", comments="")
+    res = {"scene": "synthetic", "pressure_reference": reference,
+           "mesh_level": {"fluid": mesh[0], "solid": mesh[1]}, "stages": stages, "complete": True,
+           "pipe_radius_mm": 1.7,
+           "closure": {"pH_fsi_extrapolated": closure[0], "pH_no_fsi": closure[1]}}
+    (out / "results.json").write_text(json.dumps(res))
+    return out
+
+
+def _texts(fig) -> str:
+    parts = [t.get_text() for t in fig.texts]
+    for ax in fig.axes:
+        parts += [ax.get_title(), ax.get_xlabel(), ax.get_ylabel()]
+        parts += [t.get_text() for t in ax.texts]
+        legend = ax.get_legend()
+        if legend is not None:
+            parts += [t.get_text() for t in legend.get_texts()] + [legend.get_title().get_text()]
+    return "\n".join(parts)
+
+
+@pytest.fixture()
+def figures(tmp_path):
+    import matplotlib.pyplot as plt
+
+    figs = build_figures(_synthetic_run(tmp_path / "run", mesh=("coarse", "medium")),
+                         free_swelling=(np.linspace(3, 7, 9), np.linspace(1.0, 2.0, 9)))
+    yield figs
+    for fig in figs.values():
+        plt.close(fig)
+
+
+def test_all_figures_are_built(figures):
+    assert set(figures) == {"free_swelling", "effective_radius", "far", "max_velocity", "flow_rate",
+                            "surface_pressure", "gel_outlines"}
+
+
+def test_every_line_of_an_axes_has_its_own_colour(figures):
+    for stem, fig in figures.items():
+        for ax in fig.axes:
+            colours = [to_hex(line.get_color()) for line in ax.get_lines()]
+            assert len(colours) == len(set(colours)), (stem, ax.get_title(), colours)
+
+
+def test_many_stages_are_small_multiples(figures):
+    for stem in ("surface_pressure", "gel_outlines"):
+        panels = [ax for ax in figures[stem].axes if ax.get_visible() and ax.get_lines()]
+        assert len(panels) == len(PAPER_PH), stem
+        assert [ax.get_title() for ax in panels] == [f"pH {p:.2f}" for p in PAPER_PH]
+
+
+def test_every_figure_names_mesh_level_and_load_transfer(figures):
+    for stem, fig in figures.items():
+        text = _texts(fig)
+        assert "fluid coarse" in text and "gel medium" in text, (stem, text)
+        assert "area-weighted mean" in text, (stem, text)
+        assert "pH4" not in text and "pH5" not in text  # "pH 4.15", with a space
+
+
+def test_caption_words():
+    assert figure_caption({"mesh_level": {"fluid": "fine", "solid": "fine"}, "pressure_reference": "outlet"}) == (
+        "mesh fine; gel loaded by the pressure above the outlet pressure (the paper's transfer)")
+
+
+def test_far_axis_spans_the_stages_and_paper_not_the_closure(figures):
+    ax = figures["far"].axes[0]
+    lo, hi = ax.get_xlim()
+    assert lo < 4.15 and 5.60 < hi < 5.8
+    text = _texts(figures["far"])
+    assert "5.98" in text and "6.83" in text  # both closures are still named, at the right edge
+    paper = [line for line in ax.get_lines() if line.get_label() == "paper"]
+    np.testing.assert_allclose(paper[0].get_ydata(), [r["far_percent"] for r in paper_table()])
+
+
+def test_a_closure_inside_the_axis_is_a_line(tmp_path):
+    import matplotlib.pyplot as plt
+
+    figs = build_figures(_synthetic_run(tmp_path / "run", closure=(5.2, 6.83)))
+    labels = [line.get_label() for line in figs["far"].axes[0].get_lines()]
+    assert "closure with FSI ~ pH 5.20" in labels
+    for fig in figs.values():
+        plt.close(fig)
+
+
+def test_paper_points_are_kept(figures):
+    for stem, key in (("effective_radius", "radius_fsi_mm"), ("max_velocity", "velocity_fsi")):
+        lines = {line.get_label(): line for line in figures[stem].axes[0].get_lines()}
+        np.testing.assert_allclose(lines["paper, FSI"].get_xdata(), PAPER_PH)
+        np.testing.assert_allclose(lines["paper, FSI"].get_ydata(), [r[key] for r in paper_table()])
+
+
+def test_figures_are_written_as_pdf_and_png_at_200_dpi(tmp_path):
+    from PIL import Image
+
+    out = _synthetic_run(tmp_path / "run")
+    written = make_figures(out)
+    stems = {p.stem for p in written}
+    assert stems == {"effective_radius", "far", "max_velocity", "flow_rate", "surface_pressure", "gel_outlines"}
+    for stem in stems:
+        pdf, png = out / "figures" / f"{stem}.pdf", out / "figures" / f"{stem}.png"
+        assert pdf.read_bytes().startswith(b"%PDF") and b"/Type3" not in pdf.read_bytes()  # TrueType text
+        with Image.open(png) as im:
+            dpi = im.info["dpi"]
+            assert min(dpi) >= 199.5, (stem, dpi)
