@@ -19,6 +19,7 @@ __all__ = [
     "make_figures",
     "build_figures",
     "figure_caption",
+    "distinct_colours",
     "COLOURS",
     "PNG_DPI",
     "paper_comparison_markdown",
@@ -159,8 +160,24 @@ _LOAD_TRANSFER = {
 }
 
 
+def distinct_colours(n: int) -> list[str]:
+    """``n`` different colours: the Okabe-Ito set up to 8, matplotlib's tab20 up to 20, then a colour map."""
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+
+    okabe_ito = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#F0E442"]
+    if n <= len(okabe_ito):
+        return okabe_ito[:n]
+    if n <= 20:
+        return [to_hex(colormaps["tab20"](i)) for i in range(n)]
+    return [to_hex(colormaps["turbo"](x)) for x in np.linspace(0.0, 1.0, n)]
+
+
 def figure_caption(res: dict) -> str:
-    """One line naming the mesh level(s) and the load transfer of a run (from its results.json)."""
+    """One line naming the mesh level(s) and the load transfer of a run (from its results.json).
+
+    The load transfer is the scene's ``pressure_reference`` in words, or that no stage loaded the gel.
+    """
     mesh = res.get("mesh_level") or {}
     fluid, solid = mesh.get("fluid"), mesh.get("solid")
     if fluid and fluid == solid:
@@ -168,7 +185,13 @@ def figure_caption(res: dict) -> str:
     else:
         mesh_text = f"mesh: fluid {fluid or '?'}, gel {solid or '?'}"
     ref = res.get("pressure_reference")
-    load = _LOAD_TRANSFER.get(ref, f"pressure_reference = {ref}") if ref else "load transfer not recorded"
+    stages = res.get("stages") or []
+    if stages and all(s.get("fsi") == "none" for s in stages):
+        load = "no fluid load on the gel (no FSI stage)"
+    elif ref:
+        load = _LOAD_TRANSFER.get(ref, f"pressure_reference = {ref}")
+    else:
+        load = "load transfer not recorded"
     return f"{mesh_text}; {load}"
 
 

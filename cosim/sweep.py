@@ -167,30 +167,44 @@ def _write_summary(out: Path, sweep: Sweep, rows: list[dict]) -> None:
 
 
 def _figure(out: Path, sweep: Sweep, rows: list[dict]) -> None:
+    """sweep.pdf and sweep.png: flow rate (or, for gel-only scenes, the gel radius) against pH, one colour a scene."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for scene, vals in zip(sweep.scenes, sweep.values, strict=True):
+    from .report import PNG_DPI, distinct_colours, figure_caption
+
+    captions = [figure_caption({"mesh_level": {"fluid": s.mesh.fluid, "solid": s.mesh.solid},
+                                "pressure_reference": s.effects.pressure_reference,
+                                "stages": [r for r in rows if r["scene"] == s.name]}) for s in sweep.scenes]
+    common = captions[0] if len(set(captions)) == 1 else None
+    series = {"flow": [], "radius": []}
+    for scene, vals, caption in zip(sweep.scenes, sweep.values, captions, strict=True):
         mine = [r for r in rows if r["scene"] == scene.name]
         q = [r.get("flow_rate_fsi_m3s") if r.get("flow_rate_fsi_m3s") is not None else r.get("flow_rate_no_fsi_m3s")
              for r in mine]
-        y = [None if v is None else v * 6e7 for v in q]
-        if any(v is not None for v in y):
-            label = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in vals.items()) or scene.name
-            ax.plot([r["pH"] for r in mine], y, "o-", label=label)
+        label = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in vals.items()) or scene.name
+        if common is None:
+            label += f" ({caption})"
+        if any(v is not None for v in q):
+            series["flow"].append((label, [r["pH"] for r in mine], [None if v is None else v * 6e7 for v in q]))
         else:
-            rad = [r.get("radius_no_fsi_mm") for r in mine]
-            label = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in vals.items()) or scene.name
-            ax.plot([r["pH"] for r in mine], rad, "o-", label=label)
-            ax.set_ylabel("gel radius (mm)")
-    if not ax.get_ylabel():
-        ax.set_ylabel("flow rate (ml/min)")
-    ax.set(xlabel="pH", title=f"sweep '{sweep.name}'")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "sweep.png", dpi=130)
+            series["radius"].append((label, [r["pH"] for r in mine], [r.get("radius_no_fsi_mm") for r in mine]))
+    panels = [(k, v) for k, v in series.items() if v]
+    if not panels:
+        return
+    labels = [label for _, lines in panels for label, _, _ in lines]
+    colours = dict(zip(labels, distinct_colours(len(labels)), strict=True))
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False, layout="constrained")
+    for ax, (kind, lines) in zip(axes[0], panels, strict=True):
+        for label, x, y in lines:
+            ax.plot(x, y, "o-", color=colours[label], label=label)
+        ax.set(xlabel="pH", ylabel="flow rate (ml/min)" if kind == "flow" else "gel radius (mm)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"sweep '{sweep.name}'" + (f"\n{common}" if common else ""), fontsize=9)
+    with matplotlib.rc_context({"pdf.fonttype": 42}):
+        for suffix in (".pdf", ".png"):
+            fig.savefig(out / f"sweep{suffix}", dpi=PNG_DPI)
     plt.close(fig)

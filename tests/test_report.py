@@ -12,6 +12,7 @@ from matplotlib.colors import to_hex
 from cosim.report import (
     build_figures,
     closure_estimate,
+    distinct_colours,
     figure_caption,
     make_figures,
     paper_comparison_markdown,
@@ -57,6 +58,7 @@ def _synthetic_run(out: Path, *, mesh=("coarse", "coarse"), reference="mean", cl
             "stage": i, "pH": p, "radius_no_fsi_mm": r_no, "radius_fsi_mm": r_fsi, "far": (a_no - a_fsi) / a_no,
             "max_velocity_no_fsi_ms": 1.3 - 0.2 * i, "max_velocity_fsi_ms": 1.2 - 0.2 * i,
             "flow_rate_no_fsi_m3s": 1e-6 / i, "flow_rate_fsi_m3s": 0.9e-6 / i,
+            "fsi": "two-way", "pressure_reference": reference,
         })
         d = out / f"stage-{i:02d}-pH{p:.2f}"
         d.mkdir(parents=True)
@@ -126,6 +128,9 @@ def test_every_figure_names_mesh_level_and_load_transfer(figures):
 def test_caption_words():
     assert figure_caption({"mesh_level": {"fluid": "fine", "solid": "fine"}, "pressure_reference": "outlet"}) == (
         "mesh fine; gel loaded by the pressure above the outlet pressure (the paper's transfer)")
+    gel_only = {"mesh_level": {"fluid": "coarse", "solid": "coarse"}, "pressure_reference": "outlet",
+                "stages": [{"fsi": "none"}, {"fsi": "none"}]}
+    assert figure_caption(gel_only) == "mesh coarse; no fluid load on the gel (no FSI stage)"
 
 
 def test_far_axis_spans_the_stages_and_paper_not_the_closure(figures):
@@ -168,3 +173,9 @@ def test_figures_are_written_as_pdf_and_png_at_200_dpi(tmp_path):
         with Image.open(png) as im:
             dpi = im.info["dpi"]
             assert min(dpi) >= 199.5, (stem, dpi)
+
+
+@pytest.mark.parametrize("n", [1, 6, 8, 9, 12, 20, 21, 40])
+def test_distinct_colours(n):
+    colours = distinct_colours(n)
+    assert len(colours) == n == len(set(colours))

@@ -67,6 +67,8 @@ def test_cli_sweep(tmp_path, capsys):
                  '"effects.fsi" = "none"\n"mesh.level" = "coarse"\n"stages.pH" = [5.0]\n')
     assert main(["sweep", str(f), "--out", str(tmp_path / "out"), "--quiet"]) == 0
     assert "2 stage rows" in capsys.readouterr().out
+    for suffix in (".pdf", ".png"):  # the sweep figure, vector and raster
+        assert (tmp_path / "out" / f"sweep{suffix}").stat().st_size > 0
     bad = tmp_path / "bad.toml"
     bad.write_text('[grid]\n"gel.Nv" = [0.0]\n')
     assert main(["sweep", str(bad), "--out", str(tmp_path / "bad")]) == 2
