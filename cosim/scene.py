@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import tomli_w
+
 from solid.material import RANGES as MATERIAL_RANGES
 
 from .errors import SceneError, show
