@@ -20,6 +20,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomli_w
 
 from solid.material import RANGES as MATERIAL_RANGES
@@ -352,22 +353,27 @@ def _check_flow_scales(scene: Scene) -> None:
     Each is named by the scene field that makes it overflow or underflow.
     """
     g, fl = scene.geometry, scene.fluid
-    dp = fl.inlet_pressure_pa - fl.outlet_pressure_pa
-    nu = fl.viscosity_pa_s / fl.density
-    u_jet = math.sqrt(2.0 * abs(dp) / fl.density)
-    length = (g.upstream_mm + g.downstream_mm) * 1e-3
-    checks = [
-        ("fluid.density", "kinematic inlet pressure p/rho (m^2/s^2)", fl.inlet_pressure_pa / fl.density, False),
-        ("fluid.density", "kinematic outlet pressure p/rho (m^2/s^2)", fl.outlet_pressure_pa / fl.density, False),
-        ("fluid.density", "jet speed sqrt(2 dp/rho) (m/s)", u_jet, True),
-        ("fluid.viscosity_pa_s", "kinematic viscosity mu/rho (m^2/s)", nu, True),
-        ("fluid.viscosity_pa_s", "gap Reynolds number", u_jet * 2e-3 * g.pipe_radius_mm / nu if nu else math.inf,
-         True),
-        ("fluid.viscosity_pa_s", "Hagen-Poiseuille flow rate (m^3/s)",
-         math.pi * (g.pipe_radius_mm * 1e-3) ** 4 * dp / (8 * fl.viscosity_pa_s * length), True),
-        ("fluid.density", "turbulence inlet k (m^2/s^2)", 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2, True),
-    ]
+    with np.errstate(all="ignore"):  # overflow gives inf, underflow 0: both are refused below
+        f64 = np.float64
+        dp = f64(fl.inlet_pressure_pa) - f64(fl.outlet_pressure_pa)
+        nu = f64(fl.viscosity_pa_s) / f64(fl.density)
+        u_jet = np.sqrt(2.0 * abs(dp) / f64(fl.density))
+        length = (f64(g.upstream_mm) + f64(g.downstream_mm)) * 1e-3
+        pipe = f64(g.pipe_radius_mm) * 1e-3
+        checks = [
+            ("fluid.density", "kinematic inlet pressure p/rho (m^2/s^2)", f64(fl.inlet_pressure_pa) / f64(fl.density),
+             False),
+            ("fluid.density", "kinematic outlet pressure p/rho (m^2/s^2)",
+             f64(fl.outlet_pressure_pa) / f64(fl.density), False),
+            ("fluid.density", "jet speed sqrt(2 dp/rho) (m/s)", u_jet, True),
+            ("fluid.viscosity_pa_s", "kinematic viscosity mu/rho (m^2/s)", nu, True),
+            ("fluid.viscosity_pa_s", "gap Reynolds number", u_jet * 2.0 * pipe / nu, True),
+            ("geometry.pipe_radius_mm", "Hagen-Poiseuille flow rate pi R^4 dp / (8 mu L) (m^3/s)",
+             np.pi * pipe**4 * dp / (8 * f64(fl.viscosity_pa_s) * length), True),
+            ("fluid.density", "turbulence inlet k (m^2/s^2)", 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2, True),
+        ]
     for field_name, what, value, positive in checks:
+        value = float(value)
         if not math.isfinite(value) or (positive and value < sys.float_info.min) or (
                 value != 0.0 and abs(value) < sys.float_info.min):
             raise SceneError(field_name, f"gives a {what} of {value!r}, which a fluid case cannot hold; "

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from cosim.errors import SceneError
-from cosim.scene import Scene, default_scene, load_scene, parse_scene, scene_to_toml
+from cosim.scene import NAME_PATTERN, Scene, default_scene, load_scene, parse_scene, scene_to_toml
 
 
 def test_embedded_scene_is_the_paper_valve():
@@ -117,11 +117,11 @@ def valid_scenes(draw) -> Scene:
     fsi = draw(st.sampled_from(["none", "one-way", "two-way", "auto"] if swelling and flow else ["none"]))
     level = st.sampled_from(["coarse", "medium", "fine", "xfine"])
     data = {
-        "name": draw(st.text(alphabet=st.characters(blacklist_characters="/\\\0"), min_size=1, max_size=12)
-                     .filter(str.strip)),
+        "name": draw(st.from_regex(NAME_PATTERN, fullmatch=True)),
         "geometry": {"core_radius_mm": core, "gel_radius_mm": gel, "pipe_radius_mm": pipe,
                      "upstream_mm": draw(_finite(0.0, 1e9)), "downstream_mm": draw(_finite(0.0, 1e9))},
-        "gel": {"Nv": draw(_finite(0.0, 1.0)), "chi": draw(st.floats(-1e3, 1.5)), "f": draw(st.floats(0.0, 1.0)),
+        "gel": {"Nv": draw(_finite(0.0, 1.0)), "chi": draw(st.floats(0.0, 0.5, exclude_max=True)),
+                "f": draw(st.floats(0.0, 1.0)),
                 "pKa": draw(st.floats(0.0, 14.0)), "core": draw(st.sampled_from(["bonded", "none"]))},
         "fluid": {"inlet_pressure_pa": draw(st.floats(0.0, 1e7)), "outlet_pressure_pa": draw(st.floats(-1e7, -0.0)),
                   "model": draw(st.sampled_from(["auto", "laminar", "kOmegaSST"])),
