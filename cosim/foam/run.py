@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 import re
 import shutil
 import signal
 import subprocess
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,6 +88,44 @@ def log_tail(path: str | Path, lines: int = 25) -> str:
     return "\n".join(text.rstrip().splitlines()[-lines:])
 
 
+# prctl(2) option: the signal the kernel sends a process when the thread that forked it exits.
+_PR_SET_PDEATHSIG = 1
+
+
+def _load_prctl():
+    """libc's prctl, resolved once in the parent (the child after fork only calls it), or None off Linux."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _load_prctl()
+
+
+def _die_with_parent(parent_pid: int):
+    """A ``preexec_fn`` that makes the child (an OpenFOAM application, or mpirun) get SIGKILL when cosim dies.
+
+    Without it, SIGKILL of cosim left simpleFoam running (it has its own session, so it is reparented to
+    init) and a ``--resume`` then had two writers in the case. Runs in the child between fork and exec,
+    and survives the exec. If cosim already died after the fork, the child's parent is no longer
+    ``parent_pid`` and it stops before the exec. Returns None where prctl is not available (not Linux).
+    """
+    if _PRCTL is None:
+        return None
+
+    def preexec() -> None:
+        if _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+        if os.getppid() != parent_pid:
+            os._exit(255)
+
+    return preexec
+
+
 def run_app(
     app: str,
     *,
@@ -98,6 +139,13 @@ def run_app(
 
     Raises SolverError (with the log path and its tail) on a non-zero exit or after ``timeout_s``
     seconds, in which case the whole process group is killed.
+
+    The application runs in a session of its own (so a timeout or Ctrl-C kills its whole group, mpirun's
+    ranks included) and gets SIGKILL when cosim dies, SIGKILL of cosim included (Linux PR_SET_PDEATHSIG).
+    The kernel sends that signal when the *thread* that started the child exits, not the process: the
+    child is started and waited for in this one call, so the calling thread outlives it whenever cosim
+    itself does. For ``mpirun`` this protects the mpirun process; its ranks are mpirun's children (see
+    ``FluidSolver._run_simplefoam``).
     """
     install = find_openfoam()
     case = Path(case)
@@ -112,6 +160,7 @@ def run_app(
             stdin=subprocess.DEVNULL,
             env={**install.env(env), "PWD": str(case.resolve())},
             start_new_session=True,
+            preexec_fn=_die_with_parent(os.getpid()),
         )
         try:
             rc = proc.wait(timeout=timeout_s)
