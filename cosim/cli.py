@@ -130,6 +130,9 @@ def _cmd_swell(args) -> int:
 
 
 def _cmd_flow(args) -> int:
+    """One flow solve past a rigid sphere. ``--case`` is claimed (cosim.ownership) and kept; without it the
+    case is a temporary directory, removed at the end (after an error or Ctrl-C too)."""
+    import shutil
     import tempfile
 
     scene = _scene_with_overrides(args)
@@ -141,16 +144,38 @@ def _cmd_flow(args) -> int:
     if not p_in > fl.outlet_pressure_pa:
         raise SceneError("--inlet-pa", f"{p_in!r} Pa must exceed the outlet pressure {fl.outlet_pressure_pa} Pa")
     model = args.model or fl.model
-    from .foam import FluidSolver, sphere_profile
+    from .foam import CASE_KIND, FluidSolver, sphere_profile
+    from .ownership import claim
 
-    case = Path(args.case) if args.case else Path(tempfile.mkdtemp(prefix="cosim-flow-"))
-    fs = FluidSolver(
-        case, pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,
-        downstream=geo.downstream_mm * 1e-3, inlet_pressure_pa=p_in, outlet_pressure_pa=fl.outlet_pressure_pa,
-        density=fl.density, viscosity=fl.viscosity_pa_s, model=model, inlet=fl.inlet, level=scene.mesh.fluid,
-        processes=args.np or fl.processes,
-    )
-    res = fs.solve(sphere_profile(a * 1e-3), warm_start=False)
+    lock = None
+    if args.case:  # refuses a non-empty directory cosim did not create (exit 2, nothing touched)
+        lock = claim(Path(args.case), CASE_KIND, field="--case")
+        case = lock.path
+    else:
+        case = Path(tempfile.mkdtemp(prefix="cosim-flow-"))
+    try:
+        fs = FluidSolver(
+            case, pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,
+            downstream=geo.downstream_mm * 1e-3, inlet_pressure_pa=p_in, outlet_pressure_pa=fl.outlet_pressure_pa,
+            density=fl.density, viscosity=fl.viscosity_pa_s, model=model, inlet=fl.inlet, level=scene.mesh.fluid,
+            processes=args.np or fl.processes,
+        )
+        try:
+            res = fs.solve(sphere_profile(a * 1e-3), warm_start=False)
+        except CosimError:
+            if lock is None:
+                print("cosim: the temporary case (and its logs) is removed; rerun with --case DIR to keep it",
+                      file=sys.stderr)
+            raise
+    finally:
+        if lock is not None:
+            lock.release()
+        else:  # ours (mkdtemp); a failure to remove it is reported, it does not replace the result
+            try:
+                shutil.rmtree(case)
+            except OSError as exc:
+                print(f"cosim: warning: could not remove the temporary case {case}: {exc.strerror or exc}",
+                      file=sys.stderr)
     out = {
         "gel_radius_mm": a,
         "flow_rate_m3s": res.flow_rate_m3s,
@@ -158,17 +183,18 @@ def _cmd_flow(args) -> int:
         "max_velocity_ms": res.max_velocity_ms,
         "reynolds": res.reynolds,
         "model": res.model,
-        "model_reason": getattr(res, "model_reason", ""),
+        "model_reason": res.model_reason,
         "cells": res.cells,
         "iterations": res.iterations,
         "converged": res.converged,
-        "case": str(case),
+        "case": str(case) if lock is not None else None,  # a temporary case no longer exists
     }
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         for k, v in out.items():
-            print(f"{k:>16}: {v}")
+            if v is not None:
+                print(f"{k:>16}: {v}")
     return EXIT_OK if res.converged else EXIT_SOLVER
 
 

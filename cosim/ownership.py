@@ -27,6 +27,7 @@ __all__ = [
     "check_output_path",
     "claim",
     "is_owned",
+    "mark",
     "owner_kind",
 ]
 
@@ -63,6 +64,15 @@ def is_owned(path: Path, kind: str | None = None) -> bool:
         return False
     found = owner_kind(path)
     return found is not None and (kind is None or found == kind)
+
+
+def mark(path: Path, kind: str) -> None:
+    """Write the marker of ``kind`` into the existing directory ``path`` (kept if it is already there).
+
+    For a directory cosim has just created or found empty without ``claim`` (no lock is taken): the
+    fluid cases a run makes inside its own output directory. OutputWriteError when it cannot be written.
+    """
+    _write_marker(Path(path), kind, {})
 
 
 def _protected() -> list[Path]:

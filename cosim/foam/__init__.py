@@ -5,12 +5,14 @@ structured blockMesh (``cosim.foam.mesh``), runs simpleFoam from the ``foam_temp
 returns a ``FlowResult`` with the flow rate, the forces and the per-face loads on the gel.
 """
 
+from ._case import CASE_KIND
 from .mesh import MESH_LEVELS, MeshLevel, block_layout, sphere_profile
 from .results import GelSurface
 from .run import FoamInstall, find_openfoam, run_app
 from .solver import LAMINAR_RE_MAX, FlowResult, FluidSolver, check_mesh, choose_model
 
 __all__ = [
+    "CASE_KIND",
     "FluidSolver",
     "FlowResult",
     "GelSurface",

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshError, SolverError
+from ._case import check_owned
 from ._foamdict import Words, write_foam_dict
 from .run import log_tail, run_app
 
@@ -190,6 +191,7 @@ def move_mesh(case: str | Path, old_profile: np.ndarray, new_profile: np.ndarray
     from .solver import TEMPLATE
 
     case = Path(case)
+    check_owned(case, "move the mesh of")  # it writes and deletes inside the case: only in one cosim made
     labels = patch_points(case, "gel")
     disp = profile_displacement(read_points(case)[labels], old_profile, new_profile)
     template = resources.files("foam_templates").joinpath(TEMPLATE)

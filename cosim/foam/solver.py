@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConvergenceError, MeshError, SolverError
+from ._case import KEEP as KEEP_IN_CASE
+from ._case import own_case
 from ._foamdict import write_foam_dict
 from .mesh import MESH_LEVELS, block_layout, normalise_profile, write_block_geometry
 from .motion import mesh_quality, move_mesh
@@ -180,6 +182,8 @@ class FluidSolver:
     ``mesh_motion``: a warm solve on the same block topology regenerates the mesh with blockMesh
     ("regenerate") or moves the previous one with moveMesh ("moveMesh", cosim.foam.motion; a moved mesh
     outside the quality bounds there is regenerated).
+    ``case_dir`` is created and marked as a cosim fluid case (``.cosim``, cosim.ownership) before the first
+    solve empties it; an existing non-empty directory without that marker raises SceneError, untouched.
     """
 
     def __init__(
@@ -276,7 +280,7 @@ class FluidSolver:
         }
 
         case = self.case_dir
-        case.mkdir(parents=True, exist_ok=True)
+        own_case(case)  # before anything in it is touched: refuses a directory cosim did not create
         stash = case / "_warm"
         warm = bool(warm_start and self._last is not None and self._last["signature"] == signature)
         if warm:
@@ -568,11 +572,15 @@ class FluidSolver:
         return self.max_iterations * (1 if attempt.get("name") == "default" else 2)
 
     def _prepare(self, case: Path, params: dict[str, Any], layout, attempt: dict[str, Any] = _ATTEMPTS[0]) -> None:
-        """Empty the case (but the warm-start stash) and fill it from the template and the parameters."""
+        """Empty the case (but its marker, the warm-start stash and the old mesh) and fill it from the template.
+
+        Only a case cosim made (marked) or an empty one is emptied; anything else raises SceneError untouched.
+        """
+        own_case(case)
         for child in case.iterdir():
-            if child.name in ("_warm", "_mesh"):
+            if child.name in KEEP_IN_CASE:
                 continue
-            if child.is_dir():
+            if child.is_dir() and not child.is_symlink():
                 shutil.rmtree(child)
             else:
                 child.unlink()
