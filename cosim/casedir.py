@@ -46,13 +46,39 @@ class OutputWriteError(CosimError):
     """A result could not be written (full disk, permissions); earlier results are kept."""
 
 
+def _read_umask() -> int:
+    """The process umask, read without changing it (Linux /proc), else by the os.umask round trip.
+
+    Read once, at import: the round trip sets the umask to 0 for a moment, for every thread of the process.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same directory, fsync, rename)."""
+    """Write ``data`` to ``path`` atomically (temporary file in the same directory, fsync, rename).
+
+    The file gets the mode a plain ``open(path, "w")`` gives a new file, 0666 minus the umask, like the VTUs
+    next to it (mkstemp alone makes 0600 files). A file rewritten gets that mode too, so results.json files
+    that earlier versions left 0600 become readable again on the next write.
+    """
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         try:
+            os.fchmod(fd, 0o666 & ~_UMASK)
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
                 fh.flush()
