@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+import cosim
 from cosim.cli import main
 from cosim.runner import run_scene
 from cosim.scene import parse_scene, scene_to_toml
@@ -46,13 +47,32 @@ def _our_processes(name: str, root: Path) -> list[int]:
 
 
 def _kill_ours(name: str, root: Path) -> list[int]:
-    pids = _our_processes(name, root)
-    for pid in pids:
+    """SIGKILL the processes ``_our_processes`` finds; return only those the signal reached."""
+    killed = []
+    for pid in _our_processes(name, root):
         try:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
-            pass
-    return pids
+            continue  # ended between the listing and the kill: not a kill
+        killed.append(pid)
+    return killed
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` exists and has not exited (a zombie waiting for its reaper counts as gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _still_alive(pids: list[int], timeout_s: float) -> list[int]:
+    """The ``pids`` still alive after waiting up to ``timeout_s`` seconds for them to end."""
+    deadline = time.monotonic() + timeout_s
+    while (alive := [p for p in pids if _alive(p)]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return alive
 
 
 def _radius(out: Path) -> float:
@@ -73,15 +93,17 @@ def reference(tmp_path_factory) -> float:
 
 
 def test_simplefoam_killed_mid_solve_still_finishes(reference, tmp_path):
-    killed: list[int] = []
+    killed: list[int] = []  # only pids that os.kill reached
+    survived: list[int] = []
     stop = threading.Event()
 
     def watcher():
         while not stop.is_set() and not killed:
-            pids = _our_processes("simpleFoam", tmp_path)
-            if pids:
+            if _our_processes("simpleFoam", tmp_path):
                 time.sleep(0.3)  # let it get into its iterations
-                killed.extend(_kill_ours("simpleFoam", tmp_path))
+                pids = _kill_ours("simpleFoam", tmp_path)
+                survived.extend(_still_alive(pids, 10))
+                killed.extend(pids)
             time.sleep(0.05)
 
     thread = threading.Thread(target=watcher, daemon=True)
@@ -91,7 +113,8 @@ def test_simplefoam_killed_mid_solve_still_finishes(reference, tmp_path):
     finally:
         stop.set()
         thread.join(10)
-    assert killed, "the watcher never saw simpleFoam"
+    assert killed, "the watcher never killed a simpleFoam (none seen, or each ended before the kill)"
+    assert not survived, f"simpleFoam {survived} still running 10 s after SIGKILL"
     if outcome.error is not None:  # allowed: a clear solver error, then --resume finishes
         scene = tmp_path / "s.toml"
         scene.write_text(scene_to_toml(parse_scene(SCENE)))
@@ -116,9 +139,12 @@ def test_whole_run_killed_in_coupled_stage_then_resume(reference, tmp_path, caps
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(30)
         proc.stderr.close()
-        time.sleep(0.2)
-        _kill_ours("simpleFoam", tmp_path)  # OpenFOAM runs in its own session: SIGKILL of cosim orphans it
+        # OpenFOAM runs in its own session, out of the group killed above: it ends because cosim did
+        left = _still_alive([p for app in ("simpleFoam", "blockMesh", "extrudeMesh", "checkMesh")
+                             for p in _our_processes(app, tmp_path)], 10)
+        _kill_ours("simpleFoam", tmp_path)
         _kill_ours("blockMesh", tmp_path)
+    assert not left, f"OpenFOAM processes {left} outlived the SIGKILL of cosim"
     status = json.loads(next(out.glob("stage-01-*")).joinpath("status.json").read_text())
     assert status["status"] == "running"
     capsys.readouterr()
@@ -147,4 +173,36 @@ def test_sigterm_stops_openfoam_too(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(30)
+        _kill_ours("simpleFoam", tmp_path)
+
+
+def test_kill_9_of_cosim_flow_leaves_no_simplefoam(tmp_path):
+    """SIGKILL of ``cosim flow`` during the solve: simpleFoam (in its own session, so not in cosim's process
+    group) ends within seconds instead of running on as an orphan that a second run would share the case with."""
+    case = tmp_path / "case"
+    env = {**os.environ, "PYTHONPATH": str(Path(cosim.__file__).resolve().parents[1])}
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "flow", "--gel-radius-mm", "1.1", "--mesh", "coarse",
+                             "--case", str(case)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while not (pids := _our_processes("simpleFoam", tmp_path)) and time.monotonic() < deadline:
+            assert proc.poll() is None, f"cosim flow ended before simpleFoam started: {proc.stderr.read()}"
+            time.sleep(0.05)
+        assert pids, "simpleFoam never started"
+        assert proc.poll() is None, "cosim flow ended while simpleFoam was starting"
+        proc.kill()
+        proc.wait(30)
+        assert proc.returncode == -signal.SIGKILL
+        left = _still_alive(pids, 3)  # a coarse simpleFoam run alone takes longer than this
+        assert not left, f"simpleFoam {left} is still running 3 s after cosim was killed"
+        assert not _our_processes("simpleFoam", tmp_path)
+        # it was killed, it did not finish its run on its own meanwhile ("End" is its last word)
+        last = (case / "log.simpleFoam").read_text(errors="replace").split()
+        assert last[-1:] != ["End"], "simpleFoam ran to its end: the test proves nothing"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(30)
+        proc.stderr.close()
         _kill_ours("simpleFoam", tmp_path)
