@@ -466,7 +466,11 @@ class FluidSolver:
         )
         run_app("decomposePar", case=case, args=["-force"], timeout_s=self.timeout_s)
         # mpirun refuses root unless told; CI machines run as root. --oversubscribe: more ranks than cores is
-        # allowed (slower, not wrong).
+        # allowed (slower, not wrong). run_app protects mpirun itself: it gets SIGKILL when cosim dies. The ranks
+        # are mpirun's children, each in a process group of its own (Open MPI's launcher calls setpgid), so a
+        # group kill does not reach them; mpirun forwards SIGTERM to them, and when mpirun dies even by SIGKILL
+        # they lose their local daemon (mpirun hosts their PMIx server) and exit within about a second
+        # (Open MPI 4.1.4 here; tests/test_no_orphans.py).
         mpi = ["--allow-run-as-root", "--oversubscribe", "-np", str(self.processes), "simpleFoam", "-parallel"]
         log = run_app("mpirun", case=case, args=mpi, log_name="log.simpleFoam", timeout_s=self.timeout_s,
                       env={"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
