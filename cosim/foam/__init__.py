@@ -5,13 +5,14 @@ structured blockMesh (``cosim.foam.mesh``), runs simpleFoam from the ``foam_temp
 returns a ``FlowResult`` with the flow rate, the forces and the per-face loads on the gel.
 """
 
-from .case import FoamCase, check_mesh
+from .case import CASE_KIND, FoamCase, check_mesh
 from .mesh import MESH_LEVELS, MeshLevel, block_layout, sphere_profile
 from .results import GelSurface
 from .run import FoamInstall, find_openfoam, run_app
 from .solver import LAMINAR_RE_MAX, FlowResult, FluidSolver, choose_model, flow_result
 
 __all__ = [
+    "CASE_KIND",
     "FluidSolver",
     "FlowResult",
     "GelSurface",

@@ -11,26 +11,122 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..errors import MeshError, SolverError
+from .. import ownership
+from ..errors import MeshError, SceneError, SolverError
 from ._foamdict import write_foam_dict
 from .mesh import write_block_geometry
-from .motion import mesh_quality
 from .run import log_tail, run_app
 from .settling import CHUNK_ITERATIONS, Numerics
 
-__all__ = ["TEMPLATE", "FIELDS", "FoamCase", "template_parameters", "check_mesh", "time_dirs"]
+__all__ = [
+    "TEMPLATE",
+    "FIELDS",
+    "CASE_KIND",
+    "MAX_NON_ORTHOGONALITY_DEG",
+    "MAX_SKEWNESS",
+    "FoamCase",
+    "MeshQuality",
+    "template_parameters",
+    "check_mesh",
+    "check_owned",
+    "mesh_quality",
+    "own_case",
+    "time_dirs",
+]
 
 TEMPLATE = "simpleFoam_wedge"
 #: The fields a warm start copies from a converged solve.
 FIELDS = ("U", "p", "k", "omega", "nut", "phi")
 _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
-# kept when a case is refilled: the warm-start stash, the previous mesh (moveMesh), the ownership marker
-_KEEP = ("_warm", "_mesh", ".cosim", ".cosim.lock")
+#: The ownership kind of a fluid case (``cosim flow --case`` claims its directory with it).
+CASE_KIND = "fluid-case"
+# Never deleted when a case is refilled: the ownership marker and lock, the warm-start stash, the previous mesh.
+_KEEP = frozenset({ownership.MARKER, ".cosim.lock", "_warm", "_mesh"})
+#: A moved mesh is accepted while checkMesh passes and it stays within these bounds (checkMesh's own
+#: limits, beyond which it reports the mesh as failing). The regenerated blockMesh meshes (coarse) reach
+#: 55 degrees and skewness 0.8 at the stage-1 gel and 65 degrees and 1.25 at stage 6 (0.12 mm gap).
+MAX_NON_ORTHOGONALITY_DEG = 70.0
+MAX_SKEWNESS = 4.0
+
+
+@dataclass(frozen=True)
+class MeshQuality:
+    """checkMesh's verdict and the two measures a moved mesh is judged on."""
+
+    ok: bool
+    max_non_orthogonality_deg: float
+    max_skewness: float
+    failed: tuple[str, ...] = ()
+
+    def acceptable(self) -> tuple[bool, str]:
+        if not self.ok:
+            return False, "checkMesh failed: " + "; ".join(self.failed)
+        if self.max_non_orthogonality_deg > MAX_NON_ORTHOGONALITY_DEG:
+            return False, (f"max non-orthogonality {self.max_non_orthogonality_deg:.1f} deg > "
+                           f"{MAX_NON_ORTHOGONALITY_DEG:g}")
+        if self.max_skewness > MAX_SKEWNESS:
+            return False, f"max skewness {self.max_skewness:.2f} > {MAX_SKEWNESS:g}"
+        return True, "ok"
+
+
+def mesh_quality(log: str | Path) -> MeshQuality:
+    """Parse a checkMesh log."""
+    text = Path(log).read_text(errors="replace")
+    non = re.search(r"Mesh non-orthogonality Max:\s*([-+0-9.eE]+)", text)
+    skew = re.search(r"Max skewness\s*=\s*([-+0-9.eE]+)", text)
+    failed = tuple(ln.strip() for ln in text.splitlines() if ln.strip().startswith("***"))
+    return MeshQuality(
+        ok="Mesh OK." in text,
+        max_non_orthogonality_deg=float(non.group(1)) if non else float("inf"),
+        max_skewness=float(skew.group(1)) if skew else float("inf"),
+        failed=failed,
+    )
+
+
+def _legacy_case(case: Path) -> bool:
+    """A case written by FluidSolver before cases were marked: its ``cosim-fluid.json`` reads back."""
+    f = case / "cosim-fluid.json"
+    if f.is_symlink() or not f.is_file():
+        return False
+    try:
+        data = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and isinstance(data.get("solver"), dict) and "caseParameters" in data
+
+
+def check_owned(case: Path, doing: str) -> None:
+    """Raise SceneError (naming ``case``) unless ``case`` is a fluid case cosim made, or is empty.
+
+    ``doing`` says what was refused ("empty", "move the mesh of"), for the message.
+    """
+    case = Path(case)
+    kind = ownership.owner_kind(case)
+    if kind == CASE_KIND:
+        return
+    if kind is not None:
+        raise SceneError(str(case), f"is a cosim {kind} directory, not a fluid case; refusing to {doing} it")
+    if any(c.name != ".cosim.lock" for c in case.iterdir()) and not _legacy_case(case):
+        raise SceneError(str(case), f"is not empty and was not created by cosim; refusing to {doing} it "
+                                    "(nothing was touched; give a new or empty case directory)")
+
+
+def own_case(case: Path) -> None:
+    """Create ``case`` if needed and mark it as a fluid case; SceneError when it is someone else's."""
+    case = Path(case)
+    if case.exists() and not case.is_dir():
+        raise SceneError(str(case), "exists and is not a directory")
+    case.mkdir(parents=True, exist_ok=True)
+    check_owned(case, "empty")
+    ownership.mark(case, CASE_KIND)
+
+
 
 
 @lru_cache(maxsize=1)
@@ -83,6 +179,7 @@ class FoamCase:
     def fill(self, params: dict[str, Any], layout, numerics: Numerics, cap: int, config: dict[str, Any]) -> None:
         """Empty the case (but what _KEEP names) and fill it from the template, the parameters and the layout."""
         case = self.path
+        check_owned(case, "empty")  # only a case cosim made (marked) or an empty one is emptied
         for child in case.iterdir():
             if child.name in _KEEP:
                 continue

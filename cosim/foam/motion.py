@@ -15,9 +15,7 @@ The ASCII ``points``, ``faces`` and ``boundary`` files of a case this package wr
 
 from __future__ import annotations
 
-import re
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +23,7 @@ import numpy as np
 from ..errors import MeshError, SolverError
 from . import polymesh
 from ._foamdict import Words, write_foam_dict
+from .case import MAX_NON_ORTHOGONALITY_DEG, MAX_SKEWNESS, MeshQuality, check_owned, mesh_quality
 from .run import log_tail, run_app
 
 __all__ = [
@@ -38,11 +37,6 @@ __all__ = [
     "move_mesh",
 ]
 
-#: A moved mesh is accepted while checkMesh passes and it stays within these bounds (checkMesh's own
-#: limits, beyond which it reports the mesh as failing). The regenerated blockMesh meshes (coarse) reach
-#: 55 degrees and skewness 0.8 at the stage-1 gel and 65 degrees and 1.25 at stage 6 (0.12 mm gap).
-MAX_NON_ORTHOGONALITY_DEG = 70.0
-MAX_SKEWNESS = 4.0
 
 def read_points(case: str | Path, time: str = "constant") -> np.ndarray:
     """The mesh points (n, 3), m, from ``<case>/<time>/polyMesh/points``."""
@@ -96,40 +90,6 @@ def profile_displacement(xyz: np.ndarray, old_profile: np.ndarray, new_profile: 
     return out
 
 
-@dataclass(frozen=True)
-class MeshQuality:
-    """checkMesh's verdict and the two measures a moved mesh is judged on."""
-
-    ok: bool
-    max_non_orthogonality_deg: float
-    max_skewness: float
-    failed: tuple[str, ...] = ()
-
-    def acceptable(self) -> tuple[bool, str]:
-        if not self.ok:
-            return False, "checkMesh failed: " + "; ".join(self.failed)
-        if self.max_non_orthogonality_deg > MAX_NON_ORTHOGONALITY_DEG:
-            return False, (f"max non-orthogonality {self.max_non_orthogonality_deg:.1f} deg > "
-                           f"{MAX_NON_ORTHOGONALITY_DEG:g}")
-        if self.max_skewness > MAX_SKEWNESS:
-            return False, f"max skewness {self.max_skewness:.2f} > {MAX_SKEWNESS:g}"
-        return True, "ok"
-
-
-def mesh_quality(log: str | Path) -> MeshQuality:
-    """Parse a checkMesh log."""
-    text = Path(log).read_text(errors="replace")
-    non = re.search(r"Mesh non-orthogonality Max:\s*([-+0-9.eE]+)", text)
-    skew = re.search(r"Max skewness\s*=\s*([-+0-9.eE]+)", text)
-    failed = tuple(ln.strip() for ln in text.splitlines() if ln.strip().startswith("***"))
-    return MeshQuality(
-        ok="Mesh OK." in text,
-        max_non_orthogonality_deg=float(non.group(1)) if non else float("inf"),
-        max_skewness=float(skew.group(1)) if skew else float("inf"),
-        failed=failed,
-    )
-
-
 def move_mesh(case: str | Path, old_profile: np.ndarray, new_profile: np.ndarray, *, motion_files: Path,
               timeout_s: float) -> MeshQuality:
     """Move the case's mesh (constant/polyMesh) from ``old_profile`` to ``new_profile`` with moveMesh.
@@ -140,6 +100,7 @@ def move_mesh(case: str | Path, old_profile: np.ndarray, new_profile: np.ndarray
     moved points the case's mesh. Returns checkMesh's quality of the moved mesh; MeshError if moveMesh fails.
     """
     case = Path(case)
+    check_owned(case, "move the mesh of")  # it writes and deletes inside the case: only in one cosim made
     labels = patch_points(case, "gel")
     disp = profile_displacement(read_points(case)[labels], old_profile, new_profile)
     shutil.copy2(Path(motion_files) / "pointDisplacement", case / "0" / "pointDisplacement")

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConvergenceError, MeshError, SolverError
-from .case import TEMPLATE, FoamCase
+from .case import TEMPLATE, FoamCase, own_case
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
 from .motion import move_mesh
 from .results import GelSurface, Monitors, read_gel_surface
@@ -134,6 +134,8 @@ class FluidSolver:
     ``mesh_motion``: a warm solve on the same block topology regenerates the mesh with blockMesh
     ("regenerate") or moves the previous one with moveMesh ("moveMesh", cosim.foam.motion; a moved mesh
     outside the quality bounds there is regenerated).
+    ``case_dir`` is created and marked as a cosim fluid case (``.cosim``, cosim.ownership) before the first
+    solve empties it; an existing non-empty directory without that marker raises SceneError, untouched.
     """
 
     def __init__(
@@ -222,7 +224,7 @@ class FluidSolver:
             "empty": prof is None,
             "params": {k: v for k, v in params.items() if k not in ("settleFlowRate", "settleDrag")},
         }
-        self.case_dir.mkdir(parents=True, exist_ok=True)
+        own_case(self.case_dir)  # before anything in it is touched: refuses a directory cosim did not create
         warm = self._stash_warm_start(signature, warm_start)
         # a warm start keeps the numerics the previous solve needed: near closure the default settings
         # fail there every time, and each failed attempt costs a full run
@@ -245,7 +247,7 @@ class FluidSolver:
         model, _, _ = choose_model(self.model, gap_m=layout.gap_min, pressure_drop_pa=self._dp(),
                                    density=self.density, viscosity=self.viscosity)
         params = self._parameters(model, layout)
-        self.case_dir.mkdir(parents=True, exist_ok=True)
+        own_case(self.case_dir)
         self._case.fill(params, layout, LADDER[0], self._cap(0), self._config(params, layout))
         self.mesh_case(self.case_dir)
         return self.case_dir
@@ -414,7 +416,11 @@ class FluidSolver:
         self._case.write_decomposition(self.processes)
         run_app("decomposePar", case=case, args=["-force"], timeout_s=self.timeout_s)
         # mpirun refuses root unless told; CI machines run as root. --oversubscribe: more ranks than cores is
-        # allowed (slower, not wrong).
+        # allowed (slower, not wrong). run_app protects mpirun itself: it gets SIGKILL when cosim dies. The ranks
+        # are mpirun's children, each in a process group of its own (Open MPI's launcher calls setpgid), so a
+        # group kill does not reach them; mpirun forwards SIGTERM to them, and when mpirun dies even by SIGKILL
+        # they lose their local daemon (mpirun hosts their PMIx server) and exit within about a second
+        # (Open MPI 4.1.4 here; tests/test_no_orphans.py).
         mpi = ["--allow-run-as-root", "--oversubscribe", "-np", str(self.processes), "simpleFoam", "-parallel"]
         log = run_app("mpirun", case=case, args=mpi, log_name="log.simpleFoam", timeout_s=self.timeout_s,
                       env={"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
