@@ -9,6 +9,13 @@ in units of kT/v. Lengths inside the solver are in units of the gel radius; the 
 (reference radial coordinate) sits inside every form and the hoop components are u_r / R. Loads on the
 outer surface are follower tractions -p n + tau t on the deformed surface; the pipe wall r <= R_pipe is
 a penalty on the outer surface.
+
+Drained loads (``SurfaceLoad(..., drained=True)``) add the solvent's chemical potential as a nodal field
+m = mu / kT (quadratic, on the same mesh; m is also mu/v in units of kT/v) in the steady seepage state:
+the total stress is P' - m det F' F'^-T (h(J) -> h(J) - m), m = p / (kT/v) on the wetted outer surface,
+zero flux into the core, and Div(c(J) F'^-1 F'^-T Grad m) = 0 inside with c = det F' k(J) = (J - 1) /
+lambda0^3 (pulled back from div(M grad mu) = 0, M = D C / kT, C = (J - 1) / (v J)). Newton runs on
+(u, m) together (docs/drained.md).
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ from dataclasses import dataclass, field
 
 import meshio
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 from skfem import Basis, BilinearForm, ElementTriP2, ElementVector, FacetBasis, LinearForm
@@ -58,11 +66,16 @@ class SurfaceLoad:
     and must increase within [0, pi]. pressure_pa acts on the deformed surface (positive compresses);
     shear_pa is tangential, positive from the upstream towards the downstream pole. Between the samples
     the solver interpolates linearly (``np.interp``) at the deformed polar angle.
+
+    drained: the solvent in the gel is in steady seepage with the outside liquid (its chemical potential
+    mu = v p on the wetted surface, a field inside); False: the pressure is a pure traction on a gel
+    whose solvent stays at the bath's chemical potential (the original transfer).
     """
 
     theta: NDArray
     pressure_pa: NDArray
     shear_pa: NDArray | None = None
+    drained: bool = False
 
     def __post_init__(self) -> None:
         theta = np.array(self.theta, dtype=float).ravel()
@@ -81,21 +94,29 @@ class SurfaceLoad:
             raise ValueError("SurfaceLoad.theta must be strictly increasing")
         if theta[0] < -1e-12 or theta[-1] > np.pi + 1e-12:
             raise ValueError(f"SurfaceLoad.theta must lie in [0, pi], got [{theta[0]}, {theta[-1]}]")
+        if not isinstance(self.drained, bool | np.bool_):
+            raise ValueError(f"SurfaceLoad.drained must be a bool, got {self.drained!r}")
+        object.__setattr__(self, "drained", bool(self.drained))
         for name, arr in (("theta", theta), ("pressure_pa", p), ("shear_pa", tau)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
     @classmethod
-    def uniform(cls, pressure_pa: float, shear_pa: float = 0.0) -> SurfaceLoad:
+    def uniform(cls, pressure_pa: float, shear_pa: float = 0.0, *, drained: bool = False) -> SurfaceLoad:
         """A uniform pressure (Pa) and shear (Pa) over the whole outer surface."""
-        return cls(np.array([0.0, np.pi]), np.full(2, float(pressure_pa)), np.full(2, float(shear_pa)))
+        p, tau = np.full(2, float(pressure_pa)), np.full(2, float(shear_pa))
+        return cls(np.array([0.0, np.pi]), p, tau, drained=drained)
 
     def blend(self, other: SurfaceLoad | None, t: float) -> SurfaceLoad:
-        """(1 - t) self + t other, exact on the union of the samples (both are piecewise linear)."""
+        """(1 - t) self + t other, exact on the union of the samples (both are piecewise linear).
+
+        The blend is drained if ``other`` is (None: if self is): the path takes the target's transfer.
+        """
+        drained = other.drained if other is not None else self.drained
         other = other if other is not None else _ZERO_LOAD
         theta = np.union1d(self.theta, other.theta)
         a, b = self.evaluate(theta), other.evaluate(theta)
-        return SurfaceLoad(theta, (1 - t) * a[0] + t * b[0], (1 - t) * a[2] + t * b[2])
+        return SurfaceLoad(theta, (1 - t) * a[0] + t * b[0], (1 - t) * a[2] + t * b[2], drained=drained)
 
     def evaluate(self, theta: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """Pressure, d pressure / d theta, shear and d shear / d theta (Pa, Pa/rad) at theta."""
@@ -142,11 +163,15 @@ class SolveInfo:
 
 @dataclass
 class SolidState:
-    """A checkpoint of the solver: displacement DOFs (units of gel radius), pH and the applied load."""
+    """A checkpoint of the solver: displacement DOFs (units of gel radius), pH and the applied load.
+
+    mu: nodal solvent chemical potential over kT (zero unless the load is drained; None reads as zero).
+    """
 
     u: NDArray
     pH: float
     load: SurfaceLoad | None = None
+    mu: NDArray | None = None
 
 
 class _StepFailure(Exception):
@@ -227,6 +252,36 @@ def wall_force(v, w):
 def wall_stiffness(du, v, w):
     """Linearisation of wall_force on the active points."""
     return -w.penalty * w.active * du[1] * v[1] * w.x[1]
+
+
+# drained loads: m = mu / kT is a nodal scalar field (units: mu/v in kT/v)
+@BilinearForm
+def pore_coupling(dm, v, w):
+    """d internal_force / d m: the pore term -m det F' F'^-T : grad v (hoop included) per unit m."""
+    R = w.x[1]
+    return -dm * w.detF * (trace(mul(w.Finv, grad(v))) + _hoop(v, R) / w.F_h) * R
+
+
+@BilinearForm
+def seepage(dm, q, w):
+    """Steady solvent flux pulled back to the reference: int c (F'^-T Grad dm) . (F'^-T Grad q) R dA,
+    c = det F' (1 - 1/J) = (J - 1) / lambda0^3 (the mobility D C / kT up to its constant factor)."""
+    R = w.x[1]
+    FiT = transpose(w.Finv)
+    return w.c * dot(mul(FiT, grad(dm)), mul(FiT, grad(q))) * R
+
+
+@BilinearForm
+def seepage_stiffness(du, q, w):
+    """Linearisation of seepage(m, q) in the displacement at the iterate's current gradient gm = F'^-T Grad m:
+    dc = det F' (tr(F'^-1 grad du) + du_r / (R F_h)), d(F'^-T g) = -F'^-T grad du^T F'^-T g."""
+    R = w.x[1]
+    FiT = transpose(w.Finv)
+    gq = mul(FiT, grad(q))
+    de = trace(mul(w.Finv, grad(du))) + _hoop(du, R) / w.F_h
+    dgm = -mul(FiT, mul(transpose(grad(du)), w.gm))
+    dgq = -mul(FiT, mul(transpose(grad(du)), gq))
+    return (w.detF * de * dot(w.gm, gq) + w.c * (dot(dgm, gq) + dot(w.gm, dgq))) * R
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -310,6 +365,8 @@ class GelShellSolver:
         self.mesh = sm.mesh
         element = ElementVector(ElementTriP2())
         self._basis = Basis(self.mesh, element, intorder=4)
+        # drained loads: m = mu / kT on the same quadratic nodes (scalar DOF i = mesh node i)
+        self._mbasis = Basis(self.mesh, ElementTriP2(), intorder=4)
         self._fbasis = FacetBasis(self.mesh, element, facets=sm.outer, intorder=6)
         # the wall penalty acts at the surface nodes (Simpson's rule on each quadratic facet)
         simpson = (np.array([[0.0, 0.5, 1.0]]), np.array([1.0, 4.0, 1.0]) / 6.0)
@@ -321,6 +378,7 @@ class GelShellSolver:
             fixed.append(self._basis.nodal_dofs[:, [sm.centre_vertex]][0])
         self._fixed = np.unique(np.concatenate(fixed))
         self._free = np.setdiff1d(np.arange(self._basis.N), self._fixed)
+        self._drained_free = np.concatenate([self._free, self._basis.N + np.arange(self._mbasis.N)])
         # mesh node -> (u_x, u_r) DOFs; outer-surface nodes ordered upstream pole -> downstream pole
         self._node_dofs = np.hstack([self._basis.nodal_dofs, self._basis.facet_dofs])
         outer_nodes = np.unique(np.concatenate([self.mesh.facets[:, sm.outer].ravel(), self.mesh.nvertices + sm.outer]))
@@ -329,6 +387,7 @@ class GelShellSolver:
         self._y = None  # warm start of the Donnan solve at the quadrature points
 
         self._u = np.zeros(self._basis.N)
+        self._mu = np.zeros(self._mbasis.N)
         self._pH = self.reference_pH
         self._load: SurfaceLoad | None = None
         self._last_residual = 0.0
@@ -346,21 +405,28 @@ class GelShellSolver:
 
     def get_state(self) -> SolidState:
         """A deep copy of the current state (a checkpoint)."""
-        return SolidState(u=self._u.copy(), pH=self._pH, load=copy.deepcopy(self._load))
+        return SolidState(u=self._u.copy(), pH=self._pH, load=copy.deepcopy(self._load), mu=self._mu.copy())
 
     def set_state(self, state: SolidState) -> None:
         """Restore a checkpoint (copied, so later changes to ``state`` do not leak in)."""
         u = np.array(state.u, dtype=float)
         if u.shape != self._u.shape or not np.all(np.isfinite(u)):
             raise ValueError(f"state.u must be a finite array of shape {self._u.shape}, got {u.shape}")
+        mu = np.zeros(self._mbasis.N) if state.mu is None else np.array(state.mu, dtype=float)
+        if mu.shape != self._mu.shape or not np.all(np.isfinite(mu)):
+            raise ValueError(f"state.mu must be a finite array of shape {self._mu.shape}, got {mu.shape}")
         self._u = u.copy()
+        self._mu = mu
         self._pH = float(_check_pH(state.pH))
         self._load = copy.deepcopy(state.load)
         self._y = None
 
     # -- assembly ------------------------------------------------------------------------------------
-    def _material_fields(self, u: NDArray, pH: float) -> dict:
-        """Kinematics and material coefficients at the quadrature points; _StepFailure if J <= 1."""
+    def _material_fields(self, u: NDArray, pH: float, mu: NDArray | None = None) -> dict:
+        """Kinematics and material coefficients at the quadrature points; _StepFailure if J <= 1.
+
+        mu: nodal m = mu / kT (drained loads), entering as h(J) -> h(J) - m; None: the bath's, m = 0.
+        """
         uq = self._basis.interpolate(u)
         R = self._basis.global_coordinates()[1]
         F = np.eye(2)[:, :, None, None] + uq.grad
@@ -371,6 +437,8 @@ class GelShellSolver:
         if not np.all(J > 1.0 + 1e-12):
             raise _StepFailure(np.inf)
         h, dh, self._y = self.material.osmotic(J, pH, self._y)
+        if mu is not None:
+            h = h - self._mbasis.interpolate(mu).value
         nv = self.material.Nv
         k = h * J - nv
         return {
@@ -401,9 +469,10 @@ class GelShellSolver:
         gap = self._cbasis.interpolate(u)[1] + self._cbasis.global_coordinates()[1] - self._wall
         return {"penalty": self._penalty, "gap": np.maximum(gap, 0.0), "active": (gap > 0.0).astype(float)}
 
-    def _system(self, u: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True):
-        """Residual (internal minus external force) and, optionally, its Jacobian."""
-        mf = self._material_fields(u, pH)
+    def _system(self, u: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True,
+                mu: NDArray | None = None):
+        """Residual (internal minus external force) and, optionally, its Jacobian (in u at fixed mu)."""
+        mf = self._material_fields(u, pH, mu)
         sf = self._surface_fields(u, load)
         loaded = bool(np.any(sf["p"]) or np.any(sf["tau"]))
         wf = self._wall_fields(u) if self._penalty else None
@@ -424,11 +493,68 @@ class GelShellSolver:
             K -= wall_stiffness.assemble(self._cbasis, **wf)
         return res, K
 
+    def _seepage_fields(self, u: NDArray, mu: NDArray) -> dict:
+        """Kinematics of the seepage forms at the quadrature points (reference swollen at lambda0)."""
+        uq = self._basis.interpolate(u)
+        R = self._basis.global_coordinates()[1]
+        F = np.eye(2)[:, :, None, None] + uq.grad
+        F_h = 1.0 + uq[1] / R
+        Finv, det = _inv2(F)
+        detF = det * F_h
+        return {
+            "Finv": Finv,
+            "F_h": F_h,
+            "detF": detF,
+            "c": detF - 1.0 / self.lambda0**3,
+            "gm": mul(transpose(Finv), self._mbasis.interpolate(mu).grad),
+        }
+
+    def _wetted_values(self, u: NDArray, load: SurfaceLoad | None) -> tuple[NDArray, NDArray, NDArray]:
+        """m = p / (kT/v) at the outer-surface nodes (at their deformed polar angle), its derivative in
+        their displacement (2, n) and their displacement DOFs (2, n)."""
+        dofs = self._node_dofs[:, self._surface_nodes]
+        X = self.mesh.doflocs[:, self._surface_nodes] + u[dofs]
+        theta = np.arctan2(np.clip(X[1], 0.0, None), X[0])
+        p, dp, _, _ = (load or _ZERO_LOAD).evaluate(theta)
+        dtheta = np.array([-X[1], X[0]]) / (X[0] ** 2 + X[1] ** 2)
+        return p / self._kv, dp / self._kv * dtheta, dofs
+
+    def _drained_system(self, z: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True):
+        """Residual and Jacobian in (u, m): equilibrium with the total stress; steady seepage inside,
+        m = p / (kT/v) at the wetted-surface nodes (zero flux through the core and the axis is natural)."""
+        n = self._basis.N
+        u, mu = z[:n], z[n:]
+        res_u, K_uu = self._system(u, pH, load, tangent, mu=mu)
+        sf = self._seepage_fields(u, mu)
+        S = seepage.assemble(self._mbasis, **sf)
+        res_m = S @ mu
+        wet = self._surface_nodes
+        m_wet, dm_wet, dofs = self._wetted_values(u, load)
+        res_m[wet] = mu[wet] - m_wet
+        res = np.concatenate([res_u, res_m])
+        if not np.all(np.isfinite(res)):
+            raise _StepFailure(np.inf)
+        if not tangent:
+            return res, None
+        keep = np.ones(mu.size)
+        keep[wet] = 0.0
+        inside = sp.diags(keep)
+        dirichlet_u = sp.coo_matrix(
+            (-dm_wet.ravel(), (np.tile(wet, 2), dofs.ravel())), shape=(mu.size, n)
+        )
+        K_um = pore_coupling.assemble(self._mbasis, self._basis, **sf)
+        K_mu = inside @ seepage_stiffness.assemble(self._basis, self._mbasis, **sf) + dirichlet_u
+        K_mm = inside @ S + sp.diags(1.0 - keep)
+        return res, sp.bmat([[K_uu, K_um], [K_mu, K_mm]], format="csr")
+
     # -- Newton --------------------------------------------------------------------------------------
     def _newton(self, u0: NDArray, pH: float, load: SurfaceLoad | None) -> tuple[NDArray, int, float]:
+        """Newton with a backtracking line search on u, or on (u, m) when u0 carries m (drained path)."""
         u = u0.copy()
-        free = self._free
-        res, K = self._system(u, pH, load)
+        drained = u.size > self._basis.N
+        system = self._drained_system if drained else self._system
+        free = self._drained_free if drained else self._free
+        res, K = system(u, pH, load)
         norm = float(np.linalg.norm(res[free]))
         for it in range(1, self._max_newton + 1):
             if norm <= self._tol:
@@ -441,7 +567,7 @@ class GelShellSolver:
             while True:
                 try:
                     trial = u + alpha * du
-                    res_t, _ = self._system(trial, pH, load, tangent=False)
+                    res_t, _ = system(trial, pH, load, tangent=False)
                     norm_t = float(np.linalg.norm(res_t[free]))
                 except _StepFailure:
                     norm_t = np.inf
@@ -453,7 +579,7 @@ class GelShellSolver:
             u = trial
             if np.max(np.abs(alpha * du)) < 1e-14 and alpha == 1.0:
                 return u, it, norm_t
-            res, K = self._system(u, pH, load)
+            res, K = system(u, pH, load)
             norm = float(np.linalg.norm(res[free]))
         if norm <= self._tol:
             return u, self._max_newton, norm
@@ -464,12 +590,15 @@ class GelShellSolver:
 
         Adaptive steps in a continuation parameter that moves pH and load together: halved on a failed
         Newton solve, grown after easy ones. Raises GelConvergenceError (keeping the last converged state)
-        when the step falls below 1e-6 of the path.
+        when the step falls below 1e-6 of the path. The path is drained (Newton on u and m) if ``load`` is
+        a drained load, or if it is None and the current one is.
         """
         target = float(_check_pH(pH))
         if load is not None and not isinstance(load, SurfaceLoad):
             raise TypeError(f"load must be a SurfaceLoad or None, got {type(load).__name__}")
-        pH0, load0, u0 = self._pH, self._load, self._u
+        pH0, load0 = self._pH, self._load
+        drained = load.drained if load is not None else (load0 is not None and load0.drained)
+        u0 = np.concatenate([self._u, self._mu]) if drained else self._u
         span = abs(target - pH0)
         dt = 1.0 if span == 0.0 else min(1.0, max_pH_step / span)
         t, steps, iters, norm = 0.0, 0, 0, 0.0
@@ -488,7 +617,8 @@ class GelShellSolver:
                 u_prev = None  # retry from the converged state without the predictor
                 if dt < 1e-6:
                     reached = pH0 + t * (target - pH0)
-                    self._u, self._pH = u0, reached
+                    self._set_unknowns(u0)
+                    self._pH = reached
                     self._load = load0 if t == 0.0 or same_load else (load0 or _ZERO_LOAD).blend(load, t)
                     loading = "" if same_load else f" under the new load ({t:.1%} of the load change applied)"
                     raise GelConvergenceError(
@@ -505,7 +635,8 @@ class GelShellSolver:
             t = t_try
             if it <= 4:
                 dt *= 2.0 if it <= 2 else 1.5
-        self._u, self._pH, self._load = u0, target, load
+        self._set_unknowns(u0)
+        self._pH, self._load = target, load
         self._last_residual = norm
         if not np.all(np.isfinite(self._u)):
             raise GelConvergenceError(
@@ -522,6 +653,12 @@ class GelShellSolver:
             residual=norm,
             contact=self.contact(),
         )
+
+    def _set_unknowns(self, x: NDArray) -> None:
+        """Store a converged u (traction path: m = 0) or (u, m) (drained path)."""
+        n = self._basis.N
+        self._u = x[:n]
+        self._mu = x[n:] if x.size > n else np.zeros(self._mbasis.N)
 
     # -- output --------------------------------------------------------------------------------------
     def _node_displacement(self) -> NDArray:
