@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
-from skfem import Basis, BilinearForm, ElementTriP2, ElementVector, FacetBasis, LinearForm
+from skfem import Basis, BilinearForm, ElementTriP2, ElementVector, FacetBasis, Functional, LinearForm
 from skfem.helpers import ddot, dot, grad, mul, trace, transpose
 
 from .material import GelMaterial, _check_pH, free_swelling_stretch
@@ -242,6 +242,13 @@ def surface_stiffness(du, v, w):
     return d_traction_v * r + traction_v * du[1]
 
 
+@Functional
+def axial_surface_force(w):
+    """Axial component of the applied traction -p n + tau t over the deformed surface (weight r)."""
+    _, t, n_ds = _surface_vectors(w, w.u)
+    return (-w.p * n_ds[0] + w.tau * t[0]) * (w.x[1] + w.u[1])
+
+
 @LinearForm
 def wall_force(v, w):
     """Penalty reaction of the rigid pipe wall, -k <r - R_pipe>+ e_r, in the reference measure R dS."""
@@ -372,6 +379,7 @@ class GelShellSolver:
         simpson = (np.array([[0.0, 0.5, 1.0]]), np.array([1.0, 4.0, 1.0]) / 6.0)
         self._cbasis = FacetBasis(self.mesh, element, facets=sm.outer, quadrature=simpson)
         fixed = [self._basis.get_dofs(sm.axis).all("u^2")]
+        self._core_axial_dofs = self._basis.get_dofs(sm.core).all("u^1")
         if core == "bonded":
             fixed.append(self._basis.get_dofs(sm.core).all())
         else:
@@ -438,7 +446,7 @@ class GelShellSolver:
             raise _StepFailure(np.inf)
         h, dh, self._y = self.material.osmotic(J, pH, self._y)
         if mu is not None:
-            h = h - self._mbasis.interpolate(mu).value
+            h = h - np.asarray(self._mbasis.interpolate(mu))
         nv = self.material.Nv
         k = h * J - nv
         return {
@@ -712,11 +720,29 @@ class GelShellSolver:
             max_penetration=float((r.max() - self._wall) * L),
         )
 
+    def core_axial_force(self) -> float:
+        """Axial force (N, +x, whole circumference) the gel exerts on the rigid core in the current state.
+
+        The reaction at the core nodes of the total stress (network, mixing, ions and, for a drained
+        load, the solvent's pore term -mu/v): at equilibrium it equals ``load_axial_force``.
+        """
+        if self.core != "bonded":
+            raise ValueError(f"core_axial_force needs a bonded core, this solver has core={self.core!r}")
+        f = internal_force.assemble(self._basis, **self._material_fields(self._u, self._pH, self._mu))
+        return float(-2.0 * np.pi * self._kv * self._L**2 * f[self._core_axial_dofs].sum())
+
+    def load_axial_force(self) -> float:
+        """Axial force (N, +x, whole circumference) of the applied surface load on the deformed surface."""
+        sf = self._surface_fields(self._u, self._load)
+        return float(2.0 * np.pi * self._kv * self._L**2 * axial_surface_force.assemble(self._fbasis, **sf))
+
     def fields(self) -> dict[str, NDArray]:
         """Nodal fields on the quadratic mesh (element averages at shared nodes).
 
-        displacement (m), J (from dry), principal in-plane and hoop stretches (from dry), Cauchy stress
-        components (Pa), degree of dissociation, internal pH, Donnan ratio.
+        displacement (m), J (from dry), principal in-plane and hoop stretches (from dry), total Cauchy
+        stress components (Pa; for a drained load they include the pore term -mu/v), degree of
+        dissociation, internal pH, Donnan ratio, and mu_over_v: the solvent's chemical potential over v
+        (Pa; p on the wetted surface of a drained load, zero otherwise).
         """
         e = ElementTriP2()
         nodes_basis = Basis(self.mesh, ElementVector(e), quadrature=(e.doflocs.T.copy(), np.full(6, 1.0 / 6.0)))
@@ -734,6 +760,7 @@ class GelShellSolver:
         # can still fall below 1 (the material is undefined there): evaluate it at the admissible limit, report J
         J_mat = np.maximum(J, 1.0 + 1e-9)
         h, _, _ = self.material.osmotic(J_mat, self._pH)
+        h = h - self._mu[self.mesh.dofs.element_dofs].T  # total stress: the pore term -mu/v (zero if not drained)
         nv, kv = self.material.Nv, self._kv
         chem = self.material.chemistry(J_mat, self._pH)
         per_point = {
@@ -751,7 +778,7 @@ class GelShellSolver:
         }
         nodes = self.mesh.dofs.element_dofs  # (6, nel), local order = quadrature point order
         count = np.bincount(nodes.ravel(), minlength=self.mesh.doflocs.shape[1])
-        out = {"displacement": (self._node_displacement() * self._L).T.copy()}
+        out = {"displacement": (self._node_displacement() * self._L).T.copy(), "mu_over_v": self._mu * kv}
         for name, val in per_point.items():
             out[name] = np.bincount(nodes.ravel(), weights=val.T.ravel(), minlength=count.size) / count
         return out

@@ -1,0 +1,210 @@
+"""Drained surface loads: the solvent's chemical potential as a field in the gel (docs/drained.md).
+
+Each check states its tolerance. The measured values (coarse/medium gel meshes) are in docs/drained.md.
+"""
+
+from __future__ import annotations
+
+import meshio
+import numpy as np
+import pytest
+
+from solid import GelMaterial, GelShellSolver, SurfaceLoad
+
+MAT = GelMaterial()
+KV = MAT.kT_over_v_pa
+THETA = np.linspace(0.0, np.pi, 181)
+
+
+def flow_like(offset: float = 0.0, drained: bool = True, scale: float = 1.0) -> SurfaceLoad:
+    """Upstream pole at 2000 Pa, downstream at 0, a shear towards the downstream pole (Pa)."""
+    p = scale * 1000.0 * (1.0 - np.cos(THETA)) + offset
+    return SurfaceLoad(THETA, p, scale * 60.0 * np.sin(THETA), drained=drained)
+
+
+def p2(c):
+    return 0.5 * (3.0 * c**2 - 1.0)
+
+
+@pytest.fixture(scope="module")
+def shell_5():
+    """A bonded medium shell swollen to pH 5, traction-free (tests restore it, never change it)."""
+    solver = GelShellSolver(MAT, level="medium")
+    solver.solve(5.0)
+    return solver, solver.get_state()
+
+
+def test_zero_pressure_reproduces_the_traction_free_solver_to_1e_10():
+    """A drained load with p = 0 gives the traction-free solution (measured 8e-16 of max |u|) and mu = 0."""
+    plain = GelShellSolver(MAT, level="coarse")
+    plain.solve(5.0)
+    drained = GelShellSolver(MAT, level="coarse")
+    drained.solve(5.0, SurfaceLoad(THETA, np.zeros_like(THETA), drained=True))
+    u0, u1 = plain.get_state().u, drained.get_state().u
+    assert np.abs(u1 - u0).max() <= 1e-10 * np.abs(u0).max()
+    assert np.all(drained.get_state().mu == 0.0)
+    assert drained.effective_radius() == pytest.approx(plain.effective_radius(), rel=1e-10)
+
+
+def test_uniform_pressure_changes_nothing_drained_but_shrinks_the_traction_transfer(shell_5):
+    """p(x) and p(x) + 5000 Pa: the same drained state (radius to 1e-6 relative; measured ~1e-16).
+
+    The pure-traction transfer of the same two loads differs: the effective radius shrinks by 12.8%
+    (1.3130 -> 1.1452 mm; asserted > 5%): a uniform solvent pressure squeezes a gel only if it cannot seep in.
+    """
+    solver, state = shell_5
+    radius = {}
+    for drained in (True, False):
+        for offset in (0.0, 5000.0):
+            solver.set_state(state)
+            solver.solve(5.0, flow_like(offset, drained))
+            radius[drained, offset] = (solver.effective_radius(), solver.surface_points())
+    (r0, x0), (r1, x1) = radius[True, 0.0], radius[True, 5000.0]
+    assert abs(r1 / r0 - 1.0) <= 1e-6
+    assert np.abs(x1 - x0).max() <= 1e-6 * r0
+    traction_change = radius[False, 5000.0][0] / radius[False, 0.0][0] - 1.0
+    assert traction_change < -0.05
+    solver.set_state(state)
+
+
+def test_core_carries_the_integrated_surface_traction(shell_5):
+    """Axial force on the core (total stress, pore term included) = the solver's surface integral of
+    -p n + tau t, to 1e-6 relative (measured ~1e-16). An independent quadrature of the same traction on
+    the deformed surface agrees to 1e-5 (measured 2e-6: the tabulated p(theta) has kinks inside the
+    facets, which neither Gauss rule integrates exactly)."""
+    solver, state = shell_5
+    solver.set_state(state)
+    solver.solve(5.0, flow_like())
+    core, load = solver.core_axial_force(), solver.load_axial_force()
+    assert load > 0.0  # pushed downstream
+    assert core == pytest.approx(load, rel=1e-6)
+    # an independent surface quadrature: F_x = int p 2 pi r dr + int tau t_x 2 pi r ds along the deformed
+    # surface (x, r) from the upstream pole, Gauss points on each quadratic facet through its three nodes
+    pts = solver.surface_points()
+    g, wg = np.polynomial.legendre.leggauss(6)
+    s = 0.5 * (g + 1.0)
+    total = 0.0
+    for k in range(0, len(pts) - 2, 2):
+        a, m, b = pts[k], pts[k + 1], pts[k + 2]
+        X = np.outer((1 - s) * (1 - 2 * s), a) + np.outer(4 * s * (1 - s), m) + np.outer(s * (2 * s - 1), b)
+        dX = np.outer(4 * s - 3, a) + np.outer(4 - 8 * s, m) + np.outer(4 * s - 1, b)
+        p, _, tau, _ = solver._load.evaluate(np.arctan2(X[:, 1], X[:, 0]))
+        total += np.sum(0.5 * wg * 2 * np.pi * X[:, 1] * (p * dX[:, 1] + tau * dX[:, 0]))
+    assert total == pytest.approx(load, rel=1e-5)
+    solver.set_state(state)
+
+
+def test_half_the_load_gives_half_the_displacement(shell_5):
+    """Small drained load P cos(theta), P = 20 and 10 Pa, about the swollen state at pH 5: the response
+    is linear to 1% (measured 1.1e-4)."""
+    solver, state = shell_5
+    du = {}
+    for P in (20.0, 10.0):
+        solver.set_state(state)
+        solver.solve(5.0, SurfaceLoad(THETA, P * np.cos(THETA), drained=True))
+        du[P] = solver.get_state().u - state.u
+    assert np.linalg.norm(du[10.0] - 0.5 * du[20.0]) <= 0.01 * np.linalg.norm(du[10.0])
+    solver.set_state(state)
+
+
+def linear_sphere_p2_amplitude(material: GelMaterial, pH: float, P: float) -> float:
+    """Radial surface displacement amplitude U (units of the radius a) of a free, stress-free swollen gel
+    sphere under the small drained pressure p = P P2(cos theta) on its surface: u_r(a) = U P2(cos theta).
+
+    Linearised about the free-swollen state at pH (the reference state of the solver): drained moduli at
+    fixed mu from P' = G F' + kappa1 F'^-T (kappa1 = -G at F' = I), G = Nv / lambda0, Lame
+    lambda = J h'(J) + h(J), nu = lambda / (2 (lambda + G)) (units kT/v). The network stress
+    s = lambda tr(e) I + 2 G e carries the seepage force, div s = grad m, with m = mu / kT the harmonic
+    extension of p / (kT/v) (uniform mobility in the linear limit): m = q r^2 P2, q = P / (kT/v) (a = 1).
+    The network is traction-free at r = 1 (m = p there). Solution: u = grad(c r^4 P2) (particular,
+    c = q / (14 (lambda + 2G))) + A grad(r^2 P2) + B u_B, u_B = (12 nu r^3 P2, (7 - 4 nu) r^3 dP2/dtheta) the
+    regular cubic l = 2 Navier solution; s_rr(1) = s_rtheta(1) = 0 give
+    B = (14 lambda + 12 G) c / (G (28 + 20 nu)), 2A = -6c - (14 + 4 nu) B, U = -2c - (14 - 8 nu) B.
+    """
+    lam0 = float(np.cbrt(np.asarray(_free_J(material, pH))))
+    J = lam0**3
+    h, dh, _ = material.osmotic(J, pH)
+    G, lam = material.Nv / lam0, float(dh * J + h)
+    nu = lam / (2.0 * (lam + G))
+    q = P / material.kT_over_v_pa
+    c = q / (14.0 * (lam + 2.0 * G))
+    B = (14.0 * lam + 12.0 * G) * c / (G * (28.0 + 20.0 * nu))
+    return -2.0 * c - (14.0 - 8.0 * nu) * B
+
+
+def _free_J(material, pH):
+    from solid import free_swelling_stretch
+
+    return free_swelling_stretch(material, pH) ** 3
+
+
+def test_free_sphere_under_a_p2_pressure_matches_the_linear_drained_solution():
+    """The FE surface mode u_r = U P2(cos theta) (least squares over the surface nodes with P0, P2, P4)
+    matches the closed form to 2% (measured 0.015% on the medium disk); mu matches q r^2 P2 to 1e-3 of q."""
+    P = 10.0
+    solver = GelShellSolver(MAT, core="none", level="medium")
+    solver.solve(2.0, SurfaceLoad(np.linspace(0.0, np.pi, 721), P * p2(np.cos(np.linspace(0.0, np.pi, 721))),
+                                  drained=True))
+    X = solver.reference_surface_points() / solver.gel_radius
+    x = solver.surface_points() / solver.gel_radius
+    c = X[:, 0]  # cos(theta) on the unit sphere
+    u_r = np.sum((x - X) * X, axis=1)
+    modes = np.column_stack([np.ones_like(c), p2(c), (35 * c**4 - 30 * c**2 + 3) / 8])
+    amplitude = np.linalg.lstsq(modes, u_r, rcond=None)[0][1]
+    expected = linear_sphere_p2_amplitude(MAT, 2.0, P)
+    assert expected < 0.0  # the poles are pushed in
+    assert amplitude == pytest.approx(expected, rel=0.02)
+    q = P / KV
+    nodes = solver.mesh.doflocs
+    mu = solver.fields()["mu_over_v"] / KV
+    assert np.abs(mu - q * (nodes[0] ** 2 - 0.5 * nodes[1] ** 2)).max() <= 1e-3 * q
+
+
+def test_drained_jacobian_against_finite_differences(shell_5):
+    """The (u, mu) Newton matrix, load and seepage coupling included, to 1e-7 of a central difference."""
+    solver = GelShellSolver(MAT, level="coarse")
+    solver.solve(5.0)
+    load = flow_like()
+    solver.solve(5.0, load)
+    st = solver.get_state()
+    z = np.concatenate([st.u, st.mu])
+    rng = np.random.default_rng(3)
+    d = rng.standard_normal(z.size) * 1e-3
+    d[solver._fixed] = 0.0
+    d[st.u.size:] *= 1e-4  # mu is of order p / (kT/v)
+    _, K = solver._drained_system(z, 5.0, load)
+    rp, _ = solver._drained_system(z + 1e-5 * d, 5.0, load, tangent=False)
+    rm, _ = solver._drained_system(z - 1e-5 * d, 5.0, load, tangent=False)
+    assert np.linalg.norm((rp - rm) / 2e-5 - K @ d) <= 1e-7 * np.linalg.norm(K @ d)
+
+
+def test_mu_on_the_wetted_surface_checkpoint_and_vtu(shell_5, tmp_path):
+    solver, state = shell_5
+    solver.set_state(state)
+    load = flow_like()
+    solver.solve(5.0, load)
+    f = solver.fields()
+    theta = np.arctan2(solver.surface_points()[:, 1], solver.surface_points()[:, 0])
+    np.testing.assert_allclose(f["mu_over_v"][solver._surface_nodes], load.evaluate(theta)[0], rtol=1e-12,
+                               atol=1e-9)
+    assert f["mu_over_v"].min() >= -1e-6 and f["mu_over_v"].max() <= 2000.0 + 1e-6  # harmonic: bounded by p
+    # the checkpoint carries mu; restoring it is a converged drained state (no Newton step needed)
+    saved = solver.get_state()
+    solver.set_state(state)
+    assert np.all(solver.get_state().mu == 0.0)
+    solver.set_state(saved)
+    info = solver.solve(5.0, saved.load)
+    assert info.newton_iterations == 0
+    path = tmp_path / "gel.vtu"
+    solver.write_vtu(path)
+    np.testing.assert_allclose(meshio.read(path).point_data["mu_over_v"], f["mu_over_v"], rtol=1e-12)
+    solver.set_state(state)
+
+
+def test_drained_flag_is_validated_and_kept_by_blending():
+    load = SurfaceLoad.uniform(100.0, drained=True)
+    assert load.blend(None, 0.5).drained and not SurfaceLoad.uniform(1.0).drained
+    assert SurfaceLoad.uniform(1.0).blend(load, 0.5).drained
+    assert not load.blend(SurfaceLoad.uniform(1.0), 0.5).drained
+    with pytest.raises(ValueError, match="drained"):
+        SurfaceLoad(THETA, THETA, drained="yes")
