@@ -208,3 +208,27 @@ def test_drained_flag_is_validated_and_kept_by_blending():
     assert not load.blend(SurfaceLoad.uniform(1.0), 0.5).drained
     with pytest.raises(ValueError, match="drained"):
         SurfaceLoad(THETA, THETA, drained="yes")
+
+
+def test_committed_convergence_table_is_reproduced_and_converges():
+    """benchmarks/drained_convergence.csv (scripts/drained_convergence.py): the coarse row rerun here gives
+    the committed numbers to 1e-8 relative, and every quantity's difference to the finest level shrinks
+    from coarse to medium to fine."""
+    import csv
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    path = root / "benchmarks" / "drained_convergence.csv"
+    assert path.is_file(), "benchmarks/drained_convergence.csv is missing: run scripts/drained_convergence.py"
+    spec = importlib.util.spec_from_file_location("drained_convergence", root / "scripts" / "drained_convergence.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    with open(path, newline="") as fh:
+        rows = {r["level"]: r for r in csv.DictReader(fh)}
+    assert list(rows) == ["coarse", "medium", "fine", "xfine"]
+    coarse = script.solve_level("coarse")
+    for q in script.QUANTITIES:
+        assert coarse[q] == pytest.approx(float(rows["coarse"][q]), rel=1e-8), q
+        errors = [abs(float(rows[level][f"{q}_err_finest"])) for level in ("coarse", "medium", "fine")]
+        assert errors[0] > errors[1] > errors[2], (q, errors)
