@@ -2,7 +2,9 @@
 
 Load transfer lives here and only here: the fluid's patch pressure (and wall shear, when the scene asks)
 becomes a ``solid.SurfaceLoad`` over the polar angle about the core centre, relative to the scene's
-pressure reference; the gel's deformed profile goes back to the fluid mesher as ordered (x, r) points.
+pressure reference ("outlet", "mean", or "drained": the gauge pressure relative to the outlet as a
+drained load, the solvent's chemical potential v p on the wetted surface, docs/drained.md); the gel's
+deformed profile goes back to the fluid mesher as ordered (x, r) points.
 The wedge-to-360-degree factor is handled once, inside the fluid driver (all its results are 360 deg).
 """
 
@@ -101,12 +103,12 @@ def surface_arrays(surface: Any) -> dict[str, np.ndarray]:
 
 
 def _reference_pressure(theta: np.ndarray, p: np.ndarray, area: np.ndarray | None, mode: str, p_out: float):
-    if mode == "outlet":
+    if mode in ("outlet", "drained"):  # drained: any constant gives the same state; gauge values to the outlet
         return p_out
     if mode == "mean":
         w = area if area is not None else np.ones_like(p)
         return float(np.sum(p * w) / np.sum(w))
-    raise ValueError(f"pressure_reference {mode!r}; allowed: outlet, mean")
+    raise ValueError(f"pressure_reference {mode!r}; allowed: outlet, mean, drained")
 
 
 def surface_load_from_flow(flow: Any, *, pressure_reference: str, outlet_pressure_pa: float, wall_shear: bool):
@@ -121,7 +123,8 @@ def surface_load_from_flow(flow: Any, *, pressure_reference: str, outlet_pressur
     area = np.asarray(s["area_m2"], dtype=float)[order] if "area_m2" in s else None
     p_ref = _reference_pressure(theta, p, area, pressure_reference, outlet_pressure_pa)
     shear = np.asarray(s["shear_pa"], dtype=float)[order] if wall_shear and "shear_pa" in s else None
-    return SurfaceLoad(theta=theta, pressure_pa=p - p_ref, shear_pa=shear)
+    drained = pressure_reference == "drained"
+    return SurfaceLoad(theta=theta, pressure_pa=p - p_ref, shear_pa=shear, drained=drained)
 
 
 def blocked_load(
@@ -139,7 +142,8 @@ def blocked_load(
     # surface-area weight of a sphere-like surface ~ sin(theta) for the "mean" reference
     area = np.sin(theta) + 1e-12
     p_ref = _reference_pressure(theta, p, area, pressure_reference, outlet_pressure_pa)
-    return SurfaceLoad(theta=theta, pressure_pa=p - p_ref, shear_pa=None), theta_c
+    drained = pressure_reference == "drained"
+    return SurfaceLoad(theta=theta, pressure_pa=p - p_ref, shear_pa=None, drained=drained), theta_c
 
 
 class FluidParticipant:

@@ -184,7 +184,7 @@ _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("fluid", "inlet"): ("total", "static"),
     ("fluid", "mesh_motion"): ("regenerate", "moveMesh"),
     ("effects", "fsi"): ("none", "one-way", "two-way", "auto"),
-    ("effects", "pressure_reference"): ("outlet", "mean"),
+    ("effects", "pressure_reference"): ("outlet", "mean", "drained"),
     ("coupling", "acceleration"): ("constant", "aitken", "iqn-ils", "iqn-imvj"),
     ("mesh", "level"): MESH_LEVELS,
     ("mesh", "fluid_level"): ("",) + MESH_LEVELS,
