@@ -321,7 +321,8 @@ class GelShellSolver:
     axial force is then reacted at that node, so use self-equilibrated loads there). With ``pipe_radius``
     the wall r <= pipe_radius is a penalty at the outer-surface nodes, stiffness ``contact_stiffness`` in
     (kT/v) per gel radius (the default keeps the penetration near 1e-6 of the radius). ``tol`` is the
-    Newton tolerance on the residual norm relative to Nv.
+    Newton tolerance on the residual norm relative to Nv. A drained load (``SurfaceLoad.drained``) makes
+    the solvent's chemical potential a field solved with the displacement (``fields()["mu_over_v"]``).
     """
 
     def __init__(
