@@ -666,8 +666,8 @@ class GelShellSolver:
     def _set_unknowns(self, x: NDArray) -> None:
         """Store a converged u (traction path: m = 0) or (u, m) (drained path)."""
         n = self._basis.N
-        self._u = x[:n]
-        self._mu = x[n:] if x.size > n else np.zeros(self._mbasis.N)
+        self._u = x[:n].copy()
+        self._mu = x[n:].copy() if x.size > n else np.zeros(self._mbasis.N)
 
     # -- output --------------------------------------------------------------------------------------
     def _node_displacement(self) -> NDArray:
