@@ -160,6 +160,23 @@ def test_free_sphere_under_a_p2_pressure_matches_the_linear_drained_solution():
     assert np.abs(mu - q * (nodes[0] ** 2 - 0.5 * nodes[1] ** 2)).max() <= 1e-3 * q
 
 
+def test_mu_in_the_undeformed_shell_is_the_harmonic_extension_with_no_flux_into_the_core():
+    """Bonded shell at its reference pH (homogeneous, uniform mobility), p = P (1 - cos theta) with
+    P = 0.1 Pa (so that the load's own deformation, which changes the mobility by O(P / G), stays below
+    1e-5 of P): mu/v = P - P cos(theta) g(r) / g(1), g(r) = r + A^3 / (2 r^2) (g'(A) = 0: no flux into the
+    core of radius A = 0.25, lengths in gel radii). Nodal values to 2e-4 of P (measured 4.5e-5; coarse
+    3.2e-4, fine 9.9e-6)."""
+    P, a = 0.1, 0.25
+    solver = GelShellSolver(MAT, level="medium")
+    theta = np.linspace(0.0, np.pi, 3601)
+    solver.solve(2.0, SurfaceLoad(theta, P * (1.0 - np.cos(theta)), drained=True))
+    X = solver.mesh.doflocs
+    r = np.hypot(X[0], X[1])
+    g = r + a**3 / (2.0 * r**2)
+    exact = P - P * (X[0] / r) * g / (1.0 + a**3 / 2.0)
+    assert np.abs(solver.fields()["mu_over_v"] - exact).max() <= 2e-4 * P
+
+
 def test_drained_jacobian_against_finite_differences(shell_5):
     """The (u, mu) Newton matrix, load and seepage coupling included, to 1e-7 of a central difference."""
     solver = GelShellSolver(MAT, level="coarse")
