@@ -160,6 +160,61 @@ def test_free_sphere_under_a_p2_pressure_matches_the_linear_drained_solution():
     assert np.abs(mu - q * (nodes[0] ** 2 - 0.5 * nodes[1] ** 2)).max() <= 1e-3 * q
 
 
+def linear_shell_p1_modes(material: GelMaterial, pH: float, P: float, a: float) -> tuple[float, float]:
+    """Surface modes (U, V) (units of the outer radius) of the bonded shell a <= r <= 1, homogeneous and
+    stress-free at its reference pH, under the small drained pressure p = P cos(theta): u_r(1) = U cos(theta),
+    u_theta(1) = -V sin(theta) (u_theta = V dP1/dtheta). The core carries the net force.
+
+    Moduli G, lambda, nu as in ``linear_sphere_p2_amplitude``. m = mu / kT is harmonic with m = p / (kT/v)
+    at r = 1 and no flux at r = a: m = q g(r) cos(theta), g = r + a^3 / (2 r^2), q = P / (kT/v) / g(1).
+    Every piece is u_r = A r^k P1, u_theta = B r^k dP1/dtheta, with div u = ((k + 2) A - 2 B) r^(k-1) P1,
+    s_rr = (lambda ((k + 2) A - 2 B) + 2 G k A) r^(k-1) P1, s_rtheta = G ((k - 1) B + A) r^(k-1) dP1/dtheta.
+    Particular (u = grad phi, lap phi = m / (lambda + 2G)): phi = q r^3 P1 / (10 (lambda + 2G)) and
+    phi = -q a^3 P1 / (4 (lambda + 2G)). Homogeneous l = 1 Navier solutions: translation (k, A, B) = (0, 1, 1),
+    (2, 2 (4 nu - 1), 6 - 4 nu), (-3, -2, 1), (-1, 4 - 4 nu, 3 - 4 nu). Four conditions: u(a) = 0 (both
+    components) and a traction-free network at r = 1 (s_rr = s_rtheta = 0; m = p there).
+    """
+    lam0 = float(np.cbrt(_free_J(material, pH)))
+    J = lam0**3
+    h, dh, _ = material.osmotic(J, pH)
+    G, lam = material.Nv / lam0, float(dh * J + h)
+    nu = lam / (2.0 * (lam + G))
+    q = P / material.kT_over_v_pa / (1.0 + a**3 / 2.0)
+    a1, a2 = q / (10.0 * (lam + 2.0 * G)), -q * a**3 / (4.0 * (lam + 2.0 * G))
+    particular = [(2, 3.0 * a1, a1), (-1, 0.0, a2)]
+    homogeneous = [(0, 1.0, 1.0), (2, 2.0 * (4.0 * nu - 1.0), 6.0 - 4.0 * nu), (-3, -2.0, 1.0),
+                   (-1, 4.0 - 4.0 * nu, 3.0 - 4.0 * nu)]
+
+    def conditions(k, A, B):  # U(a), V(a), s_rr(1), s_rtheta(1)
+        return np.array([A * a**k, B * a**k, lam * ((k + 2) * A - 2 * B) + 2 * G * k * A, G * ((k - 1) * B + A)])
+
+    coef = np.linalg.solve(np.column_stack([conditions(*c) for c in homogeneous]),
+                           -sum(conditions(*c) for c in particular))
+    pieces = particular + [(k, c * A, c * B) for c, (k, A, B) in zip(coef, homogeneous, strict=True)]
+    return sum(A for _, A, _ in pieces), sum(B for _, _, B in pieces)
+
+
+def test_bonded_shell_under_a_p1_pressure_matches_the_linear_drained_solution():
+    """The FE surface modes of u_r (on cos theta) and u_theta (on -sin theta) match the closed form to 2%
+    (measured on medium 1.0e-4 and 5.4e-5; coarse 1.4e-3, fine 7.6e-6), and the core carries the net
+    force -(4/3) pi a^2 P (1e-4; measured 3e-6: the deformed geometry)."""
+    P = 10.0
+    solver = GelShellSolver(MAT, level="medium")
+    theta = np.linspace(0.0, np.pi, 3601)
+    solver.solve(2.0, SurfaceLoad(theta, P * np.cos(theta), drained=True))
+    X = solver.reference_surface_points() / solver.gel_radius
+    d = solver.surface_points() / solver.gel_radius - X
+    t = np.arctan2(X[:, 1], X[:, 0])
+    u_r = d[:, 0] * np.cos(t) + d[:, 1] * np.sin(t)
+    u_t = -d[:, 0] * np.sin(t) + d[:, 1] * np.cos(t)
+    U_fe = np.sum(u_r * np.cos(t)) / np.sum(np.cos(t) ** 2)
+    V_fe = np.sum(u_t * -np.sin(t)) / np.sum(np.sin(t) ** 2)
+    U, V = linear_shell_p1_modes(MAT, 2.0, P, solver.core_radius / solver.gel_radius)
+    assert U < 0.0 and V < 0.0  # the high downstream pressure pushes the gel upstream
+    assert U_fe == pytest.approx(U, rel=0.02) and V_fe == pytest.approx(V, rel=0.02)
+    assert solver.core_axial_force() == pytest.approx(-4.0 / 3.0 * np.pi * solver.gel_radius**2 * P, rel=1e-4)
+
+
 def test_mu_in_the_undeformed_shell_is_the_harmonic_extension_with_no_flux_into_the_core():
     """Bonded shell at its reference pH (homogeneous, uniform mobility), p = P (1 - cos theta) with
     P = 0.1 Pa (so that the load's own deformation, which changes the mobility by O(P / G), stays below
