@@ -175,7 +175,7 @@ class SolidState:
     mu: NDArray | None = None
 
     KIND = "gel-state"
-    FORMAT = 1
+    FORMAT = 2  # 2: the chemical potential field and the drained flag of the load
 
     def to_arrays(self) -> dict[str, NDArray]:
         """The state as named numeric arrays (for an npz file); ``from_arrays`` reads them back exactly."""
@@ -183,7 +183,10 @@ class SolidState:
                   "u": np.asarray(self.u, dtype=float).copy(), "pH": np.asarray(float(self.pH))}
         if self.load is not None:
             arrays.update(load_theta=self.load.theta.copy(), load_pressure_pa=self.load.pressure_pa.copy(),
-                          load_shear_pa=self.load.shear_pa.copy())
+                          load_shear_pa=self.load.shear_pa.copy(),
+                          load_drained=np.asarray(1.0 if self.load.drained else 0.0))
+        if self.mu is not None:
+            arrays["mu"] = np.asarray(self.mu, dtype=float).copy()
         return arrays
 
     @classmethod
@@ -191,11 +194,13 @@ class SolidState:
         """A state from ``to_arrays`` output, checked against the schema: kind and format, exactly the
         expected names, finite float data, ``u`` of ``dofs`` entries (when given). ValueError otherwise."""
         arrays = {name: np.asarray(a) for name, a in arrays.items()}
-        load_names = {"load_theta", "load_pressure_pa", "load_shear_pa"}
+        load_names = {"load_theta", "load_pressure_pa", "load_shear_pa", "load_drained"}
         names = set(arrays)
-        if names - load_names != {"kind", "format", "u", "pH"} or names & load_names not in (set(), load_names):
-            raise ValueError(f"is not a gel state: arrays {sorted(names)}, expected kind, format, u, pH "
-                             "and optionally all of load_theta, load_pressure_pa, load_shear_pa")
+        if (names - load_names - {"mu"} != {"kind", "format", "u", "pH"}
+                or names & load_names not in (set(), load_names)):
+            raise ValueError(f"is not a gel state: arrays {sorted(names)}, expected kind, format, u, pH, "
+                             "optionally mu, and optionally all of load_theta, load_pressure_pa, load_shear_pa, "
+                             "load_drained")
         kind, fmt = arrays["kind"], arrays["format"]
         if kind.dtype.kind != "U" or kind.shape != () or str(kind) != cls.KIND:
             raise ValueError(f"holds kind {str(kind)[:40]!r}, expected {cls.KIND!r}")
@@ -210,13 +215,21 @@ class SolidState:
                              "(the gel mesh's DOFs)")
         if pH.shape != () or not 0.0 <= float(pH) <= 14.0:
             raise ValueError(f"has pH {str(pH)[:40]}, expected a scalar in [0, 14]")
+        mu = arrays.get("mu")
+        if mu is not None and mu.ndim != 1:
+            raise ValueError(f"has mu of shape {mu.shape}, expected one value per node")
         load = None
         if load_names <= names:
+            drained = arrays["load_drained"]
+            if drained.shape != () or float(drained) not in (0.0, 1.0):
+                raise ValueError(f"has load_drained {str(drained)[:40]}, expected 0 or 1")
             try:
-                load = SurfaceLoad(arrays["load_theta"], arrays["load_pressure_pa"], arrays["load_shear_pa"])
+                load = SurfaceLoad(arrays["load_theta"], arrays["load_pressure_pa"], arrays["load_shear_pa"],
+                                   drained=bool(float(drained)))
             except ValueError as exc:
                 raise ValueError(f"has an invalid load ({exc})") from None
-        return cls(u=np.array(u, dtype=float), pH=float(pH), load=load)
+        return cls(u=np.array(u, dtype=float), pH=float(pH), load=load,
+                   mu=None if mu is None else np.array(mu, dtype=float))
 
 
 class _StepFailure(Exception):

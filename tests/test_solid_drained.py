@@ -304,3 +304,18 @@ def test_committed_convergence_table_is_reproduced_and_converges():
         assert coarse[q] == pytest.approx(float(rows["coarse"][q]), rel=1e-8), q
         errors = [abs(float(rows[level][f"{q}_err_finest"])) for level in ("coarse", "medium", "fine")]
         assert errors[0] > errors[1] > errors[2], (q, errors)
+
+
+def test_a_drained_state_round_trips_through_its_arrays():
+    """The saved state (a resumed stage's continuation) keeps the chemical potential and the drained flag exactly."""
+    from solid import SolidState
+
+    solver = GelShellSolver(MAT, level="coarse")
+    solver.solve(5.0, flow_like())
+    state = solver.get_state()
+    assert state.mu is not None and np.abs(state.mu).max() > 0
+    back = SolidState.from_arrays(state.to_arrays(), dofs=state.u.size)
+    assert np.array_equal(back.u, state.u) and np.array_equal(back.mu, state.mu)
+    assert back.load.drained and np.array_equal(back.load.pressure_pa, state.load.pressure_pa)
+    with pytest.raises(ValueError, match="load_drained"):
+        SolidState.from_arrays({**state.to_arrays(), "load_drained": np.asarray(0.5)}, dofs=state.u.size)
