@@ -124,10 +124,13 @@ def _print_table(results: dict) -> None:
             ("Q no-FSI m3/s", "flow_rate_no_fsi_m3s", "{:.3e}"), ("Q FSI m3/s", "flow_rate_fsi_m3s", "{:.3e}"),
             ("Umax FSI m/s", "max_velocity_fsi_ms", "{:.3f}"), ("iters", "coupling_iterations", "{}"),
             ("closed", "valve_closed", "{}"), ("time s", "wall_time_s", "{:.1f}")]
+    from .report import figure_caption
+
     print("  ".join(f"{title:>13}" for title, _, _ in cols))
     for row in results["stages"]:
         cells = ["-" if row.get(key) is None else fmt.format(row[key]) for _, key, fmt in cols]
         print("  ".join(f"{c:>13}" for c in cells))
+    print(figure_caption(results))  # the mesh level and the load transfer the numbers above belong to
 
 
 def _cmd_swell(args) -> int:

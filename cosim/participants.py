@@ -103,8 +103,10 @@ def surface_arrays(surface: Any) -> dict[str, np.ndarray]:
 
 
 def _reference_pressure(theta: np.ndarray, p: np.ndarray, area: np.ndarray | None, mode: str, p_out: float):
-    if mode in ("outlet", "drained"):  # drained: any constant gives the same state; gauge values to the outlet
+    if mode == "outlet":
         return p_out
+    if mode == "drained":  # the gauge pressure itself: a constant changes nothing (checked end to end by a test)
+        return 0.0
     if mode == "mean":
         w = area if area is not None else np.ones_like(p)
         return float(np.sum(p * w) / np.sum(w))

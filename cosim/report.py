@@ -157,6 +157,7 @@ PNG_DPI = 200
 _LOAD_TRANSFER = {
     "outlet": "gel loaded by the pressure above the outlet pressure (the paper's transfer)",
     "mean": "gel loaded by the pressure above its area-weighted mean on the gel",
+    "drained": "drained gel: the solvent's chemical potential follows the surface pressure",
 }
 
 

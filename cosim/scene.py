@@ -104,7 +104,10 @@ class Effects:
     swelling: bool = True
     flow: bool = True
     fsi: str = "two-way"
-    pressure_reference: str = "outlet"
+    #: How the flow's pressure loads the gel: "drained" (the solvent's chemical potential follows the surface
+    #: pressure, the steady state of a permeable gel; docs/drained.md), "outlet" (the paper's transfer: the
+    #: gauge pressure as a traction) or "mean" (the part above its surface mean, as a traction).
+    pressure_reference: str = "drained"
     wall_shear: bool = False
     contact: bool = True
 

@@ -41,7 +41,9 @@ def test_rerunning_the_coarse_case_reproduces_the_committed_table(tmp_path):
                      if r["stage"] == "1" and r["fluid_level"] == "coarse" and r["solid_level"] == "coarse"
                      and float(r["tolerance"]) == 1e-4]
     assert committed, "the committed table has no coarse stage-1 case at tolerance 1e-4"
-    rows = accuracy_study(default_scene(), tmp_path, stages=[1], levels=["coarse"], reference_level="coarse",
+    # the committed study was run with the paper's transfer (before "drained" became the default)
+    scene = default_scene().replace("effects", pressure_reference="outlet")
+    rows = accuracy_study(scene, tmp_path, stages=[1], levels=["coarse"], reference_level="coarse",
                           studies=("both",), reporter=Reporter(quiet=True))
     (row,) = rows
     assert row["converged"] and row["coupling_iterations"] == int(committed[0]["coupling_iterations"])

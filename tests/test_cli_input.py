@@ -74,7 +74,8 @@ bad_mutation = st.one_of(
     st.tuples(st.sampled_from(NUMERIC_POSITIVE), st.floats(max_value=0.0, allow_nan=False, allow_infinity=False)),
     st.tuples(st.sampled_from(WORDS), st.text(alphabet=string.ascii_letters + "-", min_size=1, max_size=10)
               .filter(lambda w: w not in {"bonded", "none", "auto", "laminar", "kOmegaSST", "total", "static",
-                                          "one-way", "two-way", "outlet", "mean", "constant", "aitken", "iqn-ils",
+                                          "one-way", "two-way", "outlet", "mean", "drained", "constant", "aitken",
+                                          "iqn-ils",
                                           "coarse", "medium", "fine", "xfine"})),
     st.tuples(st.sampled_from(BOOLS), st.one_of(st.integers(), st.text(max_size=5), st.floats(allow_nan=False))),
     st.tuples(st.just(("stages", "pH")),

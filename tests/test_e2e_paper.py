@@ -34,7 +34,7 @@ def test_all_stages_converge(paper_run):
         assert st["converged"], st
         assert 1 <= st["coupling_iterations"] <= 30
         assert set(RESULT_FIELDS) <= set(st)
-        assert st["pressure_reference"] == "outlet"
+        assert st["pressure_reference"] == "drained"  # the default transfer
         assert st["fluid_numerics"] == "default"  # every coarse paper flow settles on the second-order numerics
 
 
@@ -80,23 +80,51 @@ def test_outputs_a_user_can_open(paper_run):
     assert (out / "scene.toml").exists() and (out / "plan.json").exists()
 
 
-def test_uniform_pressure_only_compresses(paper_run, tmp_path):
-    """The 'outlet' transfer adds a uniform compression to the 'mean' one, so its FSI radius is smaller.
+@pytest.fixture(scope="module")
+def single_stages(tmp_path_factory):
+    """One-stage runs: pH 4.15 drained, and with inlet and outlet raised together by 5000 Pa; pH 5.6 with the
+    'outlet' and the 'mean' transfers."""
+    cases = {("drained", 4.15, 0.0), ("drained", 4.15, 5000.0), ("outlet", 5.6, 0.0), ("mean", 5.6, 0.0)}
+    runs = {}
+    for ref, pH, offset in sorted(cases):
+        d = tmp_path_factory.mktemp(f"{ref}-{pH:g}-{offset:g}")
+        scene = d / "scene.toml"
+        scene.write_text(f'name = "one-{ref}"\n[stages]\npH = [{pH}]\n[effects]\npressure_reference = "{ref}"\n'
+                         f'[fluid]\ninlet_pressure_pa = {2000.0 + offset}\noutlet_pressure_pa = {offset}\n'
+                         '[mesh]\nlevel = "coarse"\n')
+        assert main(["run", str(scene), "--out", str(d / "out"), "--quiet"]) == 0
+        runs[ref, pH, offset] = json.loads((d / "out" / "results.json").read_text())["stages"][0]
+    return runs
+
+
+def test_drained_transfer_is_invariant_to_the_bath_pressure(single_stages):
+    """Raising inlet and outlet pressure together by 5000 Pa leaves the drained FSI state unchanged (radius to
+    1e-6 relative): the flow is the same, the drained transfer hands the gel the gauge pressure itself (5000 Pa
+    more everywhere), and a uniform solvent pressure changes a permeable gel's state not at all.
+
+    The 'outlet' transfer would be unchanged here only because its reference moves with the outlet; the same
+    uniform 5000 Pa applied as a traction shrinks the gel by 12.8% (tests/test_solid_drained.py, docs/drained.md).
+    """
+    base, raised = single_stages["drained", 4.15, 0.0], single_stages["drained", 4.15, 5000.0]
+    assert base["converged"] and raised["converged"] and raised["pressure_reference"] == "drained"
+    assert raised["flow_rate_no_fsi_m3s"] == pytest.approx(base["flow_rate_no_fsi_m3s"], rel=1e-6)
+    assert raised["radius_fsi_mm"] == pytest.approx(base["radius_fsi_mm"], rel=1e-6)
+    assert base["radius_fsi_mm"] > base["radius_no_fsi_mm"]  # the gap's suction pulls the gel out
+
+
+def test_uniform_pressure_only_compresses(paper_run, single_stages):
+    """The 'outlet' transfer adds a uniform compression to the 'mean' one, so its FSI radius is smaller at
+    pH 5.6; the drained gel (the paper run's last stage) is not compressed by the mean pressure at all.
 
     physics.md section 4: a uniform solvent pressure shrinks the shell when applied as a traction.
     """
-    _, _, res = paper_run
-    scene = tmp_path / "mean.toml"
-    scene.write_text('name = "mean"\n[stages]\npH = [5.6]\n[effects]\npressure_reference = "mean"\n'
-                     '[mesh]\nlevel = "coarse"\n')
-    out = tmp_path / "out"
-    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
-    mean = json.loads((out / "results.json").read_text())["stages"][0]
-    outlet = res["stages"][-1]
+    mean, outlet = single_stages["mean", 5.6, 0.0], single_stages["outlet", 5.6, 0.0]
+    drained = paper_run[2]["stages"][-1]
     assert mean["converged"] and mean["pressure_reference"] == "mean"
-    assert mean["radius_no_fsi_mm"] == pytest.approx(outlet["radius_no_fsi_mm"], rel=1e-6)
+    assert mean["radius_no_fsi_mm"] == pytest.approx(outlet["radius_no_fsi_mm"], rel=1e-9)
     assert mean["radius_fsi_mm"] > outlet["radius_fsi_mm"]
     assert mean["radius_fsi_mm"] > mean["radius_no_fsi_mm"]
+    assert outlet["radius_fsi_mm"] < outlet["radius_no_fsi_mm"] < drained["radius_fsi_mm"]
 
 
 def test_resume_reruns_only_damaged_stages(paper_run, tmp_path):

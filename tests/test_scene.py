@@ -128,7 +128,7 @@ def valid_scenes(draw) -> Scene:
                   "processes": draw(st.integers(1, 256)), "timeout_s": draw(_finite(0.0, 1e6))},
         "stages": {"pH": draw(st.lists(st.floats(0.0, 14.0), min_size=1, max_size=8))},
         "effects": {"swelling": swelling, "flow": flow, "fsi": fsi,
-                    "pressure_reference": draw(st.sampled_from(["outlet", "mean"])),
+                    "pressure_reference": draw(st.sampled_from(["outlet", "mean", "drained"])),
                     "wall_shear": draw(st.booleans()), "contact": draw(st.booleans())},
         "coupling": {"relaxation": draw(_finite(0.0, 1.0)), "tolerance": draw(_finite(0.0, 0.5)),
                      "max_iterations": draw(st.integers(1, 10000)), "reuse_stages": draw(st.integers(0, 100)),
