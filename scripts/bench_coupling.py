@@ -40,8 +40,8 @@ def main(argv=None) -> int:
     ap.add_argument("--mesh", default="coarse")
     ap.add_argument("--stages", type=int, nargs="*", help="1-based stage numbers (default: all six)")
     ap.add_argument("--tolerance", type=float, default=1e-4)
-    ap.add_argument("--reference", default="outlet", choices=("outlet", "mean", "drained"),
-                    help="load transfer (default outlet: the transfer of the committed benchmarks/coupling.csv rows)")
+    ap.add_argument("--reference", default=None, choices=("outlet", "mean", "drained"),
+                    help="load transfer (default: the scene's; the committed benchmarks/coupling.csv rows used outlet)")
     ap.add_argument("--out", default="benchmarks/coupling.csv")
     ap.add_argument("--accelerators", nargs="+", default=list(ACCELERATORS), choices=ACCELERATORS,
                     help="iqn-ils-predictor: IQN-ILS with each stage started from the previous stage's FSI "
@@ -55,7 +55,8 @@ def main(argv=None) -> int:
     if args.stages:
         pHs = tuple(pHs[i - 1] for i in args.stages)
     base = base.replace("stages", pH=list(pHs))
-    base = base.replace("effects", pressure_reference=args.reference)
+    if args.reference:
+        base = base.replace("effects", pressure_reference=args.reference)
     work = Path(args.work or tempfile.mkdtemp(prefix="bench-coupling-"))
     rep = Reporter()
     rows = []

@@ -152,6 +152,37 @@ def test_a_run_cut_into_parts_ends_where_the_uncut_run_does(tmp_path, monkeypatc
     assert abs(cut.drag_n - uncut.drag_n) < 1e-4 * abs(uncut.drag_n)
 
 
+@pytest.mark.foam
+def test_allrun_reruns_the_case_exactly_as_cosim_ran_it(tmp_path, monkeypatch):
+    """The case's Allrun replays the recorded steps (a cold solve cut into parts, then a warm solve of a
+    displaced gel): rerun by hand, simpleFoam ends at the same time with the same fields, byte for byte."""
+    import os
+    import subprocess
+
+    from cosim.foam import case as foam_case
+    from cosim.foam import solver as foam_solver
+
+    monkeypatch.setattr(foam_solver, "CHUNK_ITERATIONS", 60)
+    monkeypatch.setattr(foam_case, "CHUNK_ITERATIONS", 60)
+    fs = _solver(tmp_path, tolerance=1e-5)
+    prof = sphere_profile(1.1e-3)
+    fs.solve(prof)
+    prof[:, 1] *= 1.01
+    res = fs.solve(prof)  # a warm start: Allrun must begin from the same initial fields
+    case = res.case_dir
+    allrun = (case / "Allrun").read_text()
+    assert "cp Allrun.d/warm/* 0/" in allrun and allrun.count("simpleFoam > log.simpleFoam") >= 1
+    assert (case / "case.foam").is_file() and os.access(case / "Allrun", os.X_OK)
+    final = str(res.attempts[-1]["iterations"])
+    before = {f: (case / final / f).read_bytes() for f in ("U", "p")}
+    env = find_openfoam().env()
+    done = subprocess.run(["./Allrun"], cwd=case, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (case / final).is_dir()
+    for f, data in before.items():
+        assert (case / final / f).read_bytes() == data, f
+
+
 def _synthetic_monitors(q, fx):
     from cosim.foam.results import Monitors
 

@@ -46,7 +46,8 @@ FIELDS = ("U", "p", "k", "omega", "nut", "phi")
 _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
 #: The ownership kind of a fluid case (``cosim flow --case`` claims its directory with it).
 CASE_KIND = "fluid-case"
-# Never deleted when a case is refilled: the ownership marker and lock, the warm-start stash, the previous mesh.
+# Never deleted when a case is refilled: the ownership marker and lock, the warm-start stash, the previous mesh
+# (everything else, Allrun and Allrun.d included, is written again).
 _KEEP = frozenset({ownership.MARKER, ".cosim.lock", "_warm", "_mesh"})
 #: A moved mesh is accepted while checkMesh passes and it stays within these bounds (checkMesh's own
 #: limits, beyond which it reports the mesh as failing). The regenerated blockMesh meshes (coarse) reach
@@ -165,12 +166,50 @@ def check_mesh(case: str | Path, *, timeout_s: float = 300) -> Path:
     return log
 
 
+_ALLRUN_HEAD = """#!/bin/sh
+# The OpenFOAM steps cosim ran for this case's last solve, in order ({version}). Rerun them by hand with
+#   ./Allrun
+# (Debian's OpenFOAM needs WM_PROJECT_DIR=/usr/share/openfoam; it is set below when missing). The case's
+# parameters of each run are in Allrun.d/caseParameters.N, the initial fields of a warm start in
+# Allrun.d/warm/. Open the case in ParaView with case.foam.
+cd "${{0%/*}}" || exit 1
+set -e
+: "${{WM_PROJECT_DIR:=/usr/share/openfoam}}"
+export WM_PROJECT_DIR
+time_dirs() {{ for d in [0-9]*; do case "$d" in *[!0-9.e+-]*) ;; 0) ;; *) echo "$d" ;; esac; done; }}
+"""
+# one run restarts from the fields of the last one (cosim.foam.case.FoamCase.restart)
+_KEEP_FIELDS = ("latest=$(time_dirs | sort -g | tail -n 1); rm -rf _retry; mkdir _retry; for f in "
+                + " ".join(FIELDS) + '; do [ ! -f "$latest/$f" ] || cp "$latest/$f" _retry/; done')
+_FRESH_START = "rm -rf 0 $(time_dirs) postProcessing; cp -r 0.orig 0"
+
+
 class FoamCase:
-    """A simpleFoam wedge case at ``path``; ``end_time`` is the endTime the last written parameters gave."""
+    """A simpleFoam wedge case at ``path``; ``end_time`` is the endTime the last written parameters gave.
+
+    Every step is also recorded as a shell line, and ``write_allrun`` writes them as the case's ``Allrun``, so
+    the case can be rerun by hand exactly as cosim ran it.
+    """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.end_time = 0
+        self.steps: list[str] = []
+        self._parameter_files = 0
+
+    def record(self, *lines: str) -> None:
+        """Shell lines of the Allrun for what was just done (OpenFOAM applications, file steps)."""
+        self.steps.extend(lines)
+
+    def write_allrun(self) -> Path:
+        """The case's Allrun (the recorded steps of its last solve) and case.foam, for ParaView."""
+        from .. import __version__
+
+        path = self.path / "Allrun"
+        path.write_text(_ALLRUN_HEAD.format(version=f"cosim {__version__}") + "\n".join(self.steps) + "\n")
+        path.chmod(0o755)
+        (self.path / "case.foam").touch()
+        return path
 
     @property
     def stash(self) -> Path:
@@ -191,9 +230,13 @@ class FoamCase:
         with resources.as_file(template) as src:
             for sub in ("0", "constant", "system"):
                 shutil.copytree(Path(src) / sub, case / sub)
+            shutil.copytree(Path(src) / "0", case / "0.orig")  # the template's initial fields, for restarts
+        (case / "Allrun.d").mkdir()
+        self.steps, self._parameter_files = [_FRESH_START], 0
         self.write_parameters(params, numerics, cap)
         write_block_geometry(layout, case / "system" / "blockGeometry", thickness=_SLAB_THICKNESS)
         (case / "cosim-fluid.json").write_text(json.dumps(config, indent=2))
+        (case / "case.foam").touch()
 
     def write_parameters(self, params: dict[str, Any], numerics: Numerics, cap: int,
                          end_time: int | None = None) -> None:
@@ -203,7 +246,12 @@ class FoamCase:
         end = int(min(cap, CHUNK_ITERATIONS) if end_time is None else end_time)
         self.end_time = end
         entries = {**dict(params, endTime=end, writeInterval=end), **defaults, **numerics.overrides}
-        write_foam_dict(self.path / "system" / "caseParameters", entries)
+        target = write_foam_dict(self.path / "system" / "caseParameters", entries)
+        if (self.path / "Allrun.d").is_dir():
+            self._parameter_files += 1
+            copy = f"Allrun.d/caseParameters.{self._parameter_files}"
+            shutil.copy2(target, self.path / copy)
+            self.record(f"cp {copy} system/caseParameters   # {numerics.name} numerics, endTime {end}")
 
     def restart(self, params: dict[str, Any], numerics: Numerics, cap: int, *, keep_fields: bool,
                 settle_scale: float = 1.0, end_time: int | None = None) -> None:
@@ -214,8 +262,10 @@ class FoamCase:
         retry = case / "_retry"
         if keep_fields and last is not None and last.name != "0":
             self.stash_fields(last, retry)
+            self.record(_KEEP_FIELDS)
         else:
             shutil.rmtree(retry, ignore_errors=True)
+        self.record(_FRESH_START + ("; cp _retry/* 0/; rm -rf _retry" if retry.is_dir() else ""))
         for t in times:
             shutil.rmtree(t)
         shutil.rmtree(case / "postProcessing", ignore_errors=True)
@@ -240,9 +290,13 @@ class FoamCase:
                 shutil.copy2(src / name, stash / name)
 
     def unstash_fields(self) -> None:
-        """The stashed fields become the initial fields (0/)."""
+        """The stashed fields become the initial fields (0/) (kept in Allrun.d/warm for a rerun by hand)."""
+        warm = self.path / "Allrun.d" / "warm"
+        warm.mkdir(parents=True, exist_ok=True)
         for f in self.stash.iterdir():
             shutil.copy2(f, self.path / "0" / f.name)
+            shutil.copy2(f, warm / f.name)
+        self.record("cp Allrun.d/warm/* 0/   # a warm start: the fields of the previous solve")
 
     def mesh(self, *, timeout_s: float, check: bool) -> None:
         """blockMesh and extrudeMesh (the wedge), then checkMesh when ``check``; MeshError on a failure."""
@@ -251,8 +305,10 @@ class FoamCase:
             run_app("extrudeMesh", case=self.path, timeout_s=timeout_s)
         except SolverError as exc:
             raise MeshError(f"meshing failed in {self.path}: {exc}", log=exc.log) from None
+        self.record("blockMesh > log.blockMesh 2>&1", "extrudeMesh > log.extrudeMesh 2>&1")
         if check:
             check_mesh(self.path, timeout_s=timeout_s)
+            self.record("checkMesh > log.checkMesh 2>&1")
 
     def write_decomposition(self, processes: int) -> None:
         """system/decomposeParDict: slabs along the pipe axis (Debian's build ships scotch only as a stub)."""

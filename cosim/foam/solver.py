@@ -307,6 +307,9 @@ class FluidSolver:
             except MeshError as exc:
                 ok, why = False, str(exc).splitlines()[0]
             mesh_kind = "moveMesh" if ok else f"blockMesh (moved mesh rejected: {why})"
+            if ok:
+                self._case.record("# constant/polyMesh is the previous solve's mesh moved by cosim with moveMesh "
+                                  "(cosim.foam.motion); it is used as it is")
             if not ok:
                 self._say(f"moved mesh rejected ({why}); regenerating it with blockMesh")
                 shutil.rmtree(case / "constant" / "polyMesh")
@@ -403,6 +406,7 @@ class FluidSolver:
         }
         self._numerics = rung
         shutil.rmtree(self._case.stash, ignore_errors=True)
+        self._case.write_allrun()
         (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
         (case / "cosim-fluid-warm.json").write_text(
             json.dumps({k: v for k, v in self._last.items() if k != "profile"}, default=str))
@@ -411,6 +415,7 @@ class FluidSolver:
         """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar."""
         case = self.case_dir
         if self.processes == 1:
+            self._case.record("simpleFoam > log.simpleFoam 2>&1")
             return run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
         self._case.remove_processor_dirs()
         self._case.write_decomposition(self.processes)
@@ -427,6 +432,9 @@ class FluidSolver:
                            "OMPI_MCA_btl_vader_single_copy_mechanism": "none"})
         run_app("reconstructPar", case=case, args=["-latestTime"], timeout_s=self.timeout_s)
         self._case.remove_processor_dirs()
+        self._case.record("rm -rf processor*", "decomposePar -force > log.decomposePar 2>&1",
+                          f"mpirun {' '.join(mpi)} > log.simpleFoam 2>&1",
+                          "reconstructPar -latestTime > log.reconstructPar 2>&1", "rm -rf processor*")
         return log
 
     def warm_start_from(self, other_case: str | Path) -> None:
