@@ -175,6 +175,7 @@ def _cmd_flow(args) -> int:
     from .foam import CASE_KIND, FluidSolver, sphere_profile
     from .ownership import claim
 
+    rep = _reporter(args)
     lock = None
     if args.case:  # refuses a non-empty directory cosim did not create (exit 2, nothing touched)
         lock = claim(Path(args.case), CASE_KIND, field="--case")
@@ -186,7 +187,7 @@ def _cmd_flow(args) -> int:
             case, pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,
             downstream=geo.downstream_mm * 1e-3, inlet_pressure_pa=p_in, outlet_pressure_pa=fl.outlet_pressure_pa,
             density=fl.density, viscosity=fl.viscosity_pa_s, model=model, inlet=fl.inlet, level=scene.mesh.fluid,
-            processes=args.np or fl.processes,
+            processes=args.np or fl.processes, timeout_s=fl.timeout_s, progress=rep.line, status=rep.status,
         )
         try:
             res = fs.solve(sphere_profile(a * 1e-3), warm_start=False)

@@ -135,6 +135,7 @@ def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
         level=scene.mesh.fluid,
         tolerance=_fluid_tolerance(scene.coupling.tolerance),
         progress=reporter,
+        status=reporter.status,
         processes=fl.processes,
         timeout_s=fl.timeout_s,
         mesh_motion=fl.mesh_motion,

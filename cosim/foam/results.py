@@ -9,6 +9,7 @@ the inlet and outlet p and U from pyvista's OpenFOAM reader (float32 values).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from ..errors import SolverError
 from .polymesh import patch_geometry
 
 __all__ = [
+    "log_progress",
     "GelSurface",
     "read_columns",
     "read_solver_info",
@@ -25,6 +27,32 @@ __all__ = [
     "read_patch_fluxes",
     "Monitors",
 ]
+
+
+_TIME = re.compile(r"^Time = (\S+)$", re.M)
+_RESIDUAL = re.compile(r"Solving for (\w+), Initial residual = ([-+0-9.eE]+)")
+
+
+def log_progress(log: str | Path, tail_bytes: int = 16384) -> tuple[int, dict[str, float]]:
+    """The last SIMPLE iteration in a running simpleFoam log and the first initial residual of each field in
+    it (read from the log's tail only: cheap enough to call every second)."""
+    with open(log, "rb") as fh:
+        fh.seek(0, 2)
+        size = fh.tell()
+        fh.seek(max(0, size - tail_bytes))
+        text = fh.read().decode("utf-8", errors="replace")
+    times = list(_TIME.finditer(text))
+    if not times:
+        return 0, {}
+    last = times[-1]
+    residuals: dict[str, float] = {}
+    for m in _RESIDUAL.finditer(text, last.end()):
+        residuals.setdefault(m.group(1), float(m.group(2)))
+    try:
+        iteration = int(float(last.group(1)))
+    except ValueError:
+        iteration = 0
+    return iteration, residuals
 
 
 def read_columns(path: str | Path) -> np.ndarray:

@@ -10,7 +10,8 @@ import shutil
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,11 +135,14 @@ def run_app(
     log_name: str | None = None,
     timeout_s: float,
     env: Mapping[str, str] | None = None,
+    watch: Callable[[Path], None] | None = None,
+    watch_every_s: float = 1.0,
 ) -> Path:
     """Run an OpenFOAM application in ``case`` (cwd), logging to ``case/log.<app>``; return the log path.
 
     Raises SolverError (with the log path and its tail) on a non-zero exit or after ``timeout_s``
-    seconds, in which case the whole process group is killed.
+    seconds, in which case the whole process group is killed. ``watch(log)`` is called about every
+    ``watch_every_s`` seconds while the application runs (live progress; it must not raise).
 
     The application runs in a session of its own (so a timeout or Ctrl-C kills its whole group, mpirun's
     ranks included) and gets SIGKILL when cosim dies, SIGKILL of cosim included (Linux PR_SET_PDEATHSIG).
@@ -163,7 +167,7 @@ def run_app(
             preexec_fn=_die_with_parent(os.getpid()),
         )
         try:
-            rc = proc.wait(timeout=timeout_s)
+            rc = _wait(proc, timeout_s, log, watch, watch_every_s)
         except subprocess.TimeoutExpired:
             _kill_group(proc)
             raise SolverError(
@@ -176,6 +180,24 @@ def run_app(
         raise SolverError(f"{' '.join(cmd)} failed with exit code {rc} in {case}", log=str(log), tail=log_tail(log),
                           returncode=rc)
     return log
+
+
+def _wait(proc: subprocess.Popen, timeout_s: float, log: Path, watch, every: float) -> int:
+    """``proc.wait(timeout_s)``, calling ``watch(log)`` every ``every`` seconds meanwhile."""
+    if watch is None:
+        return proc.wait(timeout=timeout_s)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+        try:
+            return proc.wait(timeout=min(every, left))
+        except subprocess.TimeoutExpired:
+            try:
+                watch(log)
+            except Exception:  # progress display never costs the run
+                pass
 
 
 def _kill_group(proc: subprocess.Popen) -> None:

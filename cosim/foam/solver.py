@@ -23,7 +23,7 @@ from ..errors import ConvergenceError, MeshError, SolverError
 from .case import TEMPLATE, FoamCase, own_case
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
 from .motion import move_mesh
-from .results import GelSurface, Monitors, read_gel_surface
+from .results import GelSurface, Monitors, log_progress, read_gel_surface
 from .run import run_app
 from .settling import (
     CHUNK_ITERATIONS,
@@ -162,6 +162,7 @@ class FluidSolver:
         max_attempts: int = len(LADDER),
         processes: int = 1,
         mesh_motion: str = "regenerate",
+        status: Callable[[str], None] | None = None,
     ):
         if level not in MESH_LEVELS:
             raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
@@ -196,6 +197,8 @@ class FluidSolver:
         self._seed: Path | None = None  # fields of another case with the same block topology (warm start)
         self._numerics = 0  # rung of LADDER the last converged solve used
         self._case = FoamCase(self.case_dir)
+        #: live progress of a running simpleFoam (iteration, residuals, the settling window), about every second
+        self.status = status
         if not 1 <= int(processes) <= 256:
             raise SolverError(f"processes must be in [1, 256], got {processes!r}")
         self.processes = int(processes)
@@ -414,9 +417,10 @@ class FluidSolver:
     def _run_simplefoam(self) -> Path:
         """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar."""
         case = self.case_dir
+        watch = self._watch if self.status is not None else None
         if self.processes == 1:
             self._case.record("simpleFoam > log.simpleFoam 2>&1")
-            return run_app("simpleFoam", case=case, timeout_s=self.timeout_s)
+            return run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch)
         self._case.remove_processor_dirs()
         self._case.write_decomposition(self.processes)
         run_app("decomposePar", case=case, args=["-force"], timeout_s=self.timeout_s)
@@ -427,7 +431,7 @@ class FluidSolver:
         # they lose their local daemon (mpirun hosts their PMIx server) and exit within about a second
         # (Open MPI 4.1.4 here; tests/test_no_orphans.py).
         mpi = ["--allow-run-as-root", "--oversubscribe", "-np", str(self.processes), "simpleFoam", "-parallel"]
-        log = run_app("mpirun", case=case, args=mpi, log_name="log.simpleFoam", timeout_s=self.timeout_s,
+        log = run_app("mpirun", case=case, args=mpi, log_name="log.simpleFoam", timeout_s=self.timeout_s, watch=watch,
                       env={"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
                            "OMPI_MCA_btl_vader_single_copy_mechanism": "none"})
         run_app("reconstructPar", case=case, args=["-latestTime"], timeout_s=self.timeout_s)
@@ -464,6 +468,23 @@ class FluidSolver:
 
     # ------------------------------------------------------------------------------------ helpers
 
+    def _watch(self, log: Path) -> None:
+        """One status line of a running simpleFoam: its iteration, residuals and the flow rate's window spread."""
+        it, res = log_progress(log)
+        if not it:
+            return
+        shown = ", ".join(f"{k} {res[k]:.1e}" for k in ("p", "Ux", "Uy", "k", "omega") if k in res)
+        text = f"simpleFoam iteration {it}: residuals {shown}"
+        try:
+            q = Monitors.read(self.case_dir).flow_rate[-SETTLE_WINDOW:]
+            if len(q) >= 2 and q.mean() != 0:
+                spread = float((q.max() - q.min()) / abs(q.mean()))
+                text += (f"; flow rate spread {spread:.1e} over the last {len(q)} "
+                         f"(settled below {10 * self.tolerance:.0e})")
+        except Exception:  # the monitors are being written: show the residuals alone
+            pass
+        self.status(text)
+
     def _say(self, message: str) -> None:
         if self.progress is not None:
             self.progress(message)
@@ -472,7 +493,7 @@ class FluidSolver:
         """The resolved configuration written into the case (cosim-fluid.json)."""
         return {
             "solver": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(self).items()
-                       if not k.startswith("_") and k != "progress"},
+                       if not k.startswith("_") and k not in ("progress", "status")},
             "caseParameters": params,
             "cells": layout.cells(),
             "gap_min_m": layout.gap_min,
