@@ -236,7 +236,7 @@ def _cmd_sweep(args) -> int:
     out = Path(args.out or f"runs/{sweep.name}")
     rep = _reporter(args)
     rep.line(f"sweep '{sweep.name}': {len(sweep.scenes)} scene(s) on "
-             + (f"scheduler {args.scheduler}" if args.scheduler else f"{args.jobs} local worker(s)"))
+             + (f"scheduler {args.scheduler}" if args.scheduler else f"{args.jobs} local core(s)"))
     rows = run_sweep(sweep, out, jobs=args.jobs, scheduler=args.scheduler, resume=not args.fresh, progress=rep)
     print(f"summary: {out / 'sweep_summary.csv'} ({len(rows)} stage rows)")
     return EXIT_SOLVER if any(r.get("error") for r in rows) else EXIT_OK
@@ -388,12 +388,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MPI processes for the fluid solve (default: the scene's fluid.processes)")
     f.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
-    sw = command("sweep", "run a parameter sweep, scenes in parallel", _cmd_sweep, scene=False, mesh=False)
+    sw = command("sweep", "run a parameter sweep, scenes in parallel; each is reported as it finishes", _cmd_sweep,
+                 scene=False, mesh=False)
     sw.add_argument("sweep", metavar="SWEEP", help="sweep TOML file ([sweep], [grid], [set]; docs/scale_out.md)")
     sw.add_argument("--out", metavar="DIR", help="output directory (default: runs/<sweep name>)")
     sw.add_argument("--jobs", type=_positive_int("--jobs"), default=1, metavar="N",
-                    help="scenes at once on local workers (default 1: one after the other)")
-    sw.add_argument("--scheduler", metavar="ADDR", help="address of a running Dask scheduler (tcp://host:8786)")
+                    help="local cores: scenes run at once in processes of their own, a scene with fluid.processes "
+                         "= P taking P cores (default 1: one after the other, in this process)")
+    sw.add_argument("--scheduler", metavar="ADDR",
+                    help="address of a running Dask scheduler (tcp://host:8786; needs the sweep extra)")
     sw.add_argument("--fresh", action="store_true", help="rerun finished stages instead of reusing them")
 
     ac = command("accuracy", "accuracy against cost: mesh levels and tolerances on a scene's stages",

@@ -1,10 +1,12 @@
-"""Parameter sweeps on Dask: a scene with parameter grids becomes one task per scene.
+"""Parameter sweeps: a scene with parameter grids becomes one task per scene.
 
 The pH stages of one scene are a continuation chain (each stage starts from the previous one's gel
-state), so a scene is one task; scenes are independent and run in parallel. A local Dask cluster sized
-by ``jobs`` runs them by default; ``scheduler`` sends the same tasks to an existing Dask distributed
-cluster (for a batch system, start one with dask-jobqueue, see docs/scale_out.md). Every scene writes its
-own resumable output directory, so a resumed sweep skips finished stages.
+state), so a scene is one task; scenes are independent and run in parallel: on ``jobs`` local cores in
+processes of the standard library's pool (a scene whose fluid runs on P MPI processes takes P of them), or
+with ``scheduler`` on an existing Dask distributed cluster (the ``sweep`` extra; for a batch system, start
+one with dask-jobqueue, see docs/scale_out.md). Results are reported, and the summary rewritten, as each
+scene finishes; a failed scene is recorded with its error and the others go on. Every scene writes its own
+resumable output directory, so a resumed sweep skips finished stages.
 
 Sweep file (TOML)::
 
@@ -34,7 +36,7 @@ from .errors import SceneError
 from .ownership import claim
 from .scene import Scene, check_name, default_scene, load_scene, parse_scene
 
-__all__ = ["Sweep", "load_sweep", "parse_sweep", "run_sweep"]
+__all__ = ["Sweep", "load_sweep", "parse_sweep", "run_sweep", "run_one", "concurrent_scenes"]
 
 
 @dataclass(frozen=True)
@@ -109,8 +111,8 @@ def load_sweep(path: str | Path) -> Sweep:
     return parse_sweep(raw, p.parent)
 
 
-def _run_one(scene_data: dict, out: str, resume: bool) -> dict:
-    """One task: run a scene (all its stages, in order) into its own directory. Runs on a Dask worker."""
+def run_one(scene_data: dict, out: str, resume: bool) -> dict:
+    """One task: run a scene (all its stages, in order) into its own directory (in a worker process)."""
     from .runner import run_scene
 
     scene = parse_scene(scene_data)
@@ -134,31 +136,104 @@ def run_sweep(sweep: Sweep, out: str | Path, *, jobs: int = 1, scheduler: str | 
 
 def _run_sweep_locked(sweep: Sweep, out: Path, *, jobs: int, scheduler: str | None, resume: bool, progress
                       ) -> list[dict]:
-    import dask
+    """Run the scenes, reporting (and writing the summary) as each one finishes, in whatever order."""
+    done: dict[str, dict] = {}
 
-    tasks = [dask.delayed(_run_one, pure=False)(s.to_dict(), str(out / s.name), resume) for s in sweep.scenes]
-    if scheduler:
-        from distributed import Client
-
-        with Client(scheduler) as client:
-            outcomes = client.gather(client.compute(tasks))
-    elif jobs > 1:
-        from distributed import Client, LocalCluster
-
-        with LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
-                Client(cl) as client:
-            outcomes = client.gather(client.compute(tasks))
-    else:
-        outcomes = dask.compute(*tasks, scheduler="synchronous")
-    rows = []
-    for scene, vals, oc in zip(sweep.scenes, sweep.values, outcomes, strict=True):
-        for st in oc["results"]["stages"]:
-            rows.append({"scene": scene.name, **vals, **st, "error": oc["error"]})
+    def finished(scene: Scene, outcome: dict) -> None:
+        done[scene.name] = outcome
         if progress:
-            progress(f"{scene.name}: {len(oc['results']['stages'])} stage(s), {oc['reused']} reused"
-                     + (f", error: {oc['error']}" if oc["error"] else ""))
-    _write_summary(out, sweep, rows)
+            n = len(outcome["results"].get("stages", []))
+            progress(f"{scene.name} finished ({len(done)}/{len(sweep.scenes)}): {n} stage(s), "
+                     f"{outcome['reused']} reused" + (f", error: {outcome['error']}" if outcome["error"] else ""))
+        _write_summary(out, sweep, _rows(sweep, done))  # a killed sweep keeps what finished
+
+    if scheduler:
+        _on_dask(sweep, out, scheduler, resume, finished)
+    elif jobs > 1:
+        _in_processes(sweep, out, jobs, resume, finished)
+    else:
+        for scene in sweep.scenes:
+            finished(scene, _guarded(scene, out, resume))
+    return _rows(sweep, done)
+
+
+def _rows(sweep: Sweep, done: dict[str, dict]) -> list[dict]:
+    """One summary row per stage of every finished scene, in the sweep's order; a scene that produced no stage
+    (it failed before its first one) still has a row with its error."""
+    rows = []
+    for scene, vals in zip(sweep.scenes, sweep.values, strict=True):
+        oc = done.get(scene.name)
+        if oc is None:
+            continue
+        stages = oc["results"].get("stages") or [{}]
+        rows += [{"scene": scene.name, **vals, **st, "error": oc["error"]} for st in stages]
     return rows
+
+
+def _guarded(scene: Scene, out: Path, resume: bool) -> dict:
+    """``run_one`` in this process; an unexpected exception becomes the scene's error, not the sweep's end."""
+    try:
+        return run_one(scene.to_dict(), str(out / scene.name), resume)
+    except Exception as exc:  # one scene's failure never loses the others
+        return _failed(f"{type(exc).__name__}: {exc}")
+
+
+def _failed(error: str) -> dict:
+    return {"results": {"stages": []}, "reused": 0, "error": error}
+
+
+def _in_processes(sweep: Sweep, out: Path, jobs: int, resume: bool, finished) -> None:
+    """Scenes on ``jobs`` cores, each in a process of its own (the standard library's pool, one task per
+    process): a scene whose fluid runs on P MPI processes takes P cores, and a worker that dies (killed,
+    out of memory) loses its own scene only."""
+    lost = _pool_round(sweep.scenes, concurrent_scenes(sweep, jobs), out, resume, finished)
+    # a dead worker breaks the pool for every scene still in it: run those again, each alone in a pool, so
+    # that only the scene that kills its worker is lost
+    for scene in lost:
+        for again in _pool_round([scene], 1, out, resume, finished):
+            finished(again, _failed("its worker process died (killed or out of memory)"))
+
+
+def concurrent_scenes(sweep: Sweep, jobs: int) -> int:
+    """How many scenes run at once on ``jobs`` cores: each takes as many as its fluid's MPI processes."""
+    widest = max(s.fluid.processes if s.effects.flow else 1 for s in sweep.scenes)
+    return max(1, min(len(sweep.scenes), jobs // widest))
+
+
+def _pool_round(scenes, workers: int, out: Path, resume: bool, finished) -> list[Scene]:
+    """Run ``scenes`` on a pool of ``workers`` processes; return those whose result a broken pool lost."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    lost: list[Scene] = []
+    with ProcessPoolExecutor(max_workers=min(workers, len(scenes)), max_tasks_per_child=1) as pool:
+        futures = {pool.submit(run_one, s.to_dict(), str(out / s.name), resume): s for s in scenes}
+        for fut in as_completed(futures):
+            scene = futures[fut]
+            try:
+                finished(scene, fut.result())
+            except BrokenProcessPool:
+                lost.append(scene)
+            except Exception as exc:
+                finished(scene, _failed(f"{type(exc).__name__}: {exc}"))
+    return lost
+
+
+def _on_dask(sweep: Sweep, out: Path, scheduler: str, resume: bool, finished) -> None:
+    """The same tasks on an existing Dask distributed cluster (the ``sweep`` extra)."""
+    try:
+        from distributed import Client, as_completed
+    except ModuleNotFoundError:
+        raise SceneError("--scheduler", "needs Dask: pip install 'hydrogel-cosim[sweep]'") from None
+    with Client(scheduler) as client:
+        futures = {client.submit(run_one, s.to_dict(), str(out / s.name), resume, pure=False): s
+                   for s in sweep.scenes}
+        for fut in as_completed(futures):
+            scene = futures[fut]
+            try:
+                finished(scene, fut.result())
+            except Exception as exc:  # a lost worker or a task error: that scene only
+                finished(scene, _failed(f"{type(exc).__name__}: {exc}"))
 
 
 def _write_summary(out: Path, sweep: Sweep, rows: list[dict]) -> None:

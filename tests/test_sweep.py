@@ -72,3 +72,54 @@ def test_cli_sweep(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text('[grid]\n"gel.Nv" = [0.0]\n')
     assert main(["sweep", str(bad), "--out", str(tmp_path / "bad")]) == 2
+
+
+GEL_SWEEP = {
+    "sweep": {"name": "k"},
+    "grid": {"gel.Nv": [1e-3, 2e-3, 3e-3]},
+    "set": {"effects.flow": False, "effects.fsi": "none", "mesh.level": "coarse", "stages.pH": [5.0]},
+}
+
+
+def _dies_on_the_second_scene(scene_data, out, resume):
+    """Runs in a fresh worker process (the pool spawns one per task), where cosim.sweep is unpatched."""
+    import os
+
+    from cosim.sweep import run_one
+
+    if scene_data["name"].endswith("-001"):
+        os._exit(9)  # the worker process dies (as when killed or out of memory)
+    return run_one(scene_data, out, resume)
+
+
+def test_a_dead_worker_loses_only_its_own_scene_and_results_come_as_scenes_finish(tmp_path, monkeypatch):
+    from cosim import sweep as sweep_module
+
+    monkeypatch.setattr(sweep_module, "run_one", _dies_on_the_second_scene)
+    seen = []
+    rows = run_sweep(parse_sweep(GEL_SWEEP), tmp_path / "out", jobs=2, progress=seen.append)
+    by_scene = {r["scene"]: r for r in rows}
+    assert set(by_scene) == {"k-000", "k-001", "k-002"}
+    assert by_scene["k-000"]["error"] is None and by_scene["k-002"]["error"] is None
+    assert "worker process died" in by_scene["k-001"]["error"]
+    assert by_scene["k-000"]["radius_no_fsi_mm"] > by_scene["k-002"]["radius_no_fsi_mm"]
+    assert len(seen) == 3 and all("finished" in line for line in seen)
+    summary = json.loads((tmp_path / "out" / "sweep_summary.json").read_text())
+    assert {r["scene"] for r in summary} == {"k-000", "k-001", "k-002"}
+
+
+def test_serial_sweeps_need_no_dask_and_multi_process_fluids_reserve_cores(tmp_path):
+    import subprocess
+    import sys
+
+    from cosim.sweep import concurrent_scenes
+
+    code = ("import sys, json; from cosim.sweep import parse_sweep, run_sweep; "
+            f"run_sweep(parse_sweep(json.loads({json.dumps(json.dumps(GEL_SWEEP))})), {str(tmp_path / 'o')!r}); "
+            "print('dask' in sys.modules, 'distributed' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["False", "False"]
+    two = parse_sweep({**GEL_SWEEP, "set": {"fluid.processes": 2, "mesh.level": "coarse"}})
+    assert concurrent_scenes(two, 4) == 2 and concurrent_scenes(two, 3) == 1 and concurrent_scenes(two, 1) == 1
+    assert concurrent_scenes(parse_sweep(GEL_SWEEP), 8) == 3
