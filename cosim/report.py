@@ -174,6 +174,23 @@ def distinct_colours(n: int) -> list[str]:
     return [to_hex(colormaps["turbo"](x)) for x in np.linspace(0.0, 1.0, n)]
 
 
+#: The accuracy study's table (docs/accuracy.md); absent in an installed package without the repository.
+ACCURACY_CSV = Path(__file__).resolve().parents[1] / "benchmarks" / "accuracy_vs_cost.csv"
+
+
+def accuracy_band(level: str | None, path: Path = ACCURACY_CSV) -> float | None:
+    """The largest relative error of the FSI radius against its Richardson extrapolation that the accuracy
+    study measured at mesh ``level`` (both sides refined together), or None where it has none."""
+    try:
+        with open(path, newline="") as fh:
+            errs = [abs(float(r["radius_fsi_mm_err_extrapolated"])) for r in csv.DictReader(fh)
+                    if r.get("study") == "both" and r.get("fluid_level") == level and r.get("solid_level") == level
+                    and r.get("radius_fsi_mm_err_extrapolated")]
+    except (OSError, ValueError, KeyError):
+        return None
+    return max(errs) if errs else None
+
+
 def figure_caption(res: dict) -> str:
     """One line naming the mesh level(s) and the load transfer of a run (from its results.json).
 
@@ -268,6 +285,13 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
     ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
     if has("radius_fsi_mm"):
         ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
+        mesh = res.get("mesh_level") or {}
+        band = accuracy_band(mesh.get("fluid")) if mesh.get("fluid") == mesh.get("solid") else None
+        fsi = [(s["pH"], s["radius_fsi_mm"]) for s in st if s.get("radius_fsi_mm") is not None]
+        if band is not None and fsi:
+            x, r = np.array(fsi).T
+            ax.fill_between(x, r * (1 - band), r * (1 + band), color=c["fsi"], alpha=0.2, lw=0,
+                            label=f"mesh error at this level, ±{band:.2%} (docs/accuracy.md)")
     paper_pair(ax, "radius_no_fsi_mm", "radius_fsi_mm")
     ax.set(xlabel="pH", ylabel="effective radius (mm)")
     ax.legend(fontsize=8)

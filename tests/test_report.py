@@ -179,3 +179,27 @@ def test_figures_are_written_as_pdf_and_png_at_200_dpi(tmp_path):
 def test_distinct_colours(n):
     colours = distinct_colours(n)
     assert len(colours) == n == len(set(colours))
+
+
+def test_the_radius_figure_shades_the_measured_mesh_error_of_its_level(tmp_path):
+    """The band is the accuracy study's largest r_FSI error against the extrapolation at the run's level
+    (coarse: 0.95% in benchmarks/accuracy_vs_cost.csv); a level the study did not measure gets no band."""
+    import matplotlib.pyplot as plt
+
+    from cosim.report import accuracy_band
+
+    assert accuracy_band("coarse") == pytest.approx(0.0095, abs=5e-4)
+    assert accuracy_band("medium") < accuracy_band("coarse") and accuracy_band("nonsense") is None
+    figs = build_figures(_synthetic_run(tmp_path / "run"))
+    ax = figs["effective_radius"].axes[0]
+    (band,) = ax.collections
+    ys = band.get_paths()[0].vertices[:, 1]
+    r_top = 1.12 + 0.5  # the synthetic last stage's FSI radius
+    assert ys.max() == pytest.approx(r_top * (1 + accuracy_band("coarse")), rel=1e-9)
+    assert "mesh error at this level" in _texts(figs["effective_radius"])
+    for fig in figs.values():
+        plt.close(fig)
+    mixed = build_figures(_synthetic_run(tmp_path / "mixed", mesh=("coarse", "medium")))
+    assert not mixed["effective_radius"].axes[0].collections  # no measured band for a mixed pair
+    for fig in mixed.values():
+        plt.close(fig)
