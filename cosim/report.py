@@ -328,6 +328,13 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
     ax.plot(pH, [s["max_velocity_no_fsi_ms"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
     ax.plot(pH, [s["max_velocity_fsi_ms"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
     paper_pair(ax, "velocity_no_fsi", "velocity_fsi")
+    dp = res.get("pressure_drop_pa")
+    if dp:  # why this work's speeds are about twice the paper's: the jet of the stated pressure drop
+        bernoulli = math.sqrt(2.0 * dp / res.get("density_kg_m3", 1000.0))
+        ax.axhline(bernoulli, color=c["wall"], lw=0.8, ls="--",
+                   label=f"Bernoulli jet sqrt(2 dp/rho) = {bernoulli:.1f} m/s at dp = {dp:g} Pa")
+        ax.text(0.02, 0.03, "the paper's speeds lie far below the jet that its stated 2000 Pa drive\n"
+                "(docs/paper_comparison.md, 'Maximum speeds')", transform=ax.transAxes, fontsize=7)
     ax.set(xlabel="pH", ylabel="maximum speed (m/s)")
     ax.legend(fontsize=8)
     figs["max_velocity"] = fig

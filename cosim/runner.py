@@ -418,7 +418,9 @@ def _run_scene(scene: Scene, out: str | Path, *, resume: bool, fresh: bool, repo
                                               "error": str(error), "log": getattr(error, "log", None)})
         except (OSError, OutputWriteError):
             pass  # a full disk: the error is still returned and reported
-    extra = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm}
+    extra = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm,
+             "pressure_drop_pa": scene.fluid.inlet_pressure_pa - scene.fluid.outlet_pressure_pa,
+             "density_kg_m3": scene.fluid.density}
     if error is not None:
         extra["error"] = str(error).splitlines()[0]
     if error is None and rows and scene.effects.swelling and scene.effects.flow:
