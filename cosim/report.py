@@ -110,6 +110,12 @@ def render_stage(stage_dir: str | Path, png: str | Path, *, caption: str = "") -
     fluid["speed (m/s)"] = np.linalg.norm(fluid.cell_data["U"], axis=1)
     fluid = fluid.scale(1e3)  # mm
     mirror = fluid.reflect((0, 1, 0), point=(0, 0, 0))
+    try:  # headless: VTK's logger warns about the missing X display, although the picture renders off screen
+        from vtkmodules.vtkCommonCore import vtkLogger
+
+        vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)
+    except ImportError:
+        pass
     plotter = pv.Plotter(off_screen=True, window_size=(1400, 520))
     for part in (fluid, mirror):
         plotter.add_mesh(part, scalars="speed (m/s)", cmap="viridis", show_scalar_bar=part is fluid)
