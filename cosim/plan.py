@@ -79,6 +79,15 @@ def _free_stretches(scene: Scene) -> tuple[float, list[float]]:
     return float(lam[0]), [float(v) for v in lam[1:]]
 
 
+_TRANSFER_REASON = {
+    "drained": "load transfer drained: the solvent's chemical potential follows the surface pressure (steady "
+               "seepage; a uniform pressure changes nothing, the non-uniform part pushes the network)",
+    "mean": "load transfer mean: the surface pressure above its mean on the gel, as a traction",
+    "outlet": "load transfer outlet (the paper's): the gauge pressure as a traction, its uniform part "
+              "compressing the gel",
+}
+
+
 def make_plan(scene: Scene) -> Plan:
     """Resolve every effect of every stage of ``scene``."""
     eff, fl, geo = scene.effects, scene.fluid, scene.geometry
@@ -123,6 +132,8 @@ def make_plan(scene: Scene) -> Plan:
                     reasons.append(f"fsi auto -> {fsi}: load/stiffness dp/G ~ {strain:.3g} (levels {lo:g}, {hi:g})")
             else:
                 reasons.append(f"fsi {fsi} (set by the scene)")
+            if fsi != "none":
+                reasons.append(_TRANSFER_REASON[eff.pressure_reference])
             if may_close:
                 reasons.append(
                     f"estimated radius {radius:.3f} mm near the pipe ({geo.pipe_radius_mm:g} mm): the valve may "
