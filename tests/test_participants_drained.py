@@ -64,7 +64,8 @@ def test_drained_transfer_through_the_gel_participant(swollen):
 
 
 def test_outlet_and_mean_transfers_are_unchanged_and_not_drained():
-    """The existing references build exactly the loads they built before (p - p_out; p - area mean)."""
+    """The existing references build exactly the loads they built before (p - p_out; p - area mean); the
+    drained one hands the gel the gauge pressure itself, so its invariance to a constant is the gel's own."""
     flow = fake_flow(900.0)
     s = flow.surface
     outlet = surface_load_from_flow(flow, pressure_reference="outlet", outlet_pressure_pa=50.0, wall_shear=True)
@@ -74,7 +75,7 @@ def test_outlet_and_mean_transfers_are_unchanged_and_not_drained():
     assert np.array_equal(outlet.pressure_pa, s.pressure_pa - 50.0)
     assert np.array_equal(mean.pressure_pa, s.pressure_pa - float(np.sum(s.pressure_pa * s.area_m2)
                                                                      / np.sum(s.area_m2)))
-    assert np.array_equal(drained.pressure_pa, outlet.pressure_pa)
+    assert np.array_equal(drained.pressure_pa, s.pressure_pa)  # the gauge pressure itself (any constant is moot)
     assert np.array_equal(drained.shear_pa, outlet.shear_pa) and np.array_equal(drained.theta, outlet.theta)
     t = np.linspace(np.pi, 0.0, 33)
     prof = np.column_stack([1.6e-3 * np.cos(t), 1.7e-3 * np.sin(t)])
@@ -89,4 +90,7 @@ def test_outlet_and_mean_transfers_are_unchanged_and_not_drained():
 def test_scene_accepts_the_drained_reference():
     scene = parse_scene({"name": "d", "effects": {"pressure_reference": "drained"}})
     assert scene.effects.pressure_reference == "drained"
-    assert parse_scene({"name": "o"}).effects.pressure_reference == "outlet"  # the default is unchanged
+    assert parse_scene({"name": "o"}).effects.pressure_reference == "drained"  # the default
+    from cosim.scene import default_scene
+
+    assert default_scene().effects.pressure_reference == "drained"  # the paper scene too

@@ -357,9 +357,13 @@ class _PressingFluid(_QuietFluid):
 
 
 def test_valve_closed_without_fsi_but_reopened_by_the_load_is_reported_open(tmp_path, monkeypatch):
-    """Closed unloaded gel, open coupled state: valve_closed follows the coupled state (it used to stay True)."""
+    """Closed unloaded gel, open coupled state: valve_closed follows the coupled state (it used to stay True).
+
+    With the 'outlet' transfer the blocked valve's pressures, applied as tractions, squeeze the gel off the
+    wall; the drained gel feels only their difference and stays closed (a consistent closed state).
+    """
     monkeypatch.setattr(runner, "_fluid_solver", lambda *a, **k: _PressingFluid())
-    outcome = run_scene(parse_scene(_scene("reopen", [7.0])), tmp_path)
+    outcome = run_scene(parse_scene(_scene("reopen", [7.0], effects={"pressure_reference": "outlet"})), tmp_path)
     assert outcome.error is None
     (st,) = _read_results(tmp_path)["stages"]
     assert st["valve_closed_no_fsi"] and st["converged"]
