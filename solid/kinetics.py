@@ -1,0 +1,567 @@
+"""Swelling kinetics of the gel: the transient (u, mu) problem after a step in the bath pH (docs/kinetics.md).
+
+Hong, Zhao, Zhou & Suo (JMPS 56, 2008, 1779): the solvent's flux in the current configuration is
+j = -(D C / kT) grad mu with C = (J - 1) / (v J); the solvent is conserved in the reference (dry-based)
+configuration, dC_R/dt + Div J_R = 0 with C_R = (J - 1) / v (molecular incompressibility); the network is
+in mechanical equilibrium at every instant; mu = v p on the wetted surface, no flux into the rigid core.
+The ions stay in Donnan equilibrium with the bath at every instant (their diffusion is taken as fast).
+
+On the solver's reference mesh (swollen at lambda0, lengths in gel radii L, m = mu / kT, stresses in kT/v)
+with the time tau = t D / L^2, the solvent balance per unit reference volume reads
+
+    d det F' / d tau = Div(c F'^-1 F'^-T Grad m),   c = det F' - 1 / lambda0^3 = (J - 1) / lambda0^3,
+
+the same seepage form as the drained steady state (``solid.fem.seepage``), which is this problem's
+long-time limit. Elements: Taylor-Hood, quadratic u and linear m on the quadratic mesh (inf-sup stable in
+the undrained limit tau -> 0, where the gel is incompressible). Time: BDF2 (first step backward Euler) or
+backward Euler, each with a predictor-corrector estimate of the local error on the outer radius and on
+the solvent content (relative to their total change), steps grown or cut by the estimate; a monolithic
+Newton with a backtracking line search on (u, m) at each step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+from skfem import Basis, ElementTriP1, LinearForm
+
+from .fem import (
+    GelShellSolver,
+    SolidState,
+    SurfaceLoad,
+    _inv2,
+    _StepFailure,
+    internal_force,
+    pore_coupling,
+    seepage,
+    seepage_stiffness,
+    surface_force,
+    surface_stiffness,
+    tangent_stiffness,
+)
+from .material import GelMaterial, _check_pH, free_swelling_stretch
+
+__all__ = [
+    "DEFAULT_DIFFUSIVITY",
+    "MEASURED_COOPERATIVE_DIFFUSIVITY",
+    "KineticState",
+    "KineticsConvergenceError",
+    "SwellingKinetics",
+    "Transient",
+    "cooperative_diffusivity",
+    "diffusivity_for_cooperative",
+    "drained_moduli",
+    "swelling_transient",
+]
+
+#: Cooperative diffusion coefficient of a polyacrylamide gel measured by light scattering and swelling
+#: kinetics, m^2/s (Tanaka & Fillmore, J. Chem. Phys. 70 (1979) 1214: about 3e-7 cm^2/s).
+MEASURED_COOPERATIVE_DIFFUSIVITY = 3.0e-11
+
+#: Default solvent diffusivity D of the flux law j = -(D C / kT) grad mu, m^2/s: the value that gives the
+#: paper's gel, neutral (pH 2, as Tanaka & Fillmore's polyacrylamide), the measured cooperative diffusion
+#: coefficient, D = D_c / ((1 - 1/J) (K + 4G/3) v / kT) (``diffusivity_for_cooperative``; a test checks
+#: the rounding). An effective parameter: it exceeds water's self-diffusivity (2.3e-9) because the model's
+#: permeability D v (1 - 1/J) / kT, with the paper's v, is far below a real gel's (docs/kinetics.md).
+DEFAULT_DIFFUSIVITY = 3.562e-8
+
+SurfaceLoadHistory = Callable[[float], SurfaceLoad | None]
+"""The load on the wetted surface at time t (s): pressure (with mu = v p) and shear; None: no load."""
+
+
+class KineticsConvergenceError(Exception):
+    """The time step fell below its floor (Newton kept failing); carries the time reached (s)."""
+
+    def __init__(self, message: str, *, time_s: float, step_s: float):
+        self.time_s = time_s
+        self.step_s = step_s
+        super().__init__(message)
+
+
+# ------------------------------------------------------------------------------------------------------
+# linear poroelastic constants of a free-swollen state
+def drained_moduli(material: GelMaterial, pH: float) -> tuple[float, float, float]:
+    """Drained tangent moduli (K, G, K + 4G/3) in Pa of the gel free-swollen at pH (fixed mu, Donnan ions).
+
+    Linearising sigma = (Nv/J)(b - I) + h(J) I about the stress-free state: G = Nv / lambda,
+    Lame lambda_L = J h'(J) + h(J), K = lambda_L + 2G/3 (units kT/v, converted to Pa).
+    """
+    lam = float(free_swelling_stretch(material, pH))
+    J = lam**3
+    h, dh, _ = material.osmotic(np.array([J]), pH)
+    G = material.Nv / lam
+    lame = float(J * dh[0] + h[0])
+    kv = material.kT_over_v_pa
+    return (lame + 2.0 * G / 3.0) * kv, G * kv, (lame + 2.0 * G) * kv
+
+
+def cooperative_diffusivity(material: GelMaterial, pH: float, diffusivity: float) -> float:
+    """Consolidation (cooperative diffusion) coefficient D_c = k (K + 4G/3) in m^2/s at the free-swollen
+    state at pH, with the permeability k = D v (J - 1) / (J kT) of the flux law."""
+    J = float(free_swelling_stretch(material, pH)) ** 3
+    _, _, M = drained_moduli(material, pH)
+    return diffusivity * (1.0 - 1.0 / J) * M / material.kT_over_v_pa
+
+
+def diffusivity_for_cooperative(material: GelMaterial, cooperative: float, pH: float = 2.0) -> float:
+    """The flux law's D (m^2/s) whose cooperative diffusivity at the free-swollen state at pH is given."""
+    return cooperative / cooperative_diffusivity(material, pH, 1.0)
+
+
+# ------------------------------------------------------------------------------------------------------
+# the solvent storage term (m rows are multiplied by the time step: units of det F' times area)
+@LinearForm
+def solvent_storage(q, w):
+    """int (BDF combination of det F') q R dA: the change of solvent per unit reference volume."""
+    return w.dJ * q * w.x[1]
+
+
+@dataclass
+class KineticState:
+    """A resumable state of the transient: time (s), bath pH, u (P2 DOFs, gel radii), m = mu / kT (P1
+    vertex values), and the previous step (u_prev, m_prev at time_s - dt_prev_s) for BDF2; next_step_s is
+    the step the controller proposes next. dt_prev_s = 0 means no history (the next step is backward Euler).
+    """
+
+    time_s: float
+    pH: float
+    u: NDArray
+    m: NDArray
+    u_prev: NDArray
+    dt_prev_s: float
+    next_step_s: float
+
+    KIND = "gel-kinetic-state"
+    FORMAT = 1
+
+    def to_arrays(self) -> dict[str, NDArray]:
+        """The state as named numeric arrays (npz); ``from_arrays`` reads them back exactly."""
+        return {
+            "kind": np.asarray(self.KIND), "format": np.asarray(self.FORMAT),
+            "time_s": np.asarray(float(self.time_s)), "pH": np.asarray(float(self.pH)),
+            "u": np.array(self.u, dtype=float), "m": np.array(self.m, dtype=float),
+            "u_prev": np.array(self.u_prev, dtype=float), "dt_prev_s": np.asarray(float(self.dt_prev_s)),
+            "next_step_s": np.asarray(float(self.next_step_s)),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, NDArray]) -> KineticState:
+        """A state from ``to_arrays`` output, checked: kind, format, names, finite float data."""
+        arrays = {name: np.asarray(a) for name, a in arrays.items()}
+        expected = {"kind", "format", "time_s", "pH", "u", "m", "u_prev", "dt_prev_s", "next_step_s"}
+        if set(arrays) != expected:
+            raise ValueError(f"is not a kinetic gel state: arrays {sorted(arrays)}, expected {sorted(expected)}")
+        if str(arrays["kind"]) != cls.KIND or arrays["kind"].dtype.kind != "U":
+            raise ValueError(f"holds kind {str(arrays['kind'])[:40]!r}, expected {cls.KIND!r}")
+        if arrays["format"].dtype.kind not in "iu" or int(arrays["format"]) != cls.FORMAT:
+            raise ValueError(f"has format {str(arrays['format'])[:40]}, expected {cls.FORMAT}")
+        for name in expected - {"kind", "format"}:
+            a = arrays[name]
+            if a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+                raise ValueError(f"has {name} of dtype {a.dtype} or with non-finite values")
+        for name in ("time_s", "pH", "dt_prev_s", "next_step_s"):
+            if arrays[name].shape != ():
+                raise ValueError(f"has {name} of shape {arrays[name].shape}, expected a scalar")
+        if arrays["u"].ndim != 1 or arrays["u_prev"].shape != arrays["u"].shape or arrays["m"].ndim != 1:
+            raise ValueError("has u, u_prev or m of the wrong shape (1D, u_prev like u)")
+        return cls(time_s=float(arrays["time_s"]), pH=float(_check_pH(arrays["pH"])), u=arrays["u"].copy(),
+                   m=arrays["m"].copy(), u_prev=arrays["u_prev"].copy(), dt_prev_s=float(arrays["dt_prev_s"]),
+                   next_step_s=float(arrays["next_step_s"]))
+
+
+@dataclass(frozen=True)
+class Transient:
+    """The swelling transient: one entry per accepted time level (t = 0 first).
+
+    outer_radius_m: effective radius (largest radial coordinate of the surface); solvent_volume_m3: the
+    solvent in the gel, V - V_dry; inflow_m3: solvent that entered through the wetted surface during the
+    step ending there (the consistent surface flux times the step; 0 at t = 0). radius_from_m / radius_to_m:
+    equilibrium radii at pH_from and pH_to; t50_s / t90_s: first times the radius covers 50% / 90% of that
+    change (linear interpolation between time levels; nan if not reached).
+    """
+
+    times_s: NDArray
+    outer_radius_m: NDArray
+    solvent_volume_m3: NDArray
+    inflow_m3: NDArray
+    pH_from: float
+    pH_to: float
+    radius_from_m: float
+    radius_to_m: float
+    solvent_from_m3: float
+    solvent_to_m3: float
+    t50_s: float
+    t90_s: float
+    diffusivity: float
+    scheme: str
+    steps: int
+    rejected: int
+    newton_iterations: int
+    state: KineticState
+
+    def time_to_fraction(self, fraction: float) -> float:
+        """First time (s) the radius covers ``fraction`` of its equilibrium change; nan if never."""
+        return _crossing(self.times_s, self.outer_radius_m, self.radius_from_m, self.radius_to_m, fraction)
+
+
+def _crossing(t: NDArray, r: NDArray, r0: float, r1: float, fraction: float) -> float:
+    if r1 == r0:
+        return float("nan")
+    s = (r - r0) / (r1 - r0)
+    above = np.nonzero(s >= fraction)[0]
+    if above.size == 0:
+        return float("nan")
+    k = int(above[0])
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (fraction - s[k - 1]) * (t[k] - t[k - 1]) / (s[k] - s[k - 1]))
+
+
+# ------------------------------------------------------------------------------------------------------
+class SwellingKinetics:
+    """Time stepper of the (u, m) transient on a ``GelShellSolver``'s mesh and forms (Taylor-Hood P2/P1).
+
+    ``load(t)`` gives the surface load at time t in s (None: none); its pressure is both the traction and
+    the wetted surface's chemical potential m = p / (kT/v). Lengths in m, times in s, D in m^2/s.
+    """
+
+    def __init__(self, material: GelMaterial, *, core: str = "bonded", level: str = "coarse",
+                 core_radius: float = 0.25e-3, gel_radius: float = 1.0e-3, reference_pH: float = 2.0,
+                 diffusivity: float = DEFAULT_DIFFUSIVITY, load: SurfaceLoadHistory | None = None,
+                 scheme: str = "bdf2", rtol: float = 1e-4, max_step_s: float | None = None,
+                 newton_tol: float = 1e-10, max_newton: int = 15):
+        if not (np.isfinite(diffusivity) and diffusivity > 0.0):
+            raise ValueError(f"diffusivity must be positive (m^2/s), got {diffusivity!r}")
+        if scheme not in ("bdf2", "euler"):
+            raise ValueError(f"scheme must be 'bdf2' or 'euler', got {scheme!r}")
+        if not 0.0 < rtol < 1.0:
+            raise ValueError(f"rtol must lie in (0, 1), got {rtol!r}")
+        self.solver = GelShellSolver(material, core_radius, gel_radius, reference_pH, core=core, level=level)
+        self.material = material
+        self.diffusivity = float(diffusivity)
+        self.scheme = scheme
+        self.rtol = float(rtol)
+        self.load = load
+        s = self.solver
+        self._L = s.gel_radius
+        self._time_unit = self._L**2 / self.diffusivity  # seconds per unit of tau
+        self._max_dtau = np.inf if max_step_s is None else float(max_step_s) / self._time_unit
+        self._kv = material.kT_over_v_pa
+        self._tol = newton_tol
+        self._max_newton = max_newton
+        mesh = s.mesh
+        self._ub = s._basis
+        self._pb = Basis(mesh, ElementTriP1(), intorder=4)  # m: linear, at the vertices (DOF i = vertex i)
+        if not np.allclose(self._pb.X, self._ub.X):
+            raise RuntimeError("the u and m bases must share the quadrature points")
+        self._nu, self._nm = self._ub.N, self._pb.N
+        self._wet = s._surface_nodes[s._surface_nodes < mesh.nvertices]  # outer-surface vertices, in order
+        self._wet_dofs = s._node_dofs[:, self._wet]
+        interior = np.ones(self._nm)
+        interior[self._wet] = 0.0
+        self._interior = sp.diags(interior)
+        self._surface_rows = sp.diags(1.0 - interior)
+        self._free = np.concatenate([s._free, self._nu + np.arange(self._nm)])
+        self._R = self._ub.global_coordinates()[1]
+        self._dx = self._ub.dx
+
+    # -- kinematics ---------------------------------------------------------------------------------
+    def _kinematics(self, u: NDArray) -> dict:
+        uq = self._ub.interpolate(u)
+        F = np.eye(2)[:, :, None, None] + uq.grad
+        F_h = 1.0 + uq[1] / self._R
+        Finv, det = _inv2(F)
+        return {"Finv": Finv, "F_h": F_h, "detF": det * F_h}
+
+    def det_f(self, u: NDArray) -> NDArray:
+        """det F' at the quadrature points (J / lambda0^3)."""
+        return self._kinematics(u)["detF"]
+
+    def solvent_content(self, u: NDArray) -> float:
+        """Dimensionless solvent content int (det F' - lambda0^-3) R dA (times 2 pi L^3: m^3 of solvent)."""
+        return float(np.sum((self.det_f(u) - self.solver.lambda0**-3) * self._R * self._dx))
+
+    def volume_m3(self, content: float) -> float:
+        """Solvent volume (m^3) of a dimensionless content."""
+        return 2.0 * np.pi * self._L**3 * content
+
+    def outer_radius(self, u: NDArray, pH: float) -> float:
+        """Effective radius (m) of the displacement u (the solver's definition)."""
+        self.solver.set_state(SolidState(u=u, pH=pH))
+        return self.solver.effective_radius()
+
+    # -- the discrete system ------------------------------------------------------------------------
+    def _wetted(self, u: NDArray, load: SurfaceLoad | None) -> tuple[NDArray, NDArray]:
+        """m at the outer-surface vertices (deformed polar angle) and its derivative in their u (2, n)."""
+        if load is None:
+            return np.zeros(self._wet.size), np.zeros((2, self._wet.size))
+        X = self.solver.mesh.doflocs[:, self._wet] + u[self._wet_dofs]
+        theta = np.arctan2(np.clip(X[1], 0.0, None), X[0])
+        p, dp, _, _ = load.evaluate(theta)
+        dtheta = np.array([-X[1], X[0]]) / (X[0] ** 2 + X[1] ** 2)
+        return p / self._kv, dp / self._kv * dtheta
+
+    def _system(self, z: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float, dtau: float,
+                tangent: bool = True):
+        """Residual (u rows: force; m rows: storage + dtau seepage, m - p/(kT/v) at the surface) and the
+        Jacobian. dJ_old: the old time levels' part of the BDF combination; a: its new-level weight."""
+        s = self.solver
+        u, m = z[: self._nu], z[self._nu:]
+        mf = s._material_fields(u, pH)
+        kin = self._kinematics(u)
+        pore = self._pb.interpolate(m) * kin["detF"]  # h(J) -> h(J) - m: kappa1, kappa2 lose m det F'
+        mf["kappa1"] = mf["kappa1"] - pore
+        mf["kappa2"] = mf["kappa2"] - pore
+        res_u = internal_force.assemble(self._ub, **mf)
+        sf = s._surface_fields(u, load) if load is not None else None
+        if sf is not None:
+            res_u -= surface_force.assemble(s._fbasis, **sf)
+        seep = {**kin, "c": kin["detF"] - s.lambda0**-3,
+                "gm": np.einsum("ji...,j...->i...", kin["Finv"], self._pb.interpolate(m).grad)}
+        S = seepage.assemble(self._pb, **seep)
+        raw = solvent_storage.assemble(self._pb, dJ=a * kin["detF"] + dJ_old) + dtau * (S @ m)
+        res_m = raw.copy()
+        m_wet, dm_wet = self._wetted(u, load)
+        res_m[self._wet] = m[self._wet] - m_wet
+        res = np.concatenate([res_u, res_m])
+        if not np.all(np.isfinite(res)):
+            raise _StepFailure(np.inf)
+        if not tangent:
+            return res, raw, None
+        K_uu = tangent_stiffness.assemble(self._ub, **mf)
+        if sf is not None:
+            K_uu -= surface_stiffness.assemble(s._fbasis, **sf)
+        K_um = pore_coupling.assemble(self._pb, self._ub, **kin)
+        K_mu = self._interior @ (-a * K_um.T + dtau * seepage_stiffness.assemble(self._ub, self._pb, **seep))
+        K_mu = K_mu + sp.coo_matrix((-dm_wet.ravel(), (np.tile(self._wet, 2), self._wet_dofs.ravel())),
+                                    shape=(self._nm, self._nu))
+        K_mm = self._interior @ (dtau * S) + self._surface_rows
+        return res, raw, sp.bmat([[K_uu, K_um], [K_mu, K_mm]], format="csc")
+
+    def _norm(self, res: NDArray) -> float:
+        ru = res[self.solver._free] / self.material.Nv
+        return float(np.sqrt(ru @ ru + res[self._nu:] @ res[self._nu:]))
+
+    def _newton(self, z0: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float,
+                dtau: float) -> tuple[NDArray, NDArray, int]:
+        z = z0.copy()
+        free = self._free
+        res, raw, K = self._system(z, pH, load, dJ_old, a, dtau)
+        norm = self._norm(res)
+        for it in range(1, self._max_newton + 1):
+            if norm <= self._tol:
+                return z, raw, it - 1
+            dz = np.zeros_like(z)
+            dz[free] = spla.spsolve(K[free][:, free], -res[free])
+            if not np.all(np.isfinite(dz)):
+                raise _StepFailure(norm, it)
+            alpha = 1.0
+            while True:
+                trial = z + alpha * dz
+                try:
+                    res_t, _, _ = self._system(trial, pH, load, dJ_old, a, dtau, tangent=False)
+                    norm_t = self._norm(res_t)
+                except _StepFailure:
+                    norm_t = np.inf
+                if norm_t <= (1.0 - 1e-4 * alpha) * norm or (np.isfinite(norm_t) and alpha < 0.1):
+                    break
+                alpha *= 0.5
+                if alpha < 1e-3:
+                    raise _StepFailure(norm, it)
+            z = trial
+            res, raw, K = self._system(z, pH, load, dJ_old, a, dtau)
+            norm = self._norm(res)
+        if norm <= self._tol:
+            return z, raw, self._max_newton
+        raise _StepFailure(norm, self._max_newton)
+
+    # -- the transient ------------------------------------------------------------------------------
+    def equilibrium(self, pH: float) -> NDArray:
+        """Traction-free equilibrium displacement at pH (continuation from the reference state)."""
+        s = self.solver
+        s.set_state(SolidState(u=np.zeros(self._nu), pH=s.reference_pH))
+        s.solve(pH)
+        return s.get_state().u
+
+    def initial_state(self, pH_from: float, pH_to: float) -> KineticState:
+        """The equilibrium at pH_from at t = 0, in a bath at pH_to from then on."""
+        u = self.equilibrium(pH_from)
+        tau_ref = self._tau_scale(pH_to)
+        return KineticState(time_s=0.0, pH=float(pH_to), u=u, m=np.zeros(self._nm), u_prev=u.copy(),
+                            dt_prev_s=0.0, next_step_s=1e-7 * tau_ref * self._time_unit)
+
+    def _tau_scale(self, pH: float) -> float:
+        """1 / (D_c / D) at the free-swollen state at pH: the consolidation time of a unit radius in tau."""
+        return 1.0 / cooperative_diffusivity(self.material, pH, 1.0)
+
+    def run(self, state: KineticState, until_s: float, *, pH_from: float, on_step=None) -> Transient:
+        """March from ``state`` to ``until_s`` (s). pH_from only fixes the equilibrium the change is
+        measured from (t50, t90). ``on_step(t_s, u, m)`` is called after each accepted step."""
+        if not until_s > state.time_s:
+            raise ValueError(f"until_s must exceed the state's time {state.time_s} s, got {until_s!r}")
+        pH = state.pH
+        u_from, u_to = self.equilibrium(pH_from), self.equilibrium(pH)
+        r_from, r_to = self.outer_radius(u_from, pH_from), self.outer_radius(u_to, pH)
+        s_from, s_to = self.solvent_content(u_from), self.solvent_content(u_to)
+        scale_r = max(abs(r_to - r_from), 1e-9 * self._L) / self._L
+        scale_s = max(abs(s_to - s_from), 1e-9 * abs(s_to))
+        T = self._time_unit
+        tau, tau_end = state.time_s / T, until_s / T
+        u, m, u_prev = state.u.copy(), state.m.copy(), state.u_prev.copy()
+        h_prev = state.dt_prev_s / T
+        h = min(state.next_step_s / T, self._max_dtau)
+        z = np.concatenate([u, m])
+        # history of accepted levels for the predictor: (tau, r / L, content, z)
+        hist = [(tau, self.outer_radius(u, pH) / self._L, self.solvent_content(u), z.copy())]
+        if h_prev > 0.0:
+            hist.insert(0, (tau - h_prev, self.outer_radius(u_prev, pH) / self._L, self.solvent_content(u_prev),
+                            np.concatenate([u_prev, m])))
+        times, radii, contents, inflows = [tau * T], [hist[-1][1] * self._L], [hist[-1][2]], [0.0]
+        J_n = self.det_f(u)
+        J_nm1 = self.det_f(u_prev)
+        steps = rejected = newton = 0
+        h_floor = 1e-14 * max(tau_end, 1.0)
+        while tau < tau_end * (1.0 - 1e-14):
+            h = min(h, tau_end - tau, self._max_dtau)
+            bdf2 = self.scheme == "bdf2" and h_prev > 0.0
+            if bdf2:
+                w = h / h_prev
+                a, b, c = (1 + 2 * w) / (1 + w), 1 + w, w**2 / (1 + w)
+            else:
+                a, b, c = 1.0, 1.0, 0.0
+            dJ_old = -b * J_n + c * J_nm1
+            tau_new = tau + h
+            load = self.load(tau_new * T) if self.load is not None else None
+            guess = z if len(hist) < 2 else z + (z - hist[-2][3]) * (h / (tau - hist[-2][0]))
+            try:
+                z_new, raw, its = self._newton(guess, pH, load, dJ_old, a, h)
+            except _StepFailure as fail:
+                newton += fail.iterations
+                rejected += 1
+                h *= 0.25
+                if h < h_floor:
+                    raise KineticsConvergenceError(
+                        f"gel kinetics: Newton failed at t = {tau * T:.6g} s with the step down to "
+                        f"{h * T:.3g} s (residual {fail.residual:.3e})", time_s=tau * T, step_s=h * T) from None
+                continue
+            newton += its
+            u_new = z_new[: self._nu]
+            r_new = self.outer_radius(u_new, pH) / self._L
+            s_new = self.solvent_content(u_new)
+            err = self._error(hist, tau_new, r_new, s_new, bdf2, scale_r, scale_s)
+            order = 2 if bdf2 else 1
+            if err > 1.0:
+                rejected += 1
+                h *= max(0.2, 0.9 * err ** (-1.0 / (order + 1)))
+                continue
+            steps += 1
+            J_nm1, J_n = J_n, self.det_f(u_new)
+            u_prev, z = z[: self._nu].copy(), z_new
+            h_prev, tau = h, tau_new
+            hist = (hist + [(tau, r_new, s_new, z.copy())])[-3:]
+            times.append(tau * T)
+            radii.append(r_new * self._L)
+            contents.append(s_new)
+            inflows.append(float(raw[self._wet].sum()))
+            if on_step is not None:
+                on_step(tau * T, z[: self._nu], z[self._nu:])
+            grow = 2.0 if err == 0.0 else min(2.0, max(0.2, 0.9 * err ** (-1.0 / (order + 1))))
+            h *= grow
+        t_arr, r_arr = np.array(times), np.array(radii)
+        final = KineticState(time_s=tau * T, pH=pH, u=z[: self._nu].copy(), m=z[self._nu:].copy(),
+                             u_prev=u_prev, dt_prev_s=h_prev * T, next_step_s=h * T)
+        V = self.volume_m3
+        return Transient(
+            times_s=t_arr, outer_radius_m=r_arr, solvent_volume_m3=np.array([V(x) for x in contents]),
+            inflow_m3=np.array([V(x) for x in inflows]), pH_from=float(pH_from), pH_to=float(pH),
+            radius_from_m=r_from, radius_to_m=r_to, solvent_from_m3=V(s_from), solvent_to_m3=V(s_to),
+            t50_s=_crossing(t_arr, r_arr, r_from, r_to, 0.5), t90_s=_crossing(t_arr, r_arr, r_from, r_to, 0.9),
+            diffusivity=self.diffusivity, scheme=self.scheme, steps=steps, rejected=rejected,
+            newton_iterations=newton, state=final,
+        )
+
+    def _error(self, hist, tau_new: float, r_new: float, s_new: float, bdf2: bool, scale_r: float,
+               scale_s: float) -> float:
+        """Local error estimate over rtol, Milne's device: the corrector minus a polynomial predictor
+        through the last accepted levels, times C_corr / (C_corr + C_pred) (both errors of one sign).
+
+        BDF2 (three levels): C_corr = h^3 (1 + w)^2 / (6 w (1 + 2 w)), w = h / h_prev, and the quadratic
+        predictor's C_pred = h (h + h1) (h + h1 + h2) / 6; backward Euler (or BDF2 with two levels, an
+        upper bound): C_corr = h^2 / 2 and the linear predictor's C_pred = h (h + h1) / 2.
+        """
+        if len(hist) < 2:
+            return 0.0  # the first step: no history (it starts with a tiny step)
+        h = tau_new - hist[-1][0]
+        ts = np.array([x[0] for x in hist])
+        ys = np.array([[x[1], x[2]] for x in hist])
+        if bdf2 and len(hist) >= 3:
+            h1 = ts[-1] - ts[-2]
+            w = h / h1
+            c_corr = (1 + w) ** 2 / (6 * w * (1 + 2 * w)) * h**3
+            c_pred = h * (tau_new - ts[-2]) * (tau_new - ts[-3]) / 6.0
+            pred = np.array([_lagrange(ts[-3:], ys[-3:, k], tau_new) for k in range(2)])
+        else:
+            c_corr = 0.5 * h**2
+            c_pred = 0.5 * h * (tau_new - ts[-2])
+            pred = ys[-1] + (ys[-1] - ys[-2]) * (h / (ts[-1] - ts[-2]))
+        diff = np.abs(np.array([r_new, s_new]) - pred) / np.array([scale_r, scale_s])
+        return float(np.max(diff) * c_corr / (c_corr + c_pred) / self.rtol)
+
+
+def _lagrange(ts: NDArray, ys: NDArray, t: float) -> float:
+    out = 0.0
+    for i in range(ts.size):
+        li = 1.0
+        for j in range(ts.size):
+            if j != i:
+                li *= (t - ts[j]) / (ts[i] - ts[j])
+        out += li * ys[i]
+    return out
+
+
+def swelling_transient(
+    material: GelMaterial,
+    pH_from: float,
+    pH_to: float,
+    until_s: float,
+    *,
+    diffusivity: float = DEFAULT_DIFFUSIVITY,
+    level: str = "coarse",
+    core: str = "bonded",
+    core_radius: float = 0.25e-3,
+    gel_radius: float = 1.0e-3,
+    reference_pH: float = 2.0,
+    load: SurfaceLoadHistory | None = None,
+    scheme: str = "bdf2",
+    rtol: float = 1e-4,
+    max_step_s: float | None = None,
+    resume: KineticState | None = None,
+) -> Transient:
+    """Swelling (or deswelling) of the gel after the bath's pH steps from pH_from to pH_to at t = 0.
+
+    Starts from the equilibrium at pH_from (or from ``resume``, a ``Transient.state``) and integrates to
+    until_s seconds. ``load(t)`` is the surface load at t s (flow coupling); None: no load.
+    """
+    _check_pH(pH_from)
+    _check_pH(pH_to)
+    if not (math.isfinite(until_s) and until_s > 0.0):
+        raise ValueError(f"until_s must be a positive time in s, got {until_s!r}")
+    kin = SwellingKinetics(material, core=core, level=level, core_radius=core_radius, gel_radius=gel_radius,
+                           reference_pH=reference_pH, diffusivity=diffusivity, load=load, scheme=scheme,
+                           rtol=rtol, max_step_s=max_step_s)
+    if resume is not None:
+        if resume.u.shape != (kin._nu,) or resume.m.shape != (kin._nm,):
+            raise ValueError(f"resume state has u {resume.u.shape} and m {resume.m.shape}, expected "
+                             f"({kin._nu},) and ({kin._nm},) for this mesh")
+        if abs(resume.pH - pH_to) > 0.0:
+            raise ValueError(f"resume state is in a bath at pH {resume.pH}, not pH_to = {pH_to}")
+        state = resume
+    else:
+        state = kin.initial_state(pH_from, pH_to)
+    return kin.run(state, until_s, pH_from=pH_from)
