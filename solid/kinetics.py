@@ -69,7 +69,7 @@ MEASURED_COOPERATIVE_DIFFUSIVITY = 3.0e-11
 #: coefficient, D = D_c / ((1 - 1/J) (K + 4G/3) v / kT) (``diffusivity_for_cooperative``; a test checks
 #: the rounding). An effective parameter: it exceeds water's self-diffusivity (2.3e-9) because the model's
 #: permeability D v (1 - 1/J) / kT, with the paper's v, is far below a real gel's (docs/kinetics.md).
-DEFAULT_DIFFUSIVITY = 3.562e-8
+DEFAULT_DIFFUSIVITY = 3.56e-8
 
 SurfaceLoadHistory = Callable[[float], SurfaceLoad | None]
 """The load on the wetted surface at time t (s): pressure (with mu = v p) and shear; None: no load."""
@@ -325,7 +325,8 @@ class SwellingKinetics:
         seep = {**kin, "c": kin["detF"] - s.lambda0**-3,
                 "gm": np.einsum("ji...,j...->i...", kin["Finv"], self._pb.interpolate(m).grad)}
         S = seepage.assemble(self._pb, **seep)
-        raw = solvent_storage.assemble(self._pb, dJ=a * kin["detF"] + dJ_old) + dtau * (S @ m)
+        storage = solvent_storage.assemble(self._pb, dJ=a * kin["detF"] + dJ_old)
+        raw = storage + dtau * (S @ m)
         res_m = raw.copy()
         m_wet, dm_wet = self._wetted(u, load)
         res_m[self._wet] = m[self._wet] - m_wet
@@ -333,7 +334,7 @@ class SwellingKinetics:
         if not np.all(np.isfinite(res)):
             raise _StepFailure(np.inf)
         if not tangent:
-            return res, raw, None
+            return res, raw, storage, None
         K_uu = tangent_stiffness.assemble(self._ub, **mf)
         if sf is not None:
             K_uu -= surface_stiffness.assemble(s._fbasis, **sf)
@@ -342,21 +343,29 @@ class SwellingKinetics:
         K_mu = K_mu + sp.coo_matrix((-dm_wet.ravel(), (np.tile(self._wet, 2), self._wet_dofs.ravel())),
                                     shape=(self._nm, self._nu))
         K_mm = self._interior @ (dtau * S) + self._surface_rows
-        return res, raw, sp.bmat([[K_uu, K_um], [K_mu, K_mm]], format="csc")
+        return res, raw, storage, sp.bmat([[K_uu, K_um], [K_mu, K_mm]], format="csc")
 
     def _norm(self, res: NDArray) -> float:
+        """Merit function of the line search: the u rows over Nv and the m rows (units of det F' dA)."""
         ru = res[self.solver._free] / self.material.Nv
         return float(np.sqrt(ru @ ru + res[self._nu:] @ res[self._nu:]))
+
+    def _converged(self, res: NDArray, storage: NDArray, previous: float) -> tuple[bool, float]:
+        """Force rows below tol (relative to Nv); m rows below 1e-10 of the step's storage vector, so that
+        the solvent balance closes to round-off however small the step (or stagnant at round-off)."""
+        ru = float(np.linalg.norm(res[self.solver._free])) / self.material.Nv
+        rm = float(np.linalg.norm(res[self._nu:])) / max(float(np.linalg.norm(storage)), 1e-300)
+        done = ru <= self._tol and (rm <= 1e-10 or (rm <= 1e-6 and rm > 0.1 * previous))
+        return done, rm
 
     def _newton(self, z0: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float,
                 dtau: float) -> tuple[NDArray, NDArray, int]:
         z = z0.copy()
         free = self._free
-        res, raw, K = self._system(z, pH, load, dJ_old, a, dtau)
+        res, raw, storage, K = self._system(z, pH, load, dJ_old, a, dtau)
         norm = self._norm(res)
+        rm = np.inf
         for it in range(1, self._max_newton + 1):
-            if norm <= self._tol:
-                return z, raw, it - 1
             dz = np.zeros_like(z)
             dz[free] = spla.spsolve(K[free][:, free], -res[free])
             if not np.all(np.isfinite(dz)):
@@ -365,20 +374,24 @@ class SwellingKinetics:
             while True:
                 trial = z + alpha * dz
                 try:
-                    res_t, _, _ = self._system(trial, pH, load, dJ_old, a, dtau, tangent=False)
+                    res_t, _, _, _ = self._system(trial, pH, load, dJ_old, a, dtau, tangent=False)
                     norm_t = self._norm(res_t)
                 except _StepFailure:
                     norm_t = np.inf
                 if norm_t <= (1.0 - 1e-4 * alpha) * norm or (np.isfinite(norm_t) and alpha < 0.1):
                     break
+                if norm <= 1e-3 * self._tol:  # at round-off: no decrease to be had, take the full step
+                    alpha = 1.0
+                    break
                 alpha *= 0.5
                 if alpha < 1e-3:
                     raise _StepFailure(norm, it)
-            z = trial
-            res, raw, K = self._system(z, pH, load, dJ_old, a, dtau)
+            z = z + alpha * dz
+            res, raw, storage, K = self._system(z, pH, load, dJ_old, a, dtau)
             norm = self._norm(res)
-        if norm <= self._tol:
-            return z, raw, self._max_newton
+            done, rm = self._converged(res, storage, rm)
+            if done:
+                return z, raw, it
         raise _StepFailure(norm, self._max_newton)
 
     # -- the transient ------------------------------------------------------------------------------

@@ -1,0 +1,201 @@
+"""Swelling kinetics after a step in the bath pH (solid/kinetics.py, docs/kinetics.md).
+
+Each check states its tolerance; the measured values are in docs/kinetics.md. Coarse gel meshes.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from solid import GelMaterial, GelShellSolver, SurfaceLoad, free_swelling_stretch
+from solid.kinetics import (
+    DEFAULT_DIFFUSIVITY,
+    MEASURED_COOPERATIVE_DIFFUSIVITY,
+    KineticState,
+    cooperative_diffusivity,
+    diffusivity_for_cooperative,
+    drained_moduli,
+    swelling_transient,
+)
+
+MAT = GelMaterial()
+KV = MAT.kT_over_v_pa
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def valve_swelling():
+    """The valve gel (bonded, coarse) swelling from pH 4.15 to 5.6, to 6e4 s, BDF2, rtol 1e-3."""
+    return swelling_transient(MAT, 4.15, 5.6, 6.0e4, level="coarse", rtol=1e-3)
+
+
+def test_default_diffusivity_gives_the_measured_cooperative_diffusivity_at_pH_2():
+    """D_c = D (1 - 1/J)(K + 4G/3) v/kT of the neutral gel equals Tanaka & Fillmore's 3e-11 m^2/s (1e-3)."""
+    dc = cooperative_diffusivity(MAT, 2.0, DEFAULT_DIFFUSIVITY)
+    assert dc == pytest.approx(MEASURED_COOPERATIVE_DIFFUSIVITY, rel=1e-3)
+    assert diffusivity_for_cooperative(MAT, MEASURED_COOPERATIVE_DIFFUSIVITY) == pytest.approx(
+        DEFAULT_DIFFUSIVITY, rel=1e-3)
+
+
+@pytest.mark.parametrize("pH", [2.0, 5.0, 5.6])
+def test_drained_moduli_match_finite_differences_of_the_cauchy_stress(pH):
+    """K from an isotropic stretch, G from a simple shear of the free-swollen state (central differences,
+    1e-6 relative)."""
+    K, G, M = drained_moduli(MAT, pH)
+    lam = float(free_swelling_stretch(MAT, pH))
+    e = 1e-6
+    sig = [MAT.cauchy_stress(lam * (1.0 + s * e) * np.eye(3), pH)[0, 0] for s in (1.0, -1.0)]
+    K_fd = (sig[0] - sig[1]) / (2.0 * 3.0 * e) * KV
+    shear = lam * (np.eye(3) + e * np.outer([1.0, 0, 0], [0, 1.0, 0]))
+    G_fd = MAT.cauchy_stress(shear, pH)[0, 1] / e * KV
+    assert K == pytest.approx(K_fd, rel=1e-6)
+    assert G == pytest.approx(G_fd, rel=1e-6)
+    assert M == pytest.approx(K + 4.0 * G / 3.0, rel=1e-12)
+
+
+def test_long_time_limit_is_the_equilibrium_at_the_final_pH():
+    """After 3e6 s (about 70 of the slowest time constant) the radius equals the equilibrium solver's at
+    pH 5.6 to 1e-4 relative (measured 1e-8), the solvent to 1e-4, and mu/v has decayed below 1e-3 Pa."""
+    tr = swelling_transient(MAT, 4.15, 5.6, 3.0e6, level="coarse", rtol=1e-3)
+    eq = GelShellSolver(MAT, level="coarse")
+    eq.solve(5.6)
+    assert tr.outer_radius_m[-1] == pytest.approx(eq.effective_radius(), rel=1e-4)
+    assert tr.solvent_volume_m3[-1] == pytest.approx(tr.solvent_to_m3, rel=1e-4)
+    assert np.max(np.abs(tr.state.m)) * KV < 1e-3
+
+
+def _linear_time_constant(pH: float, radius: float, diffusivity: float) -> float:
+    """Slowest time constant a^2 / (D_c x1^2) of linear poroelasticity for a free sphere (docs/kinetics.md):
+    x1 the first positive root of x^2 sin x = (4G/M)(sin x - x cos x)."""
+    _, G, M = drained_moduli(MAT, pH)
+    g = 4.0 * G / M
+
+    def f(x):
+        return x**2 * np.sin(x) - g * (np.sin(x) - x * np.cos(x))
+
+    x1 = brentq(f, 1e-2, np.pi)  # between the double root at 0 and pi
+    return radius**2 / (cooperative_diffusivity(MAT, pH, diffusivity) * x1**2)
+
+
+def test_small_step_relaxes_with_the_linear_poroelastic_time_constant():
+    """Free sphere, pH 5.0 -> 5.02: the late decay rate of r_to - r(t) (fit over 2 to 4 time constants)
+    gives the linear theory's slowest time constant to 3% (measured 1.4% coarse, 0.5% medium)."""
+    lam0 = float(free_swelling_stretch(MAT, 2.0))
+    a = 1e-3 * float(free_swelling_stretch(MAT, 5.02)) / lam0
+    tau1 = _linear_time_constant(5.02, a, DEFAULT_DIFFUSIVITY)
+    tr = swelling_transient(MAT, 5.0, 5.02, 4.2 * tau1, core="none", level="coarse", rtol=1e-4,
+                            max_step_s=tau1 / 40.0)
+    t = tr.times_s
+    sel = (t > 2.0 * tau1) & (t < 4.0 * tau1)
+    assert sel.sum() > 20
+    slope = np.polyfit(t[sel], np.log(np.abs(tr.radius_to_m - tr.outer_radius_m[sel])), 1)[0]
+    assert -1.0 / slope == pytest.approx(tau1, rel=0.03)
+
+
+def test_linear_spectrum_limits():
+    """The eigenvalue equation's limits: G -> 0 gives x1 = pi (the series of Tanaka & Fillmore's
+    e(a) = 0 surface), and its root for the gel at pH 5.02 lies below pi (shear stiffens the surface)."""
+    def root(g):
+        return brentq(lambda x: x**2 * np.sin(x) - g * (np.sin(x) - x * np.cos(x)), 1e-2,
+                      np.pi)
+    assert root(1e-12) == pytest.approx(np.pi, rel=1e-9)
+    _, G, M = drained_moduli(MAT, 5.02)
+    assert 2.0 < root(4.0 * G / M) < np.pi
+
+
+def test_doubling_the_diffusivity_halves_every_time(valve_swelling):
+    """t50 and t90 scale as 1/D exactly (1e-6 relative; the scheme marches in t D / L^2)."""
+    fast = swelling_transient(MAT, 4.15, 5.6, 3.0e4, level="coarse", rtol=1e-3, diffusivity=2 * DEFAULT_DIFFUSIVITY)
+    assert fast.t50_s == pytest.approx(valve_swelling.t50_s / 2.0, rel=1e-6)
+    assert fast.t90_s == pytest.approx(valve_swelling.t90_s / 2.0, rel=1e-6)
+
+
+def test_doubling_the_geometry_quadruples_every_time(valve_swelling):
+    """Core and gel radii doubled: t50 and t90 times 4 (1e-6 relative), radii times 2 (1e-12)."""
+    big = swelling_transient(MAT, 4.15, 5.6, 2.4e5, level="coarse", rtol=1e-3, core_radius=0.5e-3,
+                             gel_radius=2.0e-3)
+    assert big.t50_s == pytest.approx(4.0 * valve_swelling.t50_s, rel=1e-6)
+    assert big.t90_s == pytest.approx(4.0 * valve_swelling.t90_s, rel=1e-6)
+    assert big.radius_to_m == pytest.approx(2.0 * valve_swelling.radius_to_m, rel=1e-12)
+
+
+def test_solvent_change_per_step_equals_the_surface_inflow_backward_euler():
+    """Backward Euler: the change of the solvent content over each step equals the step's consistent
+    surface flux times the step, to 1e-8 of the change (measured below 1e-10)."""
+    tr = swelling_transient(MAT, 4.15, 5.6, 2.0e4, level="coarse", rtol=1e-3, scheme="euler")
+    dS = np.diff(tr.solvent_volume_m3)
+    assert tr.steps > 10
+    assert np.max(np.abs(dS - tr.inflow_m3[1:]) / np.abs(dS)) < 1e-8
+
+
+def test_solvent_balance_of_bdf2(valve_swelling):
+    """BDF2: a (S_n+1 - S_n) - c (S_n - S_n-1) equals the step's inflow (1e-8 of the first term), with the
+    step weights a = (1 + 2w)/(1 + w), c = w^2/(1 + w), w = h_n / h_n-1 (backward Euler on the first step)."""
+    tr = valve_swelling
+    t, S = tr.times_s, tr.solvent_volume_m3
+    h = np.diff(t)
+    dS = np.diff(S)
+    w = h[1:] / h[:-1]
+    a, c = (1 + 2 * w) / (1 + w), w**2 / (1 + w)
+    lhs = a * dS[1:] - c * dS[:-1]
+    assert abs(dS[0] - tr.inflow_m3[1]) < 1e-8 * abs(dS[0])
+    assert np.max(np.abs(lhs - tr.inflow_m3[2:]) / np.abs(a * dS[1:])) < 1e-8
+
+
+def test_uniform_surface_pressure_changes_nothing(valve_swelling):
+    """A uniform 5000 Pa from t = 0+ (traction and mu = v p) shifts mu by a constant: the radius history is
+    unchanged (1e-8 relative; measured 1e-14)."""
+    tr = swelling_transient(MAT, 4.15, 5.6, 6.0e4, level="coarse", rtol=1e-3,
+                            load=lambda t: SurfaceLoad.uniform(5000.0))
+    ref = valve_swelling
+    assert tr.times_s.shape == ref.times_s.shape
+    np.testing.assert_allclose(tr.outer_radius_m, ref.outer_radius_m, rtol=1e-8)
+    assert np.max(np.abs(tr.state.m * KV - 5000.0 - ref.state.m * KV)) < 1e-6 * 5000.0
+
+
+def test_state_round_trip_and_resume(valve_swelling):
+    """The state survives to_arrays/from_arrays exactly; resuming at 2e4 s to 6e4 s agrees with the
+    uninterrupted run to 1e-3 of the radius change (the step sequences differ)."""
+    part = swelling_transient(MAT, 4.15, 5.6, 2.0e4, level="coarse", rtol=1e-3)
+    arrays = part.state.to_arrays()
+    back = KineticState.from_arrays(arrays)
+    for name, value in back.to_arrays().items():
+        np.testing.assert_array_equal(value, arrays[name])
+    rest = swelling_transient(MAT, 4.15, 5.6, 6.0e4, level="coarse", rtol=1e-3, resume=back)
+    assert rest.times_s[0] == pytest.approx(2.0e4, rel=1e-12)
+    ref = valve_swelling
+    swing = ref.radius_to_m - ref.radius_from_m
+    r_ref = np.interp(rest.times_s, ref.times_s, ref.outer_radius_m)
+    assert np.max(np.abs(rest.outer_radius_m - r_ref)) < 1e-3 * swing
+    with pytest.raises(ValueError, match="kind"):
+        KineticState.from_arrays({**arrays, "kind": np.asarray("gel-state")})
+
+
+def test_invalid_arguments_are_rejected():
+    with pytest.raises(ValueError, match="diffusivity"):
+        swelling_transient(MAT, 4.15, 5.6, 10.0, diffusivity=-1.0)
+    with pytest.raises(ValueError, match="scheme"):
+        swelling_transient(MAT, 4.15, 5.6, 10.0, scheme="rk4")
+    with pytest.raises(ValueError, match="until_s"):
+        swelling_transient(MAT, 4.15, 5.6, 0.0)
+
+
+def test_committed_convergence_table_reproduces_its_coarse_row():
+    """scripts/kinetics_convergence.py's coarse swelling row at rtol 1e-3, rerun: the same t50, t90 and
+    radii to 1e-8 relative."""
+    spec = importlib.util.spec_from_file_location("kinetics_convergence", ROOT / "scripts" / "kinetics_convergence.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with open(mod.CSV_PATH) as fh:
+        rows = [r for r in csv.DictReader(fh)]
+    row = next(r for r in rows if r["direction"] == "swelling" and r["level"] == "coarse"
+               and float(r["rtol"]) == 1e-3)
+    new = mod.run_case("swelling", "coarse", 1e-3)
+    for q in ("t50_s", "t90_s", "r_2h_mm", "r_12h_mm"):
+        assert new[q] == pytest.approx(float(row[q]), rel=1e-8)
