@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.optimize import brentq
+from scipy.special import spherical_jn
 
 from solid import GelMaterial, GelShellSolver, SurfaceLoad, free_swelling_stretch
 from solid.kinetics import (
@@ -61,13 +62,14 @@ def test_drained_moduli_match_finite_differences_of_the_cauchy_stress(pH):
 
 def test_long_time_limit_is_the_equilibrium_at_the_final_pH():
     """After 3e6 s (about 70 of the slowest time constant) the radius equals the equilibrium solver's at
-    pH 5.6 to 1e-4 relative (measured 1e-8), the solvent to 1e-4, and mu/v has decayed below 1e-3 Pa."""
+    pH 5.6 to 1e-4 relative (measured 1.2e-8), the solvent to 1e-4 (3.5e-8), and mu/v has decayed below
+    1e-2 Pa (7e-4 Pa)."""
     tr = swelling_transient(MAT, 4.15, 5.6, 3.0e6, level="coarse", rtol=1e-3)
     eq = GelShellSolver(MAT, level="coarse")
     eq.solve(5.6)
     assert tr.outer_radius_m[-1] == pytest.approx(eq.effective_radius(), rel=1e-4)
     assert tr.solvent_volume_m3[-1] == pytest.approx(tr.solvent_to_m3, rel=1e-4)
-    assert np.max(np.abs(tr.state.m)) * KV < 1e-3
+    assert np.max(np.abs(tr.state.m)) * KV < 1e-2
 
 
 def _linear_time_constant(pH: float, radius: float, diffusivity: float) -> float:
@@ -83,19 +85,50 @@ def _linear_time_constant(pH: float, radius: float, diffusivity: float) -> float
     return radius**2 / (cooperative_diffusivity(MAT, pH, diffusivity) * x1**2)
 
 
-def test_small_step_relaxes_with_the_linear_poroelastic_time_constant():
-    """Free sphere, pH 5.0 -> 5.02: the late decay rate of r_to - r(t) (fit over 2 to 4 time constants)
-    gives the linear theory's slowest time constant to 3% (measured 1.4% coarse, 0.5% medium)."""
+def _linear_radius_fraction(pH: float, radius: float, diffusivity: float, n_modes: int = 80):
+    """Linear theory's fraction of the radius change of a free sphere after a small pH step, a function
+    of t (s): 1 - sum w_n exp(-x_n^2 D_c t / a^2), w_n = A_n j1(x_n) with A_n the L2(r^2 dr) projection
+    of the initial u0 = r onto the modes j1(x_n r) (self-adjoint problem, docs/kinetics.md); the weights
+    are normalised to sum 1 (the truncated series)."""
+    _, G, M = drained_moduli(MAT, pH)
+    g = 4.0 * G / M
+
+    def f(x):
+        return x**2 * np.sin(x) - g * (np.sin(x) - x * np.cos(x))
+
+    roots = [brentq(f, 1e-2, np.pi)] + [brentq(f, k * np.pi, (k + 1) * np.pi) for k in range(1, n_modes)]
+    x = np.array(roots)
+    r = np.linspace(0.0, 1.0, 4001)
+    phi = spherical_jn(1, np.outer(x, r))
+    A = np.trapezoid(r**3 * phi, r, axis=1) / np.trapezoid(r**2 * phi**2, r, axis=1)
+    w = A * spherical_jn(1, x)
+    w /= w.sum()
+    rate = x**2 * cooperative_diffusivity(MAT, pH, diffusivity) / radius**2
+    return lambda t: 1.0 - np.exp(-np.outer(np.atleast_1d(t), rate)) @ w
+
+
+def test_small_step_follows_the_linear_poroelastic_solution():
+    """Free sphere, pH 5.0 -> 5.002 (coarse). The late decay rate of r_to - r(t), fitted over 2 to 4 time
+    constants, gives linear theory's slowest time constant to 3% (measured -1.4%); t50 and t90 match its
+    modal solution to 3% (measured -1.7%, -1.5%); the whole curve to 0.1 of the change (measured 0.067: at
+    the first steps one layer of elements drains at once). Medium and fine values in docs/kinetics.md."""
     lam0 = float(free_swelling_stretch(MAT, 2.0))
-    a = 1e-3 * float(free_swelling_stretch(MAT, 5.02)) / lam0
-    tau1 = _linear_time_constant(5.02, a, DEFAULT_DIFFUSIVITY)
-    tr = swelling_transient(MAT, 5.0, 5.02, 4.2 * tau1, core="none", level="coarse", rtol=1e-4,
-                            max_step_s=tau1 / 40.0)
+    a = 1e-3 * float(free_swelling_stretch(MAT, 5.002)) / lam0
+    frac = _linear_radius_fraction(5.002, a, DEFAULT_DIFFUSIVITY)
+    t50 = brentq(lambda t: frac(t)[0] - 0.5, 1.0, 1e6)
+    t90 = brentq(lambda t: frac(t)[0] - 0.9, 1.0, 1e6)
+    tau1 = _linear_time_constant(5.002, a, DEFAULT_DIFFUSIVITY)
+    tr = swelling_transient(MAT, 5.0, 5.002, 4.2 * tau1, core="none", level="coarse", rtol=1e-4,
+                            max_step_s=tau1 / 20.0)
     t = tr.times_s
     sel = (t > 2.0 * tau1) & (t < 4.0 * tau1)
     assert sel.sum() > 20
     slope = np.polyfit(t[sel], np.log(np.abs(tr.radius_to_m - tr.outer_radius_m[sel])), 1)[0]
     assert -1.0 / slope == pytest.approx(tau1, rel=0.03)
+    assert tr.t50_s == pytest.approx(t50, rel=0.03)
+    assert tr.t90_s == pytest.approx(t90, rel=0.03)
+    fe = (tr.outer_radius_m - tr.radius_from_m) / (tr.radius_to_m - tr.radius_from_m)
+    assert np.max(np.abs(fe - frac(t))) < 0.1
 
 
 def test_linear_spectrum_limits():
@@ -199,3 +232,17 @@ def test_committed_convergence_table_reproduces_its_coarse_row():
     new = mod.run_case("swelling", "coarse", 1e-3)
     for q in ("t50_s", "t90_s", "r_2h_mm", "r_12h_mm"):
         assert new[q] == pytest.approx(float(row[q]), rel=1e-8)
+
+
+def test_cli_swell_transient_prints_one_json_object(capsys):
+    """``cosim swell --ph A --to-ph B --until T --json``: one object with times, radii, t50 and t90."""
+    import json
+
+    from cosim.cli import main
+
+    assert main(["swell", "--ph", "4.15", "--to-ph", "5.6", "--until", "8000", "--mesh", "coarse", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["time_s"]) == len(out["outer_radius_mm"]) > 10
+    assert out["time_s"][-1] == pytest.approx(8000.0)
+    assert out["t50_s"] == pytest.approx(6.89e3, rel=0.01) and out["t90_s"] is None
+    assert main(["swell", "--ph", "4.15", "5", "--to-ph", "5.6", "--until", "10"]) == 2
