@@ -131,6 +131,8 @@ def _print_table(results: dict) -> None:
 
 
 def _cmd_swell(args) -> int:
+    if args.to_ph is not None or args.until is not None:
+        return _cmd_swell_transient(args)
     for i, pH in enumerate(args.ph):
         if not 0.0 <= pH <= 14.0:
             raise SceneError(f"--ph[{i}]", f"pH {pH!r} is outside [0, 14]")
@@ -151,6 +153,58 @@ def _cmd_swell(args) -> int:
         print(f"{'pH':>6}  {'stretch':>9}  {'outer radius mm':>15}   (core: {core})")
         for r in rows:
             print(f"{r['pH']:6.2f}  {r['stretch']:9.5f}  {r['outer_radius_mm']:15.5f}")
+    return EXIT_OK
+
+
+def _cmd_swell_transient(args) -> int:
+    """``cosim swell --ph A --to-ph B --until T``: the gel's transient after the bath's pH steps from A to B
+    at t = 0 (no flow; solid/kinetics.py, docs/kinetics.md). Radius against time, t50 and t90."""
+    if args.to_ph is None or args.until is None:
+        raise _InputError("cosim swell: --to-ph and --until go together (a pH step and its duration in s)")
+    if len(args.ph) != 1:
+        raise SceneError("--ph", f"a transient starts from one pH, got {len(args.ph)} values")
+    for name, pH in (("--ph", args.ph[0]), ("--to-ph", args.to_ph)):
+        if not 0.0 <= pH <= 14.0:
+            raise SceneError(name, f"pH {pH!r} is outside [0, 14]")
+    if not args.until > 0.0:
+        raise SceneError("--until", f"the duration must be positive (s), got {args.until!r}")
+    scene = _scene_with_overrides(args)
+    core = args.core or scene.gel.core
+    geo = scene.geometry
+    from solid import GelConvergenceError
+    from solid.kinetics import DEFAULT_DIFFUSIVITY, KineticsConvergenceError, swelling_transient
+
+    from .plan import gel_material
+
+    try:
+        tr = swelling_transient(
+            gel_material(scene), args.ph[0], args.to_ph, args.until, core=core,
+            core_radius=geo.core_radius_mm * 1e-3, gel_radius=geo.gel_radius_mm * 1e-3,
+            reference_pH=scene.gel.reference_pH, level=scene.mesh.solid, diffusivity=DEFAULT_DIFFUSIVITY,
+        )
+    except (GelConvergenceError, KineticsConvergenceError) as exc:
+        print(f"cosim: solver failed: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+
+    def finite(x: float) -> float | None:
+        return None if math.isnan(x) else x
+
+    out = {
+        "pH_from": args.ph[0], "pH_to": args.to_ph, "core": core, "diffusivity_m2_s": tr.diffusivity,
+        "time_s": tr.times_s.tolist(), "outer_radius_mm": (tr.outer_radius_m * 1e3).tolist(),
+        "radius_from_mm": tr.radius_from_m * 1e3, "radius_to_mm": tr.radius_to_m * 1e3,
+        "t50_s": finite(tr.t50_s), "t90_s": finite(tr.t90_s),
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"pH {args.ph[0]:g} -> {args.to_ph:g} (core: {core}, D = {tr.diffusivity:.3g} m^2/s): radius "
+              f"{out['radius_from_mm']:.5f} -> {out['radius_to_mm']:.5f} mm at equilibrium")
+        for name in ("t50_s", "t90_s"):
+            value = out[name]
+            print(f"  {name[:3]}: " + ("not reached by --until" if value is None else f"{value:.1f} s"))
+        print(f"  at t = {tr.times_s[-1]:.1f} s: outer radius {tr.outer_radius_m[-1] * 1e3:.5f} mm "
+              f"({tr.steps} steps)")
     return EXIT_OK
 
 
@@ -291,7 +345,8 @@ _EXAMPLES = {
     "run": "cosim run --mesh coarse --out runs/paper\n  cosim run my-valve.toml --resume\n"
            "  cat my-valve.toml | cosim run - --out runs/piped",
     "plan": "cosim plan\n  cosim plan my-valve.toml --json",
-    "swell": "cosim swell --ph 4.15 5.6\n  cosim swell my-valve.toml --ph 5 6 7 --core none --json",
+    "swell": "cosim swell --ph 4.15 5.6\n  cosim swell my-valve.toml --ph 5 6 7 --core none --json\n"
+             "  cosim swell --ph 4.15 --to-ph 5.6 --until 86400 --mesh coarse --json",
     "flow": "cosim flow --gel-radius-mm 1.1 --mesh coarse\n  cosim flow --gel-radius-mm 1.4 --model laminar "
             "--inlet-pa 20 --case runs/flow-1.4 --json",
     "sweep": "cosim sweep sweep.toml --out runs/sweep --jobs 2   (sweep.toml: docs/scale_out.md)",
@@ -369,6 +424,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pH values of the bath, each in [0, 14], solved in the order given")
     s.add_argument("--core", choices=("bonded", "none"), help="gel bonded to the rigid core, or a free gel sphere "
                    "(default: the scene's [gel] core)")
+    s.add_argument("--to-ph", type=_finite_float("--to-ph"), metavar="PH",
+                   help="transient: the bath steps from the one --ph value to this pH at t = 0 (with --until)")
+    s.add_argument("--until", type=_finite_float("--until"), metavar="S",
+                   help="transient: integrate the swelling kinetics to this time in s (with --to-ph)")
     s.add_argument("--json", action="store_true", help="print the rows as JSON")
 
     f = command("flow", "flow past a rigid sphere on the pipe axis (one OpenFOAM solve)", _cmd_flow)

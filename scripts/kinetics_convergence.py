@@ -3,8 +3,9 @@
 The paper's valve gel alone (bonded core 0.25 mm, gel 1 mm at pH 2, no flow, the default diffusivity):
 the bath's pH steps from 4.15 to 5.6 (swelling) or back (deswelling) at t = 0. For each mesh level and
 error tolerance (rtol, the local error per step relative to the total change of the outer radius and the
-solvent content) it reports the accepted and rejected steps, the times to 50% and 90% of the radius
-change, the radius at t = 2 h and 12 h, and the difference of each to the finest run of its direction.
+solvent content; the finest level at the tightest rtol only) it reports the accepted and rejected steps,
+the times to 50% and 90% of the radius change, the radius at t = 2 h and 12 h, and the difference of each
+to the finest run of its direction.
 Prints the table and writes benchmarks/kinetics_convergence.csv.
 
     python scripts/kinetics_convergence.py [--levels coarse medium fine] [--rtols 1e-3 1e-4 1e-5] [--csv PATH]
@@ -50,9 +51,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--csv", type=Path, default=CSV_PATH)
     args = ap.parse_args(argv)
     rows = []
+    tightest = min(args.rtols)
     for direction in DIRECTIONS:
         for level in args.levels:
-            for rtol in args.rtols:
+            # the time-step study on every level but the finest; the finest at the tightest rtol only
+            for rtol in (args.rtols if level != args.levels[-1] else [tightest]):
                 rows.append(run_case(direction, level, rtol))
                 print(f"{direction} {level} rtol={rtol:g} done", flush=True)
     for direction in DIRECTIONS:

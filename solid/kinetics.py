@@ -326,6 +326,8 @@ class SwellingKinetics:
                 "gm": np.einsum("ji...,j...->i...", kin["Finv"], self._pb.interpolate(m).grad)}
         S = seepage.assemble(self._pb, **seep)
         storage = solvent_storage.assemble(self._pb, dJ=a * kin["detF"] + dJ_old)
+        # the round-off level of the m rows: the size of the storage terms that cancel in them
+        floor = 1e-13 * a * float(np.sum(kin["detF"] * self._R * self._dx))
         raw = storage + dtau * (S @ m)
         res_m = raw.copy()
         m_wet, dm_wet = self._wetted(u, load)
@@ -334,7 +336,7 @@ class SwellingKinetics:
         if not np.all(np.isfinite(res)):
             raise _StepFailure(np.inf)
         if not tangent:
-            return res, raw, storage, None
+            return res, raw, (storage, floor), None
         K_uu = tangent_stiffness.assemble(self._ub, **mf)
         if sf is not None:
             K_uu -= surface_stiffness.assemble(s._fbasis, **sf)
@@ -343,26 +345,29 @@ class SwellingKinetics:
         K_mu = K_mu + sp.coo_matrix((-dm_wet.ravel(), (np.tile(self._wet, 2), self._wet_dofs.ravel())),
                                     shape=(self._nm, self._nu))
         K_mm = self._interior @ (dtau * S) + self._surface_rows
-        return res, raw, storage, sp.bmat([[K_uu, K_um], [K_mu, K_mm]], format="csc")
+        return res, raw, (storage, floor), sp.bmat([[K_uu, K_um], [K_mu, K_mm]], format="csc")
 
     def _norm(self, res: NDArray) -> float:
         """Merit function of the line search: the u rows over Nv and the m rows (units of det F' dA)."""
         ru = res[self.solver._free] / self.material.Nv
         return float(np.sqrt(ru @ ru + res[self._nu:] @ res[self._nu:]))
 
-    def _converged(self, res: NDArray, storage: NDArray, previous: float) -> tuple[bool, float]:
+    def _converged(self, res: NDArray, balance: tuple[NDArray, float], previous: float) -> tuple[bool, float]:
         """Force rows below tol (relative to Nv); m rows below 1e-10 of the step's storage vector, so that
-        the solvent balance closes to round-off however small the step (or stagnant at round-off)."""
+        the solvent balance closes to round-off however small the step, or at their round-off level
+        (``floor``), or stagnant there."""
+        storage, floor = balance
         ru = float(np.linalg.norm(res[self.solver._free])) / self.material.Nv
-        rm = float(np.linalg.norm(res[self._nu:])) / max(float(np.linalg.norm(storage)), 1e-300)
-        done = ru <= self._tol and (rm <= 1e-10 or (rm <= 1e-6 and rm > 0.1 * previous))
+        rm_abs = float(np.linalg.norm(res[self._nu:]))
+        rm = rm_abs / max(float(np.linalg.norm(storage)), 1e-300)
+        done = ru <= self._tol and (rm <= 1e-10 or rm_abs <= floor or (rm <= 1e-6 and rm > 0.1 * previous))
         return done, rm
 
     def _newton(self, z0: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float,
                 dtau: float) -> tuple[NDArray, NDArray, int]:
         z = z0.copy()
         free = self._free
-        res, raw, storage, K = self._system(z, pH, load, dJ_old, a, dtau)
+        res, raw, balance, K = self._system(z, pH, load, dJ_old, a, dtau)
         norm = self._norm(res)
         rm = np.inf
         for it in range(1, self._max_newton + 1):
@@ -387,9 +392,9 @@ class SwellingKinetics:
                 if alpha < 1e-3:
                     raise _StepFailure(norm, it)
             z = z + alpha * dz
-            res, raw, storage, K = self._system(z, pH, load, dJ_old, a, dtau)
+            res, raw, balance, K = self._system(z, pH, load, dJ_old, a, dtau)
             norm = self._norm(res)
-            done, rm = self._converged(res, storage, rm)
+            done, rm = self._converged(res, balance, rm)
             if done:
                 return z, raw, it
         raise _StepFailure(norm, self._max_newton)
@@ -441,7 +446,9 @@ class SwellingKinetics:
         steps = rejected = newton = 0
         h_floor = 1e-14 * max(tau_end, 1.0)
         while tau < tau_end * (1.0 - 1e-14):
-            h = min(h, tau_end - tau, self._max_dtau)
+            h = min(h, self._max_dtau)
+            if tau + 1.1 * h >= tau_end:  # land on until_s without leaving a sliver of a step
+                h = tau_end - tau
             bdf2 = self.scheme == "bdf2" and h_prev > 0.0
             if bdf2:
                 w = h / h_prev

@@ -246,3 +246,23 @@ def test_cli_swell_transient_prints_one_json_object(capsys):
     assert out["time_s"][-1] == pytest.approx(8000.0)
     assert out["t50_s"] == pytest.approx(6.89e3, rel=0.01) and out["t90_s"] is None
     assert main(["swell", "--ph", "4.15", "5", "--to-ph", "5.6", "--until", "10"]) == 2
+
+
+def test_first_step_has_no_pressure_oscillation():
+    """Taylor-Hood at t = 0+ (bonded, coarse, 4.15 -> 5.6, one 1 ms step). A swelling step can only suck
+    solvent in: mu/v <= 0 everywhere (1e-9 of the undrained jump h(J; 5.6) - h(J; 4.15) = -17.6 kPa), and
+    its magnitude stays within 3 times that jump (measured 2.35 coarse, 1.96 medium: the outer element
+    layer drains at once and pulls on the undrained interior). Equal-order P2/P2 gives +3.2e5 Pa here."""
+    from solid.kinetics import SwellingKinetics
+
+    kin = SwellingKinetics(MAT, level="coarse")
+    start = kin.initial_state(4.15, 5.6)
+    start.next_step_s = 1e-3
+    tr = kin.run(start, 1e-3, pH_from=4.15)
+    assert tr.steps == 1
+    J = kin.det_f(start.u) * kin.solver.lambda0**3
+    jump = (MAT.osmotic(J, 5.6)[0] - MAT.osmotic(J, 4.15)[0]) * KV
+    m = tr.state.m * KV
+    assert jump.max() < 0.0
+    assert m.max() <= 1e-9 * abs(jump.min())
+    assert m.min() >= 3.0 * jump.min()
