@@ -180,8 +180,9 @@ class Transient:
     """The swelling transient: one entry per accepted time level (t = 0 first).
 
     outer_radius_m: effective radius (largest radial coordinate of the surface); solvent_volume_m3: the
-    solvent in the gel, V - V_dry; inflow_m3: solvent that entered through the wetted surface during the
-    step ending there (the consistent surface flux times the step; 0 at t = 0). radius_from_m / radius_to_m:
+    solvent in the gel, V - V_dry; inflow_m3: the step ending there times the consistent surface flux (the
+    reaction of the balance rows at the wetted vertices) at its end, 0 at t = 0: for backward Euler exactly
+    the change of the content, for BDF2 a dS_n+1 - c dS_n (docs/kinetics.md). radius_from_m / radius_to_m:
     equilibrium radii at pH_from and pH_to; t50_s / t90_s: first times the radius covers 50% / 90% of that
     change (linear interpolation between time levels; nan if not reached).
     """
