@@ -266,3 +266,27 @@ def test_first_step_has_no_pressure_oscillation():
     assert jump.max() < 0.0
     assert m.max() <= 1e-9 * abs(jump.min())
     assert m.min() >= 3.0 * jump.min()
+
+
+def test_steady_flow_load_ends_at_the_drained_state():
+    """A constant flow-like load from t = 0+ (1000 (1 - cos theta) Pa, shear 60 sin theta Pa) with the pH
+    step 4.15 -> 5.0 (bonded, coarse): after 3e6 s the surface points equal the drained steady solver's
+    (fem.py, quadratic mu) to 1% of the load's displacement (measured 0.38 um of 160 um, 0.24%; medium
+    0.07%: the linear against the quadratic mu)."""
+    from solid import SolidState
+    from solid.kinetics import SwellingKinetics
+
+    theta = np.linspace(0.0, np.pi, 181)
+    load = SurfaceLoad(theta, 1000.0 * (1.0 - np.cos(theta)), 60.0 * np.sin(theta), drained=True)
+    tr = swelling_transient(MAT, 4.15, 5.0, 3.0e6, level="coarse", rtol=1e-3, load=lambda t: load)
+    kin = SwellingKinetics(MAT, level="coarse")
+    kin.solver.set_state(SolidState(u=tr.state.u, pH=5.0))
+    end = kin.solver.surface_points()
+    steady = GelShellSolver(MAT, level="coarse")
+    steady.solve(5.0)
+    free = steady.surface_points()
+    steady.solve(5.0, load)
+    drained = steady.surface_points()
+    shift = np.abs(drained - free).max()
+    assert shift > 1e-4  # the load moves the gel (160 um)
+    assert np.abs(end - drained).max() < 0.01 * shift
