@@ -175,7 +175,7 @@ def _cmd_swell_transient(args) -> int:
     core = args.core or scene.gel.core
     geo = scene.geometry
     from solid import GelConvergenceError
-    from solid.kinetics import DEFAULT_DIFFUSIVITY, KineticsConvergenceError, swelling_transient
+    from solid.kinetics import KineticsConvergenceError, swelling_transient
 
     from .plan import gel_material
 
@@ -183,7 +183,7 @@ def _cmd_swell_transient(args) -> int:
         tr = swelling_transient(
             gel_material(scene), args.ph[0], args.to_ph, args.until, core=core,
             core_radius=geo.core_radius_mm * 1e-3, gel_radius=geo.gel_radius_mm * 1e-3,
-            reference_pH=scene.gel.reference_pH, level=scene.mesh.solid, diffusivity=DEFAULT_DIFFUSIVITY,
+            reference_pH=scene.gel.reference_pH, level=scene.mesh.solid, diffusivity=scene.gel.diffusivity,
         )
     except (GelConvergenceError, KineticsConvergenceError) as exc:
         print(f"cosim: solver failed: {exc}", file=sys.stderr)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from solid.kinetics import DEFAULT_DIFFUSIVITY
 from solid.material import RANGES as MATERIAL_RANGES
 
 from .errors import SceneError, show
@@ -71,6 +72,10 @@ class Gel:
     kT_over_v_pa: float = 4e7
     reference_pH: float = 2.0
     core: str = "bonded"
+    #: Solvent diffusivity D of the flux law j = -(D C / kT) grad mu, m^2/s: sets the swelling kinetics' time
+    #: scale (every time ~ 1/D). The default reproduces the cooperative diffusivity measured for a
+    #: polyacrylamide gel, 3e-11 m^2/s (Tanaka & Fillmore 1979), for this gel at pH 2 (docs/kinetics.md).
+    diffusivity: float = DEFAULT_DIFFUSIVITY
 
 
 @dataclass(frozen=True)
@@ -211,6 +216,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("geometry", "upstream_mm"): (0.0, math.inf, False, False),
     ("geometry", "downstream_mm"): (0.0, math.inf, False, False),
     ("gel", "reference_pH"): (0.0, 14.0, True, True),
+    ("gel", "diffusivity"): (0.0, math.inf, False, False),
     ("fluid", "inlet_pressure_pa"): (-1e7, 1e7, True, True),
     ("fluid", "outlet_pressure_pa"): (-1e7, 1e7, True, True),
     ("fluid", "density"): (0.0, math.inf, False, False),

@@ -290,3 +290,13 @@ def test_steady_flow_load_ends_at_the_drained_state():
     shift = np.abs(drained - free).max()
     assert shift > 1e-4  # the load moves the gel (160 um)
     assert np.abs(end - drained).max() < 0.01 * shift
+
+
+def test_the_scene_default_diffusivity_is_the_kinetics_default():
+    """The scene's [gel] diffusivity default is solid.kinetics' constant, and the paper scene file says the same."""
+    from cosim.scene import Scene, default_scene, parse_scene
+    from solid.kinetics import DEFAULT_DIFFUSIVITY
+
+    assert Scene().gel.diffusivity == default_scene().gel.diffusivity == DEFAULT_DIFFUSIVITY
+    with pytest.raises(Exception, match="gel.diffusivity"):
+        parse_scene({"gel": {"diffusivity": 0.0}})
