@@ -242,6 +242,7 @@ def _cmd_flow(args) -> int:
             downstream=geo.downstream_mm * 1e-3, inlet_pressure_pa=p_in, outlet_pressure_pa=fl.outlet_pressure_pa,
             density=fl.density, viscosity=fl.viscosity_pa_s, model=model, inlet=fl.inlet, level=scene.mesh.fluid,
             processes=args.np or fl.processes, timeout_s=fl.timeout_s, progress=rep.line, status=rep.status,
+            detail=rep.detail,
         )
         try:
             res = fs.solve(sphere_profile(a * 1e-3), warm_start=False)

@@ -136,6 +136,7 @@ def _fluid_solver(scene: Scene, case_dir: Path, model: str, reporter: Reporter):
         tolerance=_fluid_tolerance(scene.coupling.tolerance),
         progress=reporter,
         status=reporter.status,
+        detail=reporter.detail,
         processes=fl.processes,
         timeout_s=fl.timeout_s,
         mesh_motion=fl.mesh_motion,

@@ -63,3 +63,10 @@ def test_status_off_a_terminal_is_a_plain_line_at_most_every_30_s(monkeypatch):
     quiet = io.StringIO()
     Reporter(quiet, quiet=True).status("x")
     assert quiet.getvalue() == ""
+
+
+def test_verbose_adds_detail_lines_and_quiet_removes_them():
+    for verbose, quiet, shown in ((True, False, True), (False, False, False), (True, True, False)):
+        out = io.StringIO()
+        Reporter(out, verbose=verbose, quiet=quiet).detail("judge: default: accept")
+        assert ("judge: default: accept" in out.getvalue()) is shown

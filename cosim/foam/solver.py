@@ -163,6 +163,7 @@ class FluidSolver:
         processes: int = 1,
         mesh_motion: str = "regenerate",
         status: Callable[[str], None] | None = None,
+        detail: Callable[[str], None] | None = None,
     ):
         if level not in MESH_LEVELS:
             raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
@@ -199,6 +200,8 @@ class FluidSolver:
         self._case = FoamCase(self.case_dir)
         #: live progress of a running simpleFoam (iteration, residuals, the settling window), about every second
         self.status = status
+        #: the settling judge's verdict on every simpleFoam run (cosim -v)
+        self.detail = detail
         if not 1 <= int(processes) <= 256:
             raise SolverError(f"processes must be in [1, 256], got {processes!r}")
         self.processes = int(processes)
@@ -333,6 +336,8 @@ class FluidSolver:
             self._say(f"simpleFoam ({model}, {progress.label}{', warm start' if fields_warm else ''})")
             verdict, log = self._run_once(progress, earlier)
             attempts.append(verdict.record())
+            if self.detail is not None:
+                self.detail(_verdict_line(verdict))
             if verdict.outcome == "accept":
                 if verdict.cycle_mean:
                     self._say(f"accepted a {verdict.reason}")
@@ -493,7 +498,7 @@ class FluidSolver:
         """The resolved configuration written into the case (cosim-fluid.json)."""
         return {
             "solver": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(self).items()
-                       if not k.startswith("_") and k not in ("progress", "status")},
+                       if not k.startswith("_") and k not in ("progress", "status", "detail")},
             "caseParameters": params,
             "cells": layout.cells(),
             "gap_min_m": layout.gap_min,
@@ -564,6 +569,16 @@ class FluidSolver:
             warm_started=warm,
             attempts=attempts,
         )
+
+
+def _verdict_line(v: Verdict) -> str:
+    """The settling judge's verdict on one run, in one line (cosim -v)."""
+    w = v.window
+    if w is None:
+        return f"judge: {v.label}: {v.outcome} ({v.reason})"
+    return (f"judge: {v.label}: {v.outcome} after {w.iterations} iterations; spreads flow rate "
+            f"{w.flow_rate_spread:.2g} / gel force {w.force_spread:.2g}, window mean change {w.mean_change:.2g}; "
+            f"{v.reason}")
 
 
 def flow_result(mon: Monitors, *, cycle_mean: bool, wedge_angle_deg: float, density: float) -> dict[str, float]:
