@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .bridge import gel_solver
 from .foam.mesh import MESH_LEVELS
 from .ownership import claim
 from .progress import Reporter
@@ -100,10 +101,6 @@ def accuracy_study(
 
 def _run_cases(base: Scene, out: Path, *, stages, levels, reference_level, tolerances, studies, split_levels,
                rep: Reporter) -> list[dict]:
-    from solid import GelShellSolver
-
-    from .plan import gel_material
-
     rows: list[dict] = []
     cases: list[tuple[str, str, str, float, int]] = []  # study, fluid level, solid level, tolerance, stage
     for st in stages:
@@ -131,9 +128,7 @@ def _run_cases(base: Scene, out: Path, *, stages, levels, reference_level, toler
         outcome = run_scene(scene, out / name, resume=True, reporter=Reporter(quiet=True))
         wall = time.perf_counter() - t0
         r = outcome.results["stages"][0] if outcome.results["stages"] else {}
-        g = scene.geometry
-        dofs = GelShellSolver(gel_material(scene), core_radius=g.core_radius_mm * 1e-3,
-                              gel_radius=g.gel_radius_mm * 1e-3, level=sl, core=scene.gel.core).dofs
+        dofs = gel_solver(scene, contact=False).dofs  # the case scene's gel level is sl
         row = {
             "study": study, "stage": st, "pH": pH, "fluid_level": fl, "solid_level": sl, "tolerance": tol,
             "fluid_cells": MESH_LEVELS[fl].cells(), "gel_dofs": dofs,

@@ -22,11 +22,13 @@ from typing import Any, Protocol
 import numpy as np
 import scipy.linalg
 
+from .choices import Acceleration
 from .errors import ConvergenceError
 
 __all__ = [
-    "SolidParticipant",
-    "FluidParticipant",
+    "Solid",
+    "Fluid",
+    "Load",
     "Accelerator",
     "ConstantRelaxation",
     "Aitken",
@@ -39,7 +41,15 @@ __all__ = [
 ]
 
 
-class SolidParticipant(Protocol):
+class Load(Protocol):
+    """What the fluid hands the gel: any object with the axial force on the gel (N) and the settling
+    tolerance its flow was solved to (None: exact, e.g. a blocked valve)."""
+
+    force: float
+    tolerance: float | None
+
+
+class Solid(Protocol):
     """The gel side: takes fluid loads, returns the deformed interface profile."""
 
     def interface(self) -> np.ndarray: ...
@@ -48,14 +58,14 @@ class SolidParticipant(Protocol):
     def set_state(self, state: Any) -> None: ...
 
 
-class FluidParticipant(Protocol):
-    """The fluid side: takes an interface profile, returns loads (an object with a scalar ``force``, N).
+class Fluid(Protocol):
+    """The fluid side: takes an interface profile, returns a ``Load``.
 
-    A fluid that can solve to a requested settling tolerance also has ``set_tolerance(t)`` and reports
-    the tolerance of each returned load as ``load.tolerance`` (used by ``InexactFluid``).
+    ``tolerance`` is the relative settling the flow of this solve needs (None: the fluid's own); the loop
+    asks for loose ones early when ``couple(inexact=...)`` is given, and reads back ``load.tolerance``.
     """
 
-    def solve(self, profile: np.ndarray) -> Any: ...
+    def solve(self, profile: np.ndarray, *, tolerance: float | None = None) -> Load: ...
     def get_state(self) -> Any: ...
     def set_state(self, state: Any) -> None: ...
 
@@ -74,6 +84,10 @@ class Accelerator:
 
     def reset(self) -> None:
         """Forget the history (start of a new coupled problem)."""
+
+    def forget(self) -> None:
+        """Drop everything learnt, reused history included (after a failed coupled problem)."""
+        self.reset()
 
     def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -398,7 +412,7 @@ class IQNIMVJ(IQNILS):
 _KINDS: dict[str, type[Accelerator]] = {c.name: c for c in (ConstantRelaxation, Aitken, IQNILS, IQNIMVJ)}
 
 
-def make_accelerator(name: str, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None
+def make_accelerator(name: Acceleration, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None
                      ) -> Accelerator:
     """Accelerator by scene name: "constant", "aitken", "iqn-ils" or "iqn-imvj".
 
@@ -443,10 +457,9 @@ class InexactFluid:
             return self.loosest
         return min(self.loosest, max(self.final, self.factor * residual))
 
-    def settled(self, load: Any) -> bool:
+    def settled(self, load: Load) -> bool:
         """True when a load was computed to the final tolerance (or carries no tolerance: exact)."""
-        t = getattr(load, "tolerance", None)
-        return t is None or t <= self.final * (1.0 + 1e-9)
+        return load.tolerance is None or load.tolerance <= self.final * (1.0 + 1e-9)
 
 
 @dataclass
@@ -462,8 +475,8 @@ class CouplingResult:
 
 
 def couple(
-    solid: SolidParticipant,
-    fluid: FluidParticipant,
+    solid: Solid,
+    fluid: Fluid,
     accelerator: Accelerator,
     *,
     tolerance: float = 1e-4,
@@ -472,7 +485,6 @@ def couple(
     initial: np.ndarray | None = None,
     length_scale: float = 1e-3,
     on_iteration: Callable[[dict], None] | None = None,
-    raise_on_failure: bool = False,
     inexact: InexactFluid | None = None,
 ) -> CouplingResult:
     """Iterate fluid -> solid to a steady fixed point of the interface profile.
@@ -483,7 +495,7 @@ def couple(
     vanishing load does not make the test unreachable. ``initial`` is the first iterate (default: the
     solid's interface at entry), for instance a prediction from the previous pH stage. On failure both
     participants are rolled back to the checkpoint taken at entry, so nothing half-done is committed.
-    ``inexact`` (with a fluid that has ``set_tolerance``) solves the early iterations' flow loosely; an
+    ``inexact`` solves the early iterations' flow loosely (the ``tolerance`` of ``fluid.solve``); an
     iterate then counts as converged only if its flow was settled to ``inexact.final``.
     """
     checkpoint = (copy.deepcopy(solid.get_state()), copy.deepcopy(fluid.get_state()))
@@ -498,16 +510,13 @@ def couple(
     force_prev: float | None = None
     res_prev: float | None = None
     load = None
-    adaptive = inexact is not None and callable(getattr(fluid, "set_tolerance", None))
     try:
         for k in range(1, max_iterations + 1):
-            if adaptive:
-                fluid.set_tolerance(inexact.tolerance(res_prev))
-            load = fluid.solve(x.reshape(shape))
+            load = fluid.solve(x.reshape(shape), tolerance=None if inexact is None else inexact.tolerance(res_prev))
             x_tilde = np.asarray(solid.solve(load), dtype=float).ravel()
             if not np.all(np.isfinite(x_tilde)):
                 raise ConvergenceError(f"coupling iteration {k}: the gel returned a non-finite interface")
-            force = float(getattr(load, "force", 0.0))
+            force = float(load.force)
             r = x_tilde - x.ravel()
             res = float(np.linalg.norm(r) / max(np.linalg.norm(x_tilde - ref), floor))
             dforce = math.inf if force_prev is None else abs(force - force_prev) / max(abs(force), 1e-30)
@@ -520,12 +529,12 @@ def couple(
                 "force": force,
                 "max_displacement": float(np.abs(x_tilde - ref).max()),
             }
-            if adaptive:
-                entry["fluid_tolerance"] = getattr(load, "tolerance", None)
+            if inexact is not None:
+                entry["fluid_tolerance"] = load.tolerance
             history.append(entry)
             if on_iteration is not None:
                 on_iteration(entry)
-            settled = not adaptive or inexact.settled(load)
+            settled = inexact is None or inexact.settled(load)
             if res < tolerance and dforce < tolerance and settled:
                 return CouplingResult(True, k, x_tilde.reshape(shape), load, history, "converged")
             force_prev, res_prev = force, res
@@ -541,6 +550,4 @@ def couple(
     )
     solid.set_state(checkpoint[0])
     fluid.set_state(checkpoint[1])
-    if raise_on_failure:
-        raise ConvergenceError(message, reached=history[-1])
     return CouplingResult(False, max_iterations, x.reshape(shape), load, history, message)

@@ -13,23 +13,38 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
+from .choices import PressureReference
 from .errors import ConvergenceError
+from .hydraulics import blocked_force, pressure_drop
 
 __all__ = [
     "FlowLoad",
-    "GelParticipant",
-    "FluidParticipant",
+    "FlowDriver",
+    "GelSolid",
+    "FoamFluid",
     "surface_load_from_flow",
     "blocked_load",
     "gap_of",
     "surface_arrays",
     "resample_profile",
     "surface_force",
+    "peak_radius",
 ]
+
+
+class FlowDriver(Protocol):
+    """What ``FoamFluid`` wraps: one steady flow solve past a profile (cosim.foam.FluidSolver, or a fake).
+
+    ``tolerance`` is the relative settling of this solve (None: the driver's own); the result carries the
+    tolerance it was settled to, its loads (``surface``, ``drag_n``, ``flow_rate_m3s``, ``max_velocity_ms``)
+    and its cost (``iterations``, ``wall_time_s``).
+    """
+
+    def solve(self, profile: np.ndarray, warm_start: bool = True, *, tolerance: float | None = None) -> Any: ...
 
 
 @dataclass
@@ -41,6 +56,18 @@ class FlowLoad:
     closed: bool
     contact_theta: float | None = None
     tolerance: float | None = None  # the fluid's settling tolerance for this load (None: exact, e.g. blocked)
+
+    @classmethod
+    def from_flow(cls, flow: Any) -> FlowLoad:
+        """The load of an open valve from a flow result (its surface force and settling tolerance)."""
+        return cls(force=surface_force(flow), flow=flow, closed=False, tolerance=flow.tolerance)
+
+    @classmethod
+    def blocked(cls, *, inlet_pressure_pa: float, outlet_pressure_pa: float, pipe_radius: float,
+                contact_theta: float | None = None) -> FlowLoad:
+        """The load of a closed valve: the pressure drop on the pipe's cross-section, no flow."""
+        dp = pressure_drop(inlet_pressure_pa, outlet_pressure_pa)
+        return cls(force=blocked_force(dp, pipe_radius), flow=None, closed=True, contact_theta=contact_theta)
 
 
 def surface_force(flow: Any) -> float:
@@ -102,7 +129,8 @@ def surface_arrays(surface: Any) -> dict[str, np.ndarray]:
     return {k: np.asarray(getattr(surface, k), dtype=float) for k in names if hasattr(surface, k)}
 
 
-def _reference_pressure(theta: np.ndarray, p: np.ndarray, area: np.ndarray | None, mode: str, p_out: float):
+def _reference_pressure(theta: np.ndarray, p: np.ndarray, area: np.ndarray | None, mode: PressureReference,
+                        p_out: float):
     if mode in ("outlet", "drained"):  # drained: any constant gives the same state; gauge values to the outlet
         return p_out
     if mode == "mean":
@@ -146,15 +174,22 @@ def blocked_load(
     return SurfaceLoad(theta=theta, pressure_pa=p - p_ref, shear_pa=None, drained=drained), theta_c
 
 
-class FluidParticipant:
-    """OpenFOAM behind the coupling interface; a gap below ``closure_gap`` counts as a blocked valve.
+class FoamFluid:
+    """A flow driver (OpenFOAM's, cosim.foam.FluidSolver) as the coupling loop's ``Fluid``; a gap below
+    ``closure_gap`` counts as a blocked valve.
 
     Caches the last solve: the first FSI iteration sees the no-FSI profile, whose flow is already known.
+    ``driver`` is built on the first solve that needs it when a factory is given instead (a stage whose
+    unloaded gel closes the valve starts no OpenFOAM unless an iterate reopens it).
     """
 
-    def __init__(self, fluid_solver: Any, *, pipe_radius: float, closure_gap: float,
-                 inlet_pressure_pa: float, outlet_pressure_pa: float, pressure_reference: str):
-        self.fluid = fluid_solver
+    def __init__(self, driver: FlowDriver | None, *, pipe_radius: float, closure_gap: float,
+                 inlet_pressure_pa: float, outlet_pressure_pa: float, pressure_reference: PressureReference,
+                 build: Any = None):
+        if (driver is None) == (build is None):
+            raise ValueError("FoamFluid needs a flow driver or a function that builds one, not both")
+        self._driver = driver
+        self._build = build
         self.pipe_radius = pipe_radius
         self.closure_gap = closure_gap
         self.p_in = inlet_pressure_pa
@@ -164,42 +199,37 @@ class FluidParticipant:
         self.iterations = 0
         self.wall_time_s = 0.0
         self._last: tuple[np.ndarray, FlowLoad] | None = None
-        self._tolerance: float | None = None  # requested by the coupling loop; None = the solver's own
+
+    @property
+    def started(self) -> bool:
+        """True once the flow driver exists (it was given, or a solve built it)."""
+        return self._driver is not None
 
     def seed(self, profile: np.ndarray, load: FlowLoad) -> None:
         """Remember an already computed solve (the no-FSI flow) for its profile."""
         self._last = (np.array(profile, copy=True), load)
 
-    def set_tolerance(self, tolerance: float) -> None:
-        """Settle the next flow solves to ``tolerance`` (relative, flow rate and gel force)."""
-        self._tolerance = float(tolerance)
-
-    def solve(self, profile: np.ndarray) -> FlowLoad:
+    def solve(self, profile: np.ndarray, *, tolerance: float | None = None) -> FlowLoad:
+        """The load on the gel for ``profile``, the flow settled to ``tolerance`` (None: the driver's own).
+        A cached load is reused when it was settled at least as tightly."""
         profile = np.asarray(profile, dtype=float)
         if self._last is not None and self._last[0].shape == profile.shape and np.array_equal(self._last[0], profile):
             cached = self._last[1]
-            if cached.tolerance is None or self._tolerance is None or cached.tolerance <= self._tolerance:
+            if cached.tolerance is None or tolerance is None or cached.tolerance <= tolerance:
                 return cached
         if gap_of(profile, self.pipe_radius) <= self.closure_gap:
             _, theta_c = blocked_load(profile, inlet_pressure_pa=self.p_in, outlet_pressure_pa=self.p_out,
                                       pressure_reference=self.pressure_reference)
-            area = np.pi * self.pipe_radius**2
-            load = FlowLoad(force=(self.p_in - self.p_out) * area, flow=None, closed=True, contact_theta=theta_c)
+            load = FlowLoad.blocked(inlet_pressure_pa=self.p_in, outlet_pressure_pa=self.p_out,
+                                    pipe_radius=self.pipe_radius, contact_theta=theta_c)
         else:
-            if self._tolerance is not None:
-                self.fluid.tolerance = self._tolerance
-            flow = self.fluid.solve(resample_profile(profile), warm_start=True)
+            if self._driver is None:
+                self._driver = self._build()
+            flow = self._driver.solve(resample_profile(profile), warm_start=True, tolerance=tolerance)
             self.solves += 1
-            self.iterations += int(getattr(flow, "iterations", 0) or 0)
-            self.wall_time_s += float(getattr(flow, "wall_time_s", 0.0) or 0.0)
-            if not flow.converged:
-                raise ConvergenceError(
-                    "flow solve inside the coupling loop did not converge "
-                    f"(gap {gap_of(profile, self.pipe_radius) * 1e3:.4f} mm)",
-                    log=str(getattr(flow, "log", "")) or None,
-                )
-            load = FlowLoad(force=surface_force(flow), flow=flow, closed=False,
-                            tolerance=getattr(self.fluid, "tolerance", None))
+            self.iterations += int(flow.iterations)
+            self.wall_time_s += float(flow.wall_time_s)
+            load = FlowLoad.from_flow(flow)
         self._last = (profile.copy(), load)
         return load
 
@@ -215,10 +245,10 @@ class FluidParticipant:
         self._last = state
 
 
-class GelParticipant:
-    """The scikit-fem gel solver at a fixed pH behind the coupling interface."""
+class GelSolid:
+    """The scikit-fem gel solver (solid.GelShellSolver) at a fixed pH as the coupling loop's ``Solid``."""
 
-    def __init__(self, solver: Any, pH: float, *, pressure_reference: str, inlet_pressure_pa: float,
+    def __init__(self, solver: Any, pH: float, *, pressure_reference: PressureReference, inlet_pressure_pa: float,
                  outlet_pressure_pa: float, wall_shear: bool):
         self.solver = solver
         self.pH = pH
@@ -245,11 +275,10 @@ class GelParticipant:
         surface_load = self.load_for(load, self.interface())
         info = self.solver.solve(self.pH, load=surface_load)
         self.wall_time_s += time.perf_counter() - t0
-        self.newton_iterations += int(getattr(info, "newton_iterations", 0) or 0)
+        self.newton_iterations += int(info.newton_iterations)
         if not info.converged:
             raise ConvergenceError(
-                f"gel solver did not converge at pH {self.pH:g} under the fluid load "
-                f"(residual {getattr(info, 'residual', float('nan')):.3g})"
+                f"gel solver did not converge at pH {self.pH:g} under the fluid load (residual {info.residual:.3g})"
             )
         return self.interface()
 

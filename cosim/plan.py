@@ -7,12 +7,14 @@ records which estimate decided.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
+from .bridge import gel_material
+from .choices import FlowModel, FsiMode
+from .hydraulics import choose_model, pressure_drop
 from .scene import Scene
 
-__all__ = ["Plan", "StagePlan", "make_plan", "estimate_reynolds", "gel_material", "FSI_STRAIN_LEVELS"]
+__all__ = ["Plan", "StagePlan", "make_plan", "FSI_STRAIN_LEVELS"]
 # Load-to-stiffness ratio dp / G below which the gel's response to the flow is neglected ("none"),
 # below which one pass fluid -> gel suffices ("one-way"), and above which the loop iterates ("two-way").
 FSI_STRAIN_LEVELS = (1e-3, 1e-2)
@@ -26,8 +28,8 @@ class StagePlan:
     pH: float
     swelling: bool
     flow: bool
-    fsi: str
-    flow_model: str | None
+    fsi: FsiMode
+    flow_model: FlowModel | None
     contact: bool
     wall_shear: bool
     solvers: tuple[str, ...]
@@ -57,20 +59,6 @@ class Plan:
         }
 
 
-def estimate_reynolds(gap_m: float, dp_pa: float, density: float, viscosity: float) -> float:
-    """Gap Reynolds number with the Bernoulli speed sqrt(2 dp / rho) and hydraulic diameter 2 * gap."""
-    speed = math.sqrt(2.0 * max(dp_pa, 0.0) / density)
-    return density * speed * 2.0 * max(gap_m, 0.0) / viscosity
-
-
-def gel_material(scene: Scene):
-    """The gel solver's material law for the scene's [gel] section."""
-    from solid import GelMaterial
-
-    g = scene.gel
-    return GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
-
-
 def _free_stretches(scene: Scene) -> tuple[float, list[float]]:
     """Free-swelling stretch from the dry state at the reference pH and at every stage (one vectorised call)."""
     from solid import free_swelling_stretch
@@ -82,7 +70,7 @@ def _free_stretches(scene: Scene) -> tuple[float, list[float]]:
 def make_plan(scene: Scene) -> Plan:
     """Resolve every effect of every stage of ``scene``."""
     eff, fl, geo = scene.effects, scene.fluid, scene.geometry
-    dp = fl.inlet_pressure_pa - fl.outlet_pressure_pa
+    dp = pressure_drop(fl.inlet_pressure_pa, fl.outlet_pressure_pa)
     lambda0, stage_stretches = _free_stretches(scene) if eff.swelling else (1.0, [])
     stages = []
     for i, pH in enumerate(scene.stages.pH):
@@ -101,9 +89,7 @@ def make_plan(scene: Scene) -> Plan:
             solvers.append("openfoam")
             gap_m = max(geo.pipe_radius_mm - radius, 0.02 * geo.pipe_radius_mm) * 1e-3
             # the fluid driver's own rule (measured: steady laminar SIMPLE converges only for creeping flow
-            # on these geometries), applied here once so the plan and the run agree
-            from .foam.solver import choose_model
-
+            # on these geometries, cosim.hydraulics), applied here once so the plan and the run agree
             model, why, re = choose_model(fl.model, gap_m=gap_m, pressure_drop_pa=dp, density=fl.density,
                                           viscosity=fl.viscosity_pa_s)
             reasons.append(f"flow model {model}: {why}")

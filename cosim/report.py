@@ -1,7 +1,7 @@
 """Figures and the paper comparison from a finished (or partial) run directory.
 
 Reads only what the runner wrote (results.json, per-stage profile and surface CSVs), so it can be
-rerun at any time: ``cosim report OUT`` or ``python -m cosim.report OUT``.
+rerun at any time: ``cosim report OUT``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from .export import latest_fluid_mesh, write_pvd
+
 __all__ = [
     "paper_table",
     "make_figures",
@@ -23,9 +25,6 @@ __all__ = [
     "COLOURS",
     "PNG_DPI",
     "paper_comparison_markdown",
-    "closure_estimate",
-    "write_pvd",
-    "export_fluid_vtu",
     "render_stage",
 ]
 
@@ -45,53 +44,6 @@ def paper_table() -> list[dict]:
     return [{k: float(v) for k, v in r.items()} for r in rows]
 
 
-def closure_estimate(pH: list[float], radius_mm: list[float | None], pipe_radius_mm: float) -> float | None:
-    """pH where the effective radius would reach the pipe, extrapolating the gap of the last two stages linearly.
-
-    The paper extrapolates FAR -> 1 from its last stages (about pH 6.18 with FSI); this is the same kind of
-    estimate, and only that: the real closure needs the coupled solve up to the wall (for the gel alone the
-    runner finds it by bisection). Returns the pH of the first closed stage if one is closed, None when the
-    gap does not narrow or fewer than two stages have a radius.
-    """
-    pts = [(p, r) for p, r in zip(pH, radius_mm, strict=True) if r is not None]
-    for p, r in pts:
-        if r >= pipe_radius_mm:
-            return float(p)
-    if len(pts) < 2:
-        return None
-    (p1, r1), (p2, r2) = pts[-2:]
-    g1, g2 = pipe_radius_mm - r1, pipe_radius_mm - r2
-    if not g2 < g1 or p2 == p1:
-        return None
-    return float(p2 + g2 * (p2 - p1) / (g1 - g2))
-
-
-def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> None:
-    """A ParaView collection (.pvd) of (time, relative file) entries: a series to step through."""
-    rows = "\n".join(f'    <DataSet timestep="{t:.10g}" part="0" file="{f}"/>' for t, f in entries)
-    text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
-            f"{rows}\n  </Collection>\n</VTKFile>\n")
-    Path(path).write_text(text)
-
-
-def _latest_fluid_mesh(case: Path):
-    import pyvista as pv
-
-    reader = pv.OpenFOAMReader(str(case / "case.foam"))
-    times = reader.time_values
-    if times:
-        reader.set_active_time_value(times[-1])
-    return reader.read()["internalMesh"]
-
-
-def export_fluid_vtu(case: str | Path, path: str | Path) -> None:
-    """The fluid's last iterate (U, p, k, omega on the wedge) as one .vtu file for ParaView."""
-    case = Path(case)
-    if not (case / "case.foam").exists():
-        (case / "case.foam").touch()
-    _latest_fluid_mesh(case).cast_to_unstructured_grid().save(str(path))
-
-
 def render_stage(stage_dir: str | Path, png: str | Path, *, caption: str = "") -> Path | None:
     """Off-screen picture of one stage: flow speed around the deformed gel, mirrored about the axis.
 
@@ -104,9 +56,7 @@ def render_stage(stage_dir: str | Path, png: str | Path, *, caption: str = "") -
     gel_file = next((stage_dir / n for n in ("gel_fsi.vtu", "gel_no_fsi.vtu") if (stage_dir / n).exists()), None)
     if not (case / "case.foam").exists() and not case.is_dir():
         return None
-    if not (case / "case.foam").exists():
-        (case / "case.foam").touch()
-    fluid = _latest_fluid_mesh(case)
+    fluid = latest_fluid_mesh(case)
     fluid["speed (m/s)"] = np.linalg.norm(fluid.cell_data["U"], axis=1)
     fluid = fluid.scale(1e3)  # mm
     mirror = fluid.reflect((0, 1, 0), point=(0, 0, 0))
@@ -443,18 +393,3 @@ def paper_comparison_markdown(runs: dict[str, dict]) -> str:
                      f" / {_f(s.get('max_velocity_fsi_ms'), '.2f')} |")
         lines.append(line)
     return "\n".join(lines) + "\n"
-
-
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="cosim-report")
-    ap.add_argument("out")
-    args = ap.parse_args(argv)
-    for p in make_figures(args.out):
-        print(p)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -25,6 +25,17 @@ import tomli_w
 
 from solid.material import RANGES as MATERIAL_RANGES
 
+from .choices import (
+    MESH_LEVELS,
+    Acceleration,
+    CoreKind,
+    FlowModel,
+    FsiMode,
+    InletKind,
+    MeshMotion,
+    PressureReference,
+    options,
+)
 from .errors import SceneError, show
 
 __all__ = [
@@ -45,7 +56,6 @@ __all__ = [
     "NAME_PATTERN",
 ]
 
-MESH_LEVELS = ("coarse", "medium", "fine", "xfine")
 
 
 @dataclass(frozen=True)
@@ -188,13 +198,13 @@ _SECTIONS: dict[str, type] = {
 }
 
 _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
-    ("gel", "core"): ("bonded", "none"),
-    ("fluid", "model"): ("auto", "laminar", "kOmegaSST"),
-    ("fluid", "inlet"): ("total", "static"),
-    ("fluid", "mesh_motion"): ("regenerate", "moveMesh"),
-    ("effects", "fsi"): ("none", "one-way", "two-way", "auto"),
-    ("effects", "pressure_reference"): ("outlet", "mean", "drained"),
-    ("coupling", "acceleration"): ("constant", "aitken", "iqn-ils", "iqn-imvj"),
+    ("gel", "core"): options(CoreKind),
+    ("fluid", "model"): options(FlowModel),
+    ("fluid", "inlet"): options(InletKind),
+    ("fluid", "mesh_motion"): options(MeshMotion),
+    ("effects", "fsi"): options(FsiMode),
+    ("effects", "pressure_reference"): options(PressureReference),
+    ("coupling", "acceleration"): options(Acceleration),
     ("mesh", "level"): MESH_LEVELS,
     ("mesh", "fluid_level"): ("",) + MESH_LEVELS,
     ("mesh", "solid_level"): ("",) + MESH_LEVELS,

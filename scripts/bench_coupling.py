@@ -26,9 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from cosim.accuracy import write_csv
+from cosim.bridge import fluid_solver
 from cosim.plan import make_plan
 from cosim.progress import Reporter
-from cosim.runner import _fluid_solver, run_scene
+from cosim.runner import run_scene
 from cosim.scene import default_scene
 
 ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-imvj", "iqn-ils-exact", "iqn-ils-predictor", "iqn-imvj-predictor",
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
             continue
         stage = int(d.name.split("-")[1])
         profile = np.genfromtxt(prof, delimiter=",", skip_header=1)
-        fs = _fluid_solver(base, work / "cold" / d.name, models[stage], Reporter(quiet=True))
+        fs = fluid_solver(base, work / "cold" / d.name, model=models[stage])
         t0 = time.perf_counter()
         res = fs.solve(profile, warm_start=False)
         cold[stage] = (time.perf_counter() - t0, res.iterations)

@@ -25,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-import cosim.runner as runner
+import cosim.stage as stage_module
 from cosim.accuracy import _case_scene, write_csv
 from cosim.coupling import IQNILS
 from cosim.coupling_analysis import AffineCoupling, converged_at, minimal_residual_iterates, replay
 from cosim.progress import Reporter
+from cosim.runner import run_scene
 from cosim.scene import load_scene
 
 TOL = 1e-4
@@ -37,7 +38,7 @@ TOL = 1e-4
 
 def measure(stage: int, level: str, eps: float, work: Path, rep: Reporter) -> tuple[AffineCoupling, list[dict]]:
     """Run the stage with the coupling call wrapped: after convergence, the finite-difference Jacobian."""
-    real_couple = runner.couple
+    real_couple = stage_module.couple
     found: dict = {}
 
     def couple_and_measure(solid, fluid, accelerator, **kw):
@@ -69,11 +70,11 @@ def measure(stage: int, level: str, eps: float, work: Path, rep: Reporter) -> tu
     base = load_scene(None)
     scene = _case_scene(base, base.stages.pH[stage - 1], f"spectrum-s{stage}",
                         mesh={"level": level, "fluid_level": level, "solid_level": level})
-    runner.couple = couple_and_measure
+    stage_module.couple = couple_and_measure  # the coupling call the stage makes, wrapped
     try:
-        outcome = runner.run_scene(scene, work / scene.name, fresh=True, reporter=Reporter(quiet=True))
+        outcome = run_scene(scene, work / scene.name, fresh=True, reporter=Reporter(quiet=True))
     finally:
-        runner.couple = real_couple
+        stage_module.couple = real_couple
     if outcome.error is not None or "model" not in found:
         raise SystemExit(f"stage {stage}: the run failed: {outcome.error}")
     return found["model"], found["history"]

@@ -13,6 +13,7 @@ class FakeLoad:
     def __init__(self, values: np.ndarray):
         self.values = values
         self.force = float(values.sum())
+        self.tolerance = None
 
 
 class LinearFluid:
@@ -23,7 +24,7 @@ class LinearFluid:
         self.calls = 0
         self.state = {"calls": 0}
 
-    def solve(self, profile):
+    def solve(self, profile, *, tolerance=None):
         self.calls += 1
         self.state["calls"] += 1
         return FakeLoad(self.A @ (profile.ravel() - self.x0) + self.b)
@@ -127,7 +128,7 @@ class GapFluid:
     def __init__(self, R=1.7e-3, dp=2000.0):
         self.R, self.dp = R, dp
 
-    def solve(self, profile):
+    def solve(self, profile, *, tolerance=None):
         r = profile[:, 1]
         gap = self.R - r.max()
         p = self.dp * (1.0 + 2e-4 / gap) * np.sin(np.linspace(0, np.pi, len(r)))
@@ -309,10 +310,13 @@ class InexactLinearFluid(LinearFluid):
         self.requested: list[float] = []
         self._rng = np.random.default_rng(7)
 
-    def set_tolerance(self, tolerance):
-        self.tolerance = tolerance
+    def settle_to(self, tolerance):
+        """The tolerance this fluid reaches when asked for ``tolerance``."""
+        return tolerance
 
-    def solve(self, profile):
+    def solve(self, profile, *, tolerance=None):
+        if tolerance is not None:
+            self.tolerance = self.settle_to(tolerance)
         self.requested.append(self.tolerance)
         load = super().solve(profile)
         load.values = load.values * (1.0 + self.tolerance * self._rng.uniform(-1.0, 1.0, size=load.values.shape))
@@ -350,8 +354,8 @@ def test_a_loose_load_never_counts_as_converged():
     """With a final tolerance the fluid never reaches, the loop must not stop on an unsettled load."""
 
     class StuckFluid(InexactLinearFluid):
-        def set_tolerance(self, tolerance):
-            self.tolerance = max(tolerance, 1e-4)  # cannot settle below 1e-4
+        def settle_to(self, tolerance):
+            return max(tolerance, 1e-4)  # cannot settle below 1e-4
 
     fluid, solid, _ = _problem([0.3])
     stuck = StuckFluid(fluid.A, fluid.b, fluid.x0, final=1e-4)

@@ -286,8 +286,8 @@ def test_the_scene_checks_the_gel_with_the_material_s_own_ranges():
     """Every bound of the material is the scene's: just inside it parses and builds, just outside it is refused."""
     import math
 
+    from cosim.bridge import gel_material
     from cosim.errors import SceneError
-    from cosim.plan import gel_material
     from cosim.scene import parse_scene
     from solid import GelMaterial
     from solid.material import RANGES

@@ -13,7 +13,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.report import paper_table
-from cosim.runner import RESULT_FIELDS
+from cosim.stage import RESULT_FIELDS
 
 pytestmark = [pytest.mark.foam, pytest.mark.slow]
 

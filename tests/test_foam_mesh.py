@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from cosim.errors import MeshError
-from cosim.foam import MESH_LEVELS, block_layout, choose_model, sphere_profile
+from cosim.foam import MESH_LEVELS, block_layout, sphere_profile
 from cosim.foam._foamdict import Words, format_value, write_foam_dict
 from cosim.foam.mesh import normalise_profile, write_block_geometry
+from cosim.hydraulics import choose_model
 
 R, U, D = 1.7e-3, 6e-3, 15e-3
 

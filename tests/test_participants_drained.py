@@ -1,4 +1,4 @@
-"""The "drained" pressure reference through GelParticipant, with an analytic fake flow (no OpenFOAM)."""
+"""The "drained" pressure reference through GelSolid, with an analytic fake flow (no OpenFOAM)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cosim.participants import FlowLoad, GelParticipant, blocked_load, surface_load_from_flow
+from cosim.participants import FlowLoad, GelSolid, blocked_load, surface_load_from_flow
 from cosim.scene import parse_scene
 from solid import GelMaterial, GelShellSolver
 
@@ -31,8 +31,8 @@ def swollen():
     return solver, solver.get_state()
 
 
-def gel_part(solver, reference: str) -> GelParticipant:
-    return GelParticipant(solver, 5.0, pressure_reference=reference, inlet_pressure_pa=2000.0,
+def gel_part(solver, reference: str) -> GelSolid:
+    return GelSolid(solver, 5.0, pressure_reference=reference, inlet_pressure_pa=2000.0,
                           outlet_pressure_pa=0.0, wall_shear=True)
 
 

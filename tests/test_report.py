@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_hex
 
+from cosim.closure import closure_estimate
 from cosim.report import (
     build_figures,
-    closure_estimate,
     distinct_colours,
     figure_caption,
     make_figures,

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 import cosim.casedir as casedir
-import cosim.runner as runner
 from cosim.cli import main
 from cosim.errors import ConvergenceError, FoamNotFoundError
 from cosim.foam import run as foam_run
@@ -233,20 +232,30 @@ def test_gel_newton_failure_is_a_clear_error_not_a_traceback(tmp_path, monkeypat
     assert "Traceback" not in err and "Newton failed" in err
 
 
+def _flow(surface: dict) -> SimpleNamespace:
+    """A converged flow result of a fake driver: the fields the stage reads, with the given surface loads."""
+    return SimpleNamespace(converged=True, flow_rate_m3s=1e-5, max_velocity_ms=2.0, drag_n=1e-3, iterations=10,
+                           wall_time_s=0.0, surface=surface, log="fake", settings="default", tolerance=None,
+                           mesh="fake", attempts=[])
+
+
+def _factory(driver_class):
+    """A run_scene fluid_factory that builds ``driver_class()`` for every stage (no OpenFOAM process)."""
+    return lambda scene, case_dir, **kwargs: driver_class()
+
+
 class _NaNFluid:
     """A fluid driver whose loads are not finite (what a blown-up solve would hand over)."""
 
-    def solve(self, profile, warm_start=True):
+    def solve(self, profile, warm_start=True, *, tolerance=None):
         theta = np.linspace(0.0, np.pi, 50)
         surface = {"theta": theta, "pressure_pa": np.full(50, np.nan), "shear_pa": np.zeros(50),
                    "area_m2": np.ones(50), "x": np.zeros(50), "r": np.zeros(50)}
-        return SimpleNamespace(converged=True, flow_rate_m3s=1e-5, max_velocity_ms=2.0, drag_n=1e-3, iterations=10,
-                               wall_time_s=0.0, surface=surface, log="fake")
+        return _flow(surface)
 
 
-def test_non_finite_fluid_load_stops_the_stage_clearly(tmp_path, monkeypatch):
-    monkeypatch.setattr(runner, "_fluid_solver", lambda *a, **k: _NaNFluid())
-    outcome = run_scene(parse_scene(_scene("nan-fluid", [4.15])), tmp_path)
+def test_non_finite_fluid_load_stops_the_stage_clearly(tmp_path):
+    outcome = run_scene(parse_scene(_scene("nan-fluid", [4.15])), tmp_path, fluid_factory=_factory(_NaNFluid))
     assert isinstance(outcome.error, ConvergenceError)
     assert "finite" in str(outcome.error)
     res = _read_results(tmp_path)
@@ -313,18 +322,17 @@ def test_loaded_gel_results_are_finite(gel):
 class _QuietFluid:
     """A converged fluid solve with a small uniform load (no OpenFOAM): enough for fsi = "none" stages."""
 
-    def solve(self, profile, warm_start=True):
+    def solve(self, profile, warm_start=True, *, tolerance=None):
         theta = np.linspace(0.0, np.pi, 50)
         surface = {"theta": theta, "pressure_pa": np.full(50, 10.0), "shear_pa": np.zeros(50),
                    "area_m2": np.ones(50), "x": np.zeros(50), "r": np.zeros(50)}
-        return SimpleNamespace(converged=True, flow_rate_m3s=1e-5, max_velocity_ms=2.0, drag_n=1e-3, iterations=10,
-                               wall_time_s=0.0, surface=surface, log="fake")
+        return _flow(surface)
 
 
-def test_gel_that_never_closes_the_valve_finishes_the_run(tmp_path, monkeypatch, capsys):
+def test_gel_that_never_closes_the_valve_finishes_the_run(tmp_path, capsys):
     """Stiff gel: the closure search finds no pH up to 14; the run still completes (it used to crash on it)."""
-    monkeypatch.setattr(runner, "_fluid_solver", lambda *a, **k: _QuietFluid())
-    outcome = run_scene(parse_scene(_scene("stiff", [5.6, 7.0], gel={"Nv": 4e-3}, effects={"fsi": "none"})), tmp_path)
+    scene = parse_scene(_scene("stiff", [5.6, 7.0], gel={"Nv": 4e-3}, effects={"fsi": "none"}))
+    outcome = run_scene(scene, tmp_path, fluid_factory=_factory(_QuietFluid))
     assert outcome.error is None
     res = _read_results(tmp_path)
     assert res["complete"] and res["closure"]["pH_no_fsi"] is None
@@ -350,16 +358,15 @@ def test_gel_failure_under_a_load_says_how_much_of_it_was_applied(gel, monkeypat
 class _PressingFluid(_QuietFluid):
     """A uniform 2000 Pa on the gel: as a pure traction it shrinks the pH-7 shell off the wall (physics.md 4)."""
 
-    def solve(self, profile, warm_start=True):
-        res = super().solve(profile, warm_start)
+    def solve(self, profile, warm_start=True, *, tolerance=None):
+        res = super().solve(profile, warm_start, tolerance=tolerance)
         res.surface["pressure_pa"] = np.full(50, 2000.0)
         return res
 
 
-def test_valve_closed_without_fsi_but_reopened_by_the_load_is_reported_open(tmp_path, monkeypatch):
+def test_valve_closed_without_fsi_but_reopened_by_the_load_is_reported_open(tmp_path):
     """Closed unloaded gel, open coupled state: valve_closed follows the coupled state (it used to stay True)."""
-    monkeypatch.setattr(runner, "_fluid_solver", lambda *a, **k: _PressingFluid())
-    outcome = run_scene(parse_scene(_scene("reopen", [7.0])), tmp_path)
+    outcome = run_scene(parse_scene(_scene("reopen", [7.0])), tmp_path, fluid_factory=_factory(_PressingFluid))
     assert outcome.error is None
     (st,) = _read_results(tmp_path)["stages"]
     assert st["valve_closed_no_fsi"] and st["converged"]

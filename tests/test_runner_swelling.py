@@ -116,16 +116,16 @@ def test_fluid_numerics_names_the_fallback_and_says_so_for_first_order():
     from types import SimpleNamespace
 
     from cosim.progress import Reporter
-    from cosim.runner import _numerics
+    from cosim.stage import flow_numerics
 
     stage = SimpleNamespace(index=4)
     buf = io.StringIO()
     rep = Reporter(buf, bar=False)
-    assert _numerics(SimpleNamespace(settings="default (part 2)", log="l"), stage, rep, "with FSI") == "default"
-    assert _numerics(SimpleNamespace(settings="relaxed (continued 1)", log="l"), stage, rep, "with FSI") == "relaxed"
+    for settings, name in (("default (part 2)", "default"), ("relaxed (continued 1)", "relaxed")):
+        assert flow_numerics(SimpleNamespace(settings=settings, log="l"), stage, rep, "with FSI") == name
     assert buf.getvalue() == ""
     flow = SimpleNamespace(settings="upwind", log="/case/log.simpleFoam")
-    assert _numerics(flow, stage, rep, "with FSI") == "upwind"
+    assert flow_numerics(flow, stage, rep, "with FSI") == "upwind"
     assert "stage 4" in buf.getvalue() and "first-order" in buf.getvalue() and "/case/log.simpleFoam" in buf.getvalue()
 
 
@@ -135,14 +135,14 @@ def test_a_failed_stage_says_why_in_its_status_file(tmp_path, monkeypatch):
     from cosim import runner
     from cosim.errors import ConvergenceError
 
-    real = runner._run_stage
+    real = runner.run_stage
 
-    def failing(scene, stage, *args, **kwargs):
-        if stage.index == 2:
+    def failing(run):
+        if run.stage.index == 2:
             raise ConvergenceError("stage 2: flow without FSI did not converge", log="/case/log.simpleFoam")
-        return real(scene, stage, *args, **kwargs)
+        return real(run)
 
-    monkeypatch.setattr(runner, "_run_stage", failing)
+    monkeypatch.setattr(runner, "run_stage", failing)
     outcome = run_scene(parse_scene({**SWELL, "stages": {"pH": [3.0, 4.0, 5.0]}}), tmp_path / "out")
     assert isinstance(outcome.error, ConvergenceError)
     first, second = sorted((tmp_path / "out").glob("stage-*"))

@@ -9,7 +9,7 @@ from .case import CASE_KIND, FoamCase, check_mesh
 from .mesh import MESH_LEVELS, MeshLevel, block_layout, sphere_profile
 from .results import GelSurface
 from .run import FoamInstall, find_openfoam, run_app
-from .solver import LAMINAR_RE_MAX, FlowResult, FluidSolver, choose_model, flow_result
+from .solver import FlowResult, FluidSolver, flow_result
 
 __all__ = [
     "CASE_KIND",
@@ -23,9 +23,7 @@ __all__ = [
     "check_mesh",
     "FoamCase",
     "flow_result",
-    "choose_model",
     "block_layout",
     "MeshLevel",
     "MESH_LEVELS",
-    "LAMINAR_RE_MAX",
 ]

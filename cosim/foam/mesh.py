@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..choices import check_levels
 from ..errors import MeshError
 from ._foamdict import Words, write_foam_dict
 
@@ -95,12 +96,12 @@ def gap_first_level(name: str, f: float) -> MeshLevel:
 # moved r_FSI by 0.31%, xfine's counts along the gel or in the inlet/outlet blocks by 0.03% or less, and
 # those blocks held two thirds of the cells. So medium has 24 across the gap and the coarse level's
 # inlet/outlet counts: 3744 cells.
-MESH_LEVELS: dict[str, MeshLevel] = {
+MESH_LEVELS: dict[str, MeshLevel] = check_levels("fluid", {
     "coarse": uniform_level("coarse", 1.0),
     "medium": gap_first_level("medium", 1.0),
     "fine": gap_first_level("fine", 1.4),
     "xfine": gap_first_level("xfine", 1.96),
-}
+})
 
 
 def sphere_profile(radius: float, n: int = 91) -> np.ndarray:

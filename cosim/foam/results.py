@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SolverError
+from ..hydraulics import full_pipe_factor
 from .polymesh import patch_geometry
 
 __all__ = [
@@ -233,7 +234,7 @@ def read_patch_fluxes(case: str | Path, *, time: float, density: float, wedge_an
     """
     case = Path(case)
     fields = _patch_fields(case, time, ["inlet", "outlet"])
-    scale = 360.0 / wedge_angle_deg
+    scale = full_pipe_factor(wedge_angle_deg)
     out = {}
     for name, f in fields.items():
         geo = patch_geometry(case, name, time)

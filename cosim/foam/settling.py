@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..hydraulics import jet_speed, wedge_fraction
 from .results import Monitors
 
 __all__ = [
@@ -179,7 +180,7 @@ def measure(mon: Monitors, *, earlier: tuple[np.ndarray, np.ndarray] | None, dp:
     fields), judged together with this part's.
     """
     it = int(mon.iteration[-1])
-    u_limit = 5.0 * math.sqrt(2 * abs(dp) / density)
+    u_limit = 5.0 * jet_speed(dp, density)
     q_all, fx_all = mon.flow_rate, mon.gel_force[:, 0]
     if earlier is not None:
         q_all, fx_all = np.concatenate([earlier[0], q_all]), np.concatenate([earlier[1], fx_all])
@@ -196,7 +197,7 @@ def measure(mon: Monitors, *, earlier: tuple[np.ndarray, np.ndarray] | None, dp:
         return float((a.max() - a.min()) / scale) if scale > 0 else math.inf
 
     q_spread = spread(q, abs(float(q.mean())))
-    f_scale = max(abs(float(fx.mean())), 1e-3 * abs(dp) * math.pi * pipe_radius**2 * wedge_angle_deg / 360)
+    f_scale = max(abs(float(fx.mean())), 1e-3 * abs(dp) * math.pi * pipe_radius**2 * wedge_fraction(wedge_angle_deg))
     f_spread = spread(fx, f_scale)
     if n >= 2 * window:  # change of the window mean against the window before
         mean_change = max(abs(float(q.mean() - q_all[-2 * window: -window].mean())) / abs(float(q.mean())),

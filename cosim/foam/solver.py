@@ -19,7 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from ..choices import FlowModel, InletKind, MeshLevelName, MeshMotion, check_levels, options
 from ..errors import ConvergenceError, MeshError, SolverError
+from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
 from .case import TEMPLATE, FoamCase, own_case
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
 from .motion import move_mesh
@@ -38,20 +40,10 @@ from .settling import (
     next_progress,
 )
 
-__all__ = ["FluidSolver", "FlowResult", "choose_model", "flow_result", "LAMINAR_RE_MAX", "TEMPLATE"]
-
-# Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter)
-# up to which steady laminar simpleFoam is chosen by model="auto". Measured on this machine (coarse
-# mesh, laminar, default numerics; /tmp runs recorded in the fluid report): converged at Re ~ 6
-# (Hagen-Poiseuille), Re << 1 (Haberman-Sayre) and at Re = 240 on the stage-1 gel (20 Pa), but on
-# the stage-6 gel (gap 0.05 mm) laminar diverged at Re = 63 (200 Pa) and did not settle at Re = 20
-# (20 Pa); on stage 1 it diverged at Re = 760 (200 Pa) and 2400 (2000 Pa, also physics.md).
-# kOmegaSST converged on both stage geometries at 2000 Pa. The gap Re alone does not separate the
-# two behaviours, so the threshold is set conservatively low: laminar only in the creeping regime.
-LAMINAR_RE_MAX = 10.0
+__all__ = ["FluidSolver", "FlowResult", "flow_result", "TEMPLATE"]
 
 # Iteration caps per level (SIMPLE iterations per attempt)
-_MAX_ITERATIONS = {"coarse": 3000, "medium": 4000, "fine": 6000, "xfine": 8000}
+_MAX_ITERATIONS = check_levels("SIMPLE iteration caps", {"coarse": 3000, "medium": 4000, "fine": 6000, "xfine": 8000})
 
 
 @dataclass
@@ -83,6 +75,7 @@ class FlowResult:
     log: Path
     surface: GelSurface
     settings: str = "default"
+    tolerance: float | None = None  # the relative settling this solve was run to
     warm_started: bool = False
     attempts: list[dict] = field(default_factory=list)
     mesh: str = "blockMesh"  # how this solve's mesh was made: blockMesh, moveMesh, or blockMesh after a rejected move
@@ -94,32 +87,6 @@ class FlowResult:
         d["case_dir"] = str(self.case_dir)
         d["log"] = str(self.log)
         return d
-
-
-def choose_model(
-    model: str, *, gap_m: float, pressure_drop_pa: float, density: float, viscosity: float
-) -> tuple[str, str, float]:
-    """Resolve ``model`` ('auto', 'laminar', 'kOmegaSST') to (model, reason, estimated gap Re)."""
-    u_jet = math.sqrt(2.0 * abs(pressure_drop_pa) / density)
-    re = u_jet * 2.0 * gap_m * density / viscosity
-    basis = (
-        f"Re_gap = sqrt(2 dp/rho) * 2 gap / nu = {u_jet:.3g} m/s * {2e3 * gap_m:.3g} mm / "
-        f"{viscosity / density:.3g} m^2/s = {re:.0f}"
-    )
-    if model == "laminar":
-        return "laminar", f"requested by the scene ({basis})", re
-    if model == "kOmegaSST":
-        return "kOmegaSST", f"requested by the scene ({basis})", re
-    if model != "auto":
-        raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
-    if re <= LAMINAR_RE_MAX:
-        return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}: creeping flow, steady laminar converges", re
-    return (
-        "kOmegaSST",
-        f"auto: {basis} > {LAMINAR_RE_MAX:g}, steady laminar SIMPLE does not converge there "
-        "(unsteady jet); steady RANS kOmegaSST models the time-averaged flow",
-        re,
-    )
 
 
 class FluidSolver:
@@ -149,9 +116,9 @@ class FluidSolver:
         outlet_pressure_pa: float = 0.0,
         density: float = 1000.0,
         viscosity: float = 1e-3,
-        model: str = "auto",
-        inlet: str = "total",
-        level: str = "coarse",
+        model: FlowModel = "auto",
+        inlet: InletKind = "total",
+        level: MeshLevelName = "coarse",
         tolerance: float = 1e-6,
         timeout_s: float = 600,
         wedge_angle_deg: float = 2.0,
@@ -161,15 +128,15 @@ class FluidSolver:
         residual_tolerance: float = 1e-3,
         max_attempts: int = len(LADDER),
         processes: int = 1,
-        mesh_motion: str = "regenerate",
+        mesh_motion: MeshMotion = "regenerate",
     ):
         if level not in MESH_LEVELS:
             raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
-        if inlet not in ("total", "static"):
+        if inlet not in options(InletKind):
             raise SolverError(f"inlet must be 'total' or 'static', got {inlet!r}")
-        if model not in ("auto", "laminar", "kOmegaSST"):
+        if model not in options(FlowModel):
             raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
-        if mesh_motion not in ("regenerate", "moveMesh"):
+        if mesh_motion not in options(MeshMotion):
             raise SolverError(f"mesh_motion must be 'regenerate' or 'moveMesh', got {mesh_motion!r}")
         if not 0 < wedge_angle_deg <= 10:
             raise SolverError(f"wedge angle must be in (0, 10] degrees, got {wedge_angle_deg!r}")
@@ -258,7 +225,7 @@ class FluidSolver:
         self._case.mesh(timeout_s=min(self.timeout_s, 300), check=self.check_mesh)
 
     def _dp(self) -> float:
-        return self.inlet_pressure_pa - self.outlet_pressure_pa
+        return pressure_drop(self.inlet_pressure_pa, self.outlet_pressure_pa)
 
     def _cap(self, rung: int) -> int:
         """SIMPLE iterations a rung may take in all (the more robust numerics get twice the level's cap)."""
@@ -473,15 +440,16 @@ class FluidSolver:
     def _parameters(self, model: str, layout) -> dict[str, Any]:
         """The values written into system/caseParameters (kinematic pressures)."""
         dp = self._dp()
-        u_jet = math.sqrt(2 * abs(dp) / self.density)
+        u_jet = jet_speed(dp, self.density)
         q_est = min(
             math.pi * self.pipe_radius**4 * abs(dp) / (8 * self.viscosity * (self.upstream + self.downstream)),
             0.4 * math.pi * (self.pipe_radius**2 - (self.pipe_radius - layout.gap_min) ** 2) * u_jet,
-        ) * (self.wedge_angle_deg / 360.0)
+        ) * wedge_fraction(self.wedge_angle_deg)
         if self._last is not None:  # the previous solve's flow rate is a better scale
-            q_est = self._last["flow_rate"] * (self.wedge_angle_deg / 360.0)
+            q_est = self._last["flow_rate"] * wedge_fraction(self.wedge_angle_deg)
         # scale of the gel's pressure force on the wedge: the pressure drop on the gel's frontal area
-        f_est = abs(dp) * math.pi * max(self.pipe_radius - layout.gap_min, 0.0) ** 2 * (self.wedge_angle_deg / 360.0)
+        wedge = wedge_fraction(self.wedge_angle_deg)
+        f_est = abs(dp) * math.pi * max(self.pipe_radius - layout.gap_min, 0.0) ** 2 * wedge
         k0 = 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2
         mixing = 0.1 * self.pipe_radius
         return {
@@ -532,6 +500,7 @@ class FluidSolver:
             log=Path(log),
             surface=surface,
             settings=verdict.label,
+            tolerance=self.tolerance,
             warm_started=warm,
             attempts=attempts,
         )
@@ -540,7 +509,7 @@ class FluidSolver:
 def flow_result(mon: Monitors, *, cycle_mean: bool, wedge_angle_deg: float, density: float) -> dict[str, float]:
     """The integral loads of an accepted run for the full pipe: the last iteration's values, or for a run
     accepted in a limit cycle the means over the loads' window (what the gel is loaded with)."""
-    scale = 360.0 / wedge_angle_deg
+    scale = full_pipe_factor(wedge_angle_deg)
     w = SETTLE_WINDOW if cycle_mean else 1
 
     def last(a: np.ndarray) -> float:

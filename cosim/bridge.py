@@ -1,0 +1,103 @@
+"""The one construction path from a validated Scene to its solvers (gel material, gel solver, fluid driver).
+
+Lengths go from the scene's mm to the solvers' m here and only here; the fluid driver gets the scene's
+timeout, processes, mesh motion and the settling tolerance that goes with the coupling tolerance. The
+runner, the CLI, the accuracy study and the scripts build their solvers through these functions; a test
+or a script that wants another fluid passes its own ``FluidFactory`` to ``run_scene(fluid_factory=...)``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+from .choices import check_levels
+from .scene import Scene
+
+if TYPE_CHECKING:
+    from solid import GelMaterial, GelShellSolver
+
+    from .foam import FluidSolver
+    from .participants import FlowDriver
+
+__all__ = ["FluidFactory", "gel_material", "gel_solver", "fluid_solver", "fluid_tolerance", "mm"]
+
+
+def mm(value_mm: float) -> float:
+    """A scene length (mm) in the solvers' unit (m)."""
+    return value_mm * 1e-3
+
+
+class FluidFactory(Protocol):
+    """Builds the flow driver of one stage: its case directory, flow model and (optional) seed case."""
+
+    def __call__(self, scene: Scene, case_dir: Path, *, model: str, progress: Any = None,
+                 seed: Path | None = None) -> FlowDriver: ...
+
+
+def gel_material(scene: Scene) -> GelMaterial:
+    """The gel solver's material law for the scene's [gel] section."""
+    from solid import GelMaterial
+
+    g = scene.gel
+    return GelMaterial(Nv=g.Nv, chi=g.chi, f=g.f, pKa=g.pKa, salt_vc=g.salt_vc, kT_over_v_pa=g.kT_over_v_pa)
+
+
+def gel_solver(scene: Scene, *, contact: bool, level: str | None = None) -> GelShellSolver:
+    """The scikit-fem gel solver of the scene (at ``level``, default the scene's gel level); ``contact``
+    puts the pipe wall in as an obstacle."""
+    from solid import GelShellSolver
+    from solid.mesh import LEVELS
+
+    check_levels("gel", LEVELS)
+    geo = scene.geometry
+    return GelShellSolver(
+        gel_material(scene),
+        core_radius=mm(geo.core_radius_mm),
+        gel_radius=mm(geo.gel_radius_mm),
+        reference_pH=scene.gel.reference_pH,
+        core=scene.gel.core,
+        level=level or scene.mesh.solid,
+        pipe_radius=mm(geo.pipe_radius_mm) if contact else None,
+    )
+
+
+def fluid_tolerance(coupling_tolerance: float) -> float:
+    """Fluid settling tolerance of a converged coupling iterate: two decades below the coupling's, floored at 1e-6.
+
+    Measured with scripts/bench_coupling.py (coarse, IQN-ILS, coupling 1e-4, docs/coupling.md): with the
+    early iterations solved loosely (coupling.inexact_fluid) the final 1e-6 costs fewer SIMPLE iterations
+    per stage than 1e-5 for every solve did, and the coupling residual no longer stalls on fluid noise
+    (stages 4-6 took 6 iterations instead of 7-8). Below 1e-6 runs near closure wander (RANS limit cycle).
+    """
+    return max(1e-6, 0.01 * coupling_tolerance)
+
+
+def fluid_solver(scene: Scene, case_dir: Path, *, model: str, progress: Any = None,
+                 seed: Path | None = None) -> FluidSolver:
+    """The OpenFOAM driver of the scene in ``case_dir`` with flow ``model``; ``seed``: a finished case with
+    the same block topology whose fields start the first solve (the previous stage's)."""
+    from .foam import FluidSolver
+
+    geo, fl = scene.geometry, scene.fluid
+    solver = FluidSolver(
+        case_dir,
+        pipe_radius=mm(geo.pipe_radius_mm),
+        upstream=mm(geo.upstream_mm),
+        downstream=mm(geo.downstream_mm),
+        inlet_pressure_pa=fl.inlet_pressure_pa,
+        outlet_pressure_pa=fl.outlet_pressure_pa,
+        density=fl.density,
+        viscosity=fl.viscosity_pa_s,
+        model=model,
+        inlet=fl.inlet,
+        level=scene.mesh.fluid,
+        tolerance=fluid_tolerance(scene.coupling.tolerance),
+        progress=progress,
+        processes=fl.processes,
+        timeout_s=fl.timeout_s,
+        mesh_motion=fl.mesh_motion,
+    )
+    if seed is not None:
+        solver.warm_start_from(seed)
+    return solver

@@ -1,0 +1,50 @@
+"""The names a scene chooses from, as ``Literal`` types, and the one list of mesh-level names.
+
+Each side keeps its own data per level (the fluid's block counts in ``cosim.foam.mesh``, its SIMPLE caps
+in ``cosim.foam.solver``, the gel's divisions in ``solid.mesh``); ``check_levels`` proves, once at import,
+that every such table has exactly these names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Literal, get_args
+
+__all__ = [
+    "MeshLevelName",
+    "MESH_LEVELS",
+    "FlowModel",
+    "InletKind",
+    "MeshMotion",
+    "FsiMode",
+    "PressureReference",
+    "Acceleration",
+    "CoreKind",
+    "options",
+    "check_levels",
+]
+
+MeshLevelName = Literal["coarse", "medium", "fine", "xfine"]
+FlowModel = Literal["auto", "laminar", "kOmegaSST"]
+InletKind = Literal["total", "static"]
+MeshMotion = Literal["regenerate", "moveMesh"]
+FsiMode = Literal["none", "one-way", "two-way", "auto"]
+PressureReference = Literal["outlet", "mean", "drained"]
+Acceleration = Literal["constant", "aitken", "iqn-ils", "iqn-imvj"]
+CoreKind = Literal["bonded", "none"]
+
+
+def options(choice: Any) -> tuple[str, ...]:
+    """The allowed values of a ``Literal`` type, in their declared order."""
+    return tuple(get_args(choice))
+
+
+#: Mesh levels from coarse to fine; the one list every side's per-level table is checked against.
+MESH_LEVELS: tuple[str, ...] = options(MeshLevelName)
+
+
+def check_levels(side: str, table: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``table`` when its keys are exactly MESH_LEVELS (in order); RuntimeError naming ``side`` otherwise."""
+    if tuple(table) != MESH_LEVELS:
+        raise RuntimeError(f"{side} mesh levels {tuple(table)} differ from cosim.choices.MESH_LEVELS {MESH_LEVELS}")
+    return table

@@ -1,0 +1,88 @@
+"""Closed-form flow scales of the valve and the flow-model choice that rests on them.
+
+Plain arithmetic, no OpenFOAM: the planner imports it to resolve ``model = "auto"`` without importing
+``cosim.foam``, and the fluid driver uses the same functions, so plan and run agree.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .errors import SolverError
+
+__all__ = [
+    "LAMINAR_RE_MAX",
+    "pressure_drop",
+    "jet_speed",
+    "blocked_force",
+    "wedge_fraction",
+    "full_pipe_factor",
+    "gap_reynolds",
+    "choose_model",
+]
+
+# Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter)
+# up to which steady laminar simpleFoam is chosen by model="auto". Measured on this machine (coarse
+# mesh, laminar, default numerics; /tmp runs recorded in the fluid report): converged at Re ~ 6
+# (Hagen-Poiseuille), Re << 1 (Haberman-Sayre) and at Re = 240 on the stage-1 gel (20 Pa), but on
+# the stage-6 gel (gap 0.05 mm) laminar diverged at Re = 63 (200 Pa) and did not settle at Re = 20
+# (20 Pa); on stage 1 it diverged at Re = 760 (200 Pa) and 2400 (2000 Pa, also physics.md).
+# kOmegaSST converged on both stage geometries at 2000 Pa. The gap Re alone does not separate the
+# two behaviours, so the threshold is set conservatively low: laminar only in the creeping regime.
+LAMINAR_RE_MAX = 10.0
+
+
+def pressure_drop(inlet_pressure_pa: float, outlet_pressure_pa: float) -> float:
+    """dp = p_in - p_out, Pa: what drives the flow through the valve."""
+    return inlet_pressure_pa - outlet_pressure_pa
+
+
+def jet_speed(dp: float, density: float) -> float:
+    """Bernoulli jet speed sqrt(2 |dp| / rho), m/s: the velocity scale of the flow through the gap."""
+    return math.sqrt(2.0 * abs(dp) / density)
+
+
+def blocked_force(dp: float, pipe_radius: float) -> float:
+    """Axial force on a gel that closes the pipe, N: the pressure drop on the pipe's cross-section."""
+    return dp * (math.pi * pipe_radius**2)
+
+
+def wedge_fraction(wedge_angle_deg: float) -> float:
+    """The share of the full pipe that an axisymmetric wedge of ``wedge_angle_deg`` degrees holds."""
+    return wedge_angle_deg / 360.0
+
+
+def full_pipe_factor(wedge_angle_deg: float) -> float:
+    """360 / angle: turns a wedge's flow rate or force into the full pipe's."""
+    return 360.0 / wedge_angle_deg
+
+
+def gap_reynolds(*, gap_m: float, pressure_drop_pa: float, density: float, viscosity: float) -> float:
+    """Gap Reynolds number with the jet speed and the annular gap's hydraulic diameter 2 gap."""
+    return jet_speed(pressure_drop_pa, density) * 2.0 * gap_m * density / viscosity
+
+
+def choose_model(
+    model: str, *, gap_m: float, pressure_drop_pa: float, density: float, viscosity: float
+) -> tuple[str, str, float]:
+    """Resolve ``model`` ('auto', 'laminar', 'kOmegaSST') to (model, reason, estimated gap Re)."""
+    u_jet = jet_speed(pressure_drop_pa, density)
+    re = gap_reynolds(gap_m=gap_m, pressure_drop_pa=pressure_drop_pa, density=density, viscosity=viscosity)
+    basis = (
+        f"Re_gap = sqrt(2 dp/rho) * 2 gap / nu = {u_jet:.3g} m/s * {2e3 * gap_m:.3g} mm / "
+        f"{viscosity / density:.3g} m^2/s = {re:.0f}"
+    )
+    if model == "laminar":
+        return "laminar", f"requested by the scene ({basis})", re
+    if model == "kOmegaSST":
+        return "kOmegaSST", f"requested by the scene ({basis})", re
+    if model != "auto":
+        raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
+    if re <= LAMINAR_RE_MAX:
+        return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}: creeping flow, steady laminar converges", re
+    return (
+        "kOmegaSST",
+        f"auto: {basis} > {LAMINAR_RE_MAX:g}, steady laminar SIMPLE does not converge there "
+        "(unsteady jet); steady RANS kOmegaSST models the time-averaged flow",
+        re,
+    )
