@@ -8,6 +8,7 @@ file system, permissions: the path and the OS error; finished stages are kept).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import signal
@@ -16,7 +17,7 @@ import threading
 from pathlib import Path
 
 from .casedir import OutputWriteError
-from .choices import MESH_LEVELS
+from .choices import MESH_LEVELS, CoreKind, FlowModel, options
 from .errors import CosimError, SceneError
 from .scene import Scene, load_scene
 
@@ -327,6 +328,25 @@ class _VersionAction(argparse.Action):
         parser.exit(EXIT_OK)
 
 
+def _command(sub, fmt, name: str, help_text: str, func, *, scene: bool = True, mesh: bool = True):
+    """A subcommand with its description, example, exit codes and the options every command shares."""
+    sp = sub.add_parser(name, help=help_text, description=help_text[0].upper() + help_text[1:] + ".",
+                        formatter_class=fmt, epilog=f"example:\n  {_EXAMPLES[name]}\n\n{EXIT_CODES}")
+    if scene:
+        sp.add_argument("scene", nargs="?", default=None, metavar="SCENE",
+                        help="scene TOML file, '-' for standard input (default: the paper's valve)")
+        sp.add_argument("--scene", dest="scene_option", default=None, help=argparse.SUPPRESS)  # older spelling
+    if mesh:
+        sp.add_argument("--mesh", choices=MESH_LEVELS, metavar="LEVEL",
+                        help=f"mesh level of gel and fluid: {', '.join(MESH_LEVELS)} (default: the scene's)")
+    talk = sp.add_mutually_exclusive_group()
+    talk.add_argument("-q", "--quiet", action="store_true", help="no progress output (results and errors only)")
+    talk.add_argument("-v", "--verbose", action="store_true",
+                      help="more progress detail (every solver run, the settling judge's verdicts)")
+    sp.set_defaults(func=func)
+    return sp
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
     p = _Parser(prog="cosim", formatter_class=fmt,
@@ -336,22 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action=_VersionAction, help="print the versions of cosim, OpenFOAM and scikit-fem")
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
 
-    def command(name, help_text, func, *, scene=True, mesh=True):
-        sp = sub.add_parser(name, help=help_text, description=help_text[0].upper() + help_text[1:] + ".",
-                            formatter_class=fmt, epilog=f"example:\n  {_EXAMPLES[name]}\n\n{EXIT_CODES}")
-        if scene:
-            sp.add_argument("scene", nargs="?", default=None, metavar="SCENE",
-                            help="scene TOML file, '-' for standard input (default: the paper's valve)")
-            sp.add_argument("--scene", dest="scene_option", default=None, help=argparse.SUPPRESS)  # older spelling
-        if mesh:
-            sp.add_argument("--mesh", choices=MESH_LEVELS, metavar="LEVEL",
-                            help=f"mesh level of gel and fluid: {', '.join(MESH_LEVELS)} (default: the scene's)")
-        talk = sp.add_mutually_exclusive_group()
-        talk.add_argument("-q", "--quiet", action="store_true", help="no progress output (results and errors only)")
-        talk.add_argument("-v", "--verbose", action="store_true",
-                          help="more progress detail (every solver run, the settling judge's verdicts)")
-        sp.set_defaults(func=func)
-        return sp
+    command = functools.partial(_command, sub, fmt)
 
     r = command("run", "run a scene's stages into a resumable output directory", _cmd_run)
     r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scene name>); created with a "
@@ -366,7 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = command("swell", "gel swelling only, no OpenFOAM: outer radius against pH", _cmd_swell)
     s.add_argument("--ph", type=_finite_float("--ph"), nargs="+", required=True, metavar="PH",
                    help="pH values of the bath, each in [0, 14], solved in the order given")
-    s.add_argument("--core", choices=("bonded", "none"), help="gel bonded to the rigid core, or a free gel sphere "
+    s.add_argument("--core", choices=options(CoreKind), help="gel bonded to the rigid core, or a free gel sphere "
                    "(default: the scene's [gel] core)")
     s.add_argument("--json", action="store_true", help="print the rows as JSON")
 
@@ -375,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sphere radius in mm, below the pipe radius (default: the scene's gel_radius_mm)")
     f.add_argument("--inlet-pa", type=_finite_float("--inlet-pa"), metavar="PA",
                    help="inlet gauge pressure in Pa, above the outlet's (default: the scene's)")
-    f.add_argument("--model", choices=("auto", "laminar", "kOmegaSST"),
+    f.add_argument("--model", choices=options(FlowModel),
                    help="flow model; auto picks from the gap Reynolds number (default: the scene's)")
     f.add_argument("--case", metavar="DIR", help="keep the OpenFOAM case in DIR (new, empty or made by cosim); "
                    "default: a temporary case, removed at the end")

@@ -363,7 +363,7 @@ class IQNIMVJ(IQNILS):
         self._J = J
 
     def reset(self) -> None:
-        if getattr(self, "_V", None):
+        if self._V:
             self._J = self._estimate(*self._filtered())
         super().reset()
 

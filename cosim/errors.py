@@ -12,7 +12,9 @@ def show(value: object, limit: int = 200) -> str:
 
 
 class CosimError(Exception):
-    """Base class of all errors raised by the framework."""
+    """Base class of all errors raised by the framework; ``log``: the solver log that tells more, if any."""
+
+    log: str | None = None
 
 
 class SceneError(CosimError, ValueError):

@@ -71,10 +71,15 @@ class FlowLoad:
 
 
 def surface_force(flow: Any) -> float:
-    """Axial force on the gel from the transferred surface loads (N, 360 deg): what the gel is loaded with."""
-    axial = getattr(flow.surface, "axial_force", None)
-    if callable(axial) and getattr(flow.surface, "n_faces", 1):
-        return float(sum(axial()))
+    """Axial force on the gel from the transferred surface loads (N, 360 deg): what the gel is loaded with.
+
+    From the OpenFOAM faces (a GelSurface) when there are any; the flow's drag otherwise (an empty surface,
+    or a fake flow whose surface is a mapping of arrays).
+    """
+    from .foam.results import GelSurface
+
+    if isinstance(flow.surface, GelSurface) and flow.surface.n_faces:
+        return float(sum(flow.surface.axial_force()))
     return float(flow.drag_n)
 
 

@@ -171,6 +171,31 @@ def _grid(plt, n: int, *, width: float = 3.0, height: float = 2.4, **kw):
     return fig, flat[:n]
 
 
+class _Figures:
+    """What every figure of a run draws on: the results, the paper's table, the caption and the figures so far."""
+
+    def __init__(self, plt: Any, res: dict):
+        self.plt, self.res, self.st, self.paper = plt, res, res["stages"], paper_table()
+        self.pH = [s["pH"] for s in self.st]
+        self.p_pH = [r["pH"] for r in self.paper]
+        self.caption = figure_caption(res)
+        self.figs: dict[str, Any] = {}
+
+    def has(self, key: str) -> bool:
+        return any(s.get(key) is not None for s in self.st)
+
+    def single(self, title: str, figsize=(6, 4)):
+        fig, ax = self.plt.subplots(figsize=figsize, layout="constrained")
+        ax.set_title(f"{title}\n{self.caption}", fontsize=9)
+        ax.grid(alpha=0.3)
+        return fig, ax
+
+    def paper_pair(self, ax, key_no: str, key_fsi: str) -> None:
+        c = COLOURS
+        ax.plot(self.p_pH, [r[key_no] for r in self.paper], "--x", color=c["paper_no_fsi"], label="paper, no FSI")
+        ax.plot(self.p_pH, [r[key_fsi] for r in self.paper], ":+", color=c["paper_fsi"], label="paper, FSI")
+
+
 def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
     """The study's matplotlib figures by file stem (not saved); each names mesh level and load transfer."""
     import matplotlib
@@ -179,59 +204,57 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    res = _load(out)
-    st = res["stages"]
-    paper = paper_table()
-    pH = [s["pH"] for s in st]
-    p_pH = [r["pH"] for r in paper]
-    caption = figure_caption(res)
-    figs: dict[str, Any] = {}
-    c = COLOURS
-
-    def has(key):
-        return any(s.get(key) is not None for s in st)
-
-    def single(title: str, figsize=(6, 4)):
-        fig, ax = plt.subplots(figsize=figsize, layout="constrained")
-        ax.set_title(f"{title}\n{caption}", fontsize=9)
-        ax.grid(alpha=0.3)
-        return fig, ax
-
-    def paper_pair(ax, key_no, key_fsi):
-        ax.plot(p_pH, [r[key_no] for r in paper], "--x", color=c["paper_no_fsi"], label="paper, no FSI")
-        ax.plot(p_pH, [r[key_fsi] for r in paper], ":+", color=c["paper_fsi"], label="paper, FSI")
-
+    f = _Figures(plt, _load(out))
     if free_swelling is not None:
-        ph_grid, radius_grid = free_swelling
-        fig, ax = single("Free swelling of the gel")
-        ax.plot(ph_grid, radius_grid, "-", color=c["model"], label="free swelling (no core)")
-        ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", color=c["no_fsi"], label="bonded shell (FE), stages")
-        ax.plot(p_pH, [r["radius_no_fsi_mm"] for r in paper], "x", color=c["paper_no_fsi"], label="paper, no FSI")
-        if res.get("pipe_radius_mm"):
-            ax.axhline(res["pipe_radius_mm"], color=c["wall"], lw=1.5, label="pipe wall")
-        ax.set(xlabel="pH", ylabel="gel outer radius (mm)")
-        ax.legend(fontsize=8)
-        figs["free_swelling"] = fig
+        _free_swelling_figure(f, free_swelling)
+    _radius_figure(f)
+    if f.has("far"):
+        _flow_figures(f)
+        pairs = _stage_dir_map(out, f.st)
+        _surface_pressure_figure(f, pairs)
+        _outline_figure(f, pairs)
+    return f.figs
 
-    fig, ax = single("Effective gel radius")
+
+def _free_swelling_figure(f: _Figures, free_swelling) -> None:
+    """Free swelling against the bonded shell's stage radii and the paper's."""
+    st, paper, pH, p_pH, figs, c = f.st, f.paper, f.pH, f.p_pH, f.figs, COLOURS
+    ph_grid, radius_grid = free_swelling
+    fig, ax = f.single("Free swelling of the gel")
+    ax.plot(ph_grid, radius_grid, "-", color=c["model"], label="free swelling (no core)")
+    ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", color=c["no_fsi"], label="bonded shell (FE), stages")
+    ax.plot(p_pH, [r["radius_no_fsi_mm"] for r in paper], "x", color=c["paper_no_fsi"], label="paper, no FSI")
+    if f.res.get("pipe_radius_mm"):
+        ax.axhline(f.res["pipe_radius_mm"], color=c["wall"], lw=1.5, label="pipe wall")
+    ax.set(xlabel="pH", ylabel="gel outer radius (mm)")
+    ax.legend(fontsize=8)
+    figs["free_swelling"] = fig
+
+
+def _radius_figure(f: _Figures) -> None:
+    """The effective gel radius with and without FSI, beside the paper's."""
+    st, pH, figs, c = f.st, f.pH, f.figs, COLOURS
+    fig, ax = f.single("Effective gel radius")
     ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
-    if has("radius_fsi_mm"):
+    if f.has("radius_fsi_mm"):
         ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
-    paper_pair(ax, "radius_no_fsi_mm", "radius_fsi_mm")
+    f.paper_pair(ax, "radius_no_fsi_mm", "radius_fsi_mm")
     ax.set(xlabel="pH", ylabel="effective radius (mm)")
     ax.legend(fontsize=8)
     figs["effective_radius"] = fig
 
-    if not has("far"):
-        return figs
-    fig, ax = single("Flow-area reduction by FSI")
+
+def _flow_figures(f: _Figures) -> None:
+    """FAR (with the closure estimates), maximum speed and flow rate against pH."""
+    st, paper, pH, p_pH, figs, c = f.st, f.paper, f.pH, f.p_pH, f.figs, COLOURS
+    fig, ax = f.single("Flow-area reduction by FSI")
     ax.plot(pH, [None if s["far"] is None else 100 * s["far"] for s in st], "s-", color=c["fsi"], label="this work")
     ax.plot(p_pH, [r["far_percent"] for r in paper], "--x", color=c["paper_fsi"], label="paper")
     # the axis spans the stages and the paper's points; a closure beyond them is named at the right edge
     lo, hi = min(pH + p_pH), max(pH + p_pH)
     pad = 0.04 * (hi - lo or 1.0)
     ax.set_xlim(lo - pad, hi + pad)
-    closure = res.get("closure") or {}
+    closure = f.res.get("closure") or {}
     beyond = []
     for key, words, colour in (("pH_fsi_extrapolated", "closure with FSI ~ pH", c["closure_fsi"]),
                                ("pH_no_fsi", "closure without FSI at pH", c["closure_no_fsi"])):
@@ -249,15 +272,15 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
     ax.legend(fontsize=8, loc="upper left")
     figs["far"] = fig
 
-    fig, ax = single("Maximum flow speed")
+    fig, ax = f.single("Maximum flow speed")
     ax.plot(pH, [s["max_velocity_no_fsi_ms"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
     ax.plot(pH, [s["max_velocity_fsi_ms"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
-    paper_pair(ax, "velocity_no_fsi", "velocity_fsi")
+    f.paper_pair(ax, "velocity_no_fsi", "velocity_fsi")
     ax.set(xlabel="pH", ylabel="maximum speed (m/s)")
     ax.legend(fontsize=8)
     figs["max_velocity"] = fig
 
-    fig, ax = single("Valve characteristic: flow rate against pH")
+    fig, ax = f.single("Valve characteristic: flow rate against pH")
     ax.plot(pH, [_ml_min(s["flow_rate_no_fsi_m3s"]) for s in st], "o-", color=c["no_fsi"],
             label="no FSI (rigid swollen gel)")
     ax.plot(pH, [_ml_min(s["flow_rate_fsi_m3s"]) for s in st], "s-", color=c["fsi"], label="with FSI")
@@ -265,7 +288,10 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
     ax.legend(fontsize=8)
     figs["flow_rate"] = fig
 
-    pairs = _stage_dir_map(out, st)
+
+def _surface_pressure_figure(f: _Figures, pairs: list[tuple[dict, Path]]) -> None:
+    """The static pressure along the gel surface, one panel per stage."""
+    c = COLOURS
     surfaces = []
     for s, d in pairs:
         curves = []
@@ -278,19 +304,23 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
         if curves:
             surfaces.append((s["pH"], curves))
     if surfaces:
-        fig, axes = _grid(plt, len(surfaces))
+        fig, axes = _grid(f.plt, len(surfaces))
         for ax, (p, curves) in zip(axes, surfaces, strict=True):
             for theta, pressure, ls, colour, what in curves:
                 ax.plot(theta, pressure, ls, color=colour, label=what)
             ax.set_title(_stage_label(p), fontsize=9)
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
-        fig.suptitle(f"Static pressure (Pa, gauge) along the gel surface\n{caption}", fontsize=9)
+        fig.suptitle(f"Static pressure (Pa, gauge) along the gel surface\n{f.caption}", fontsize=9)
         fig.supxlabel("polar angle from the downstream pole (deg)", fontsize=9)
         fig.supylabel("static pressure (Pa)", fontsize=9)
-        figs["surface_pressure"] = fig
+        f.figs["surface_pressure"] = fig
 
-    pipe = res.get("pipe_radius_mm")
+
+def _outline_figure(f: _Figures, pairs: list[tuple[dict, Path]]) -> None:
+    """The gel outlines with and without FSI against the pipe wall, one panel per stage."""
+    c = COLOURS
+    pipe = f.res.get("pipe_radius_mm")
     outlines = []
     for s, d in pairs:
         curves = []
@@ -302,7 +332,7 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
         if curves:
             outlines.append((s["pH"], curves))
     if outlines:
-        fig, axes = _grid(plt, len(outlines), height=1.6)
+        fig, axes = _grid(f.plt, len(outlines), height=1.6)
         for ax, (p, curves) in zip(axes, outlines, strict=True):
             for xy, ls, colour, what in curves:
                 ax.plot(xy[:, 0], xy[:, 1], ls, color=colour, label=what)
@@ -311,11 +341,10 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
             ax.set_aspect("equal")
             ax.set_title(_stage_label(p), fontsize=9)
         axes[0].legend(fontsize=7, loc="lower center")
-        fig.suptitle(f"Gel outlines\n{caption}", fontsize=9)
+        fig.suptitle(f"Gel outlines\n{f.caption}", fontsize=9)
         fig.supxlabel("x (mm, flow \u2192)", fontsize=9)
         fig.supylabel("r (mm)", fontsize=9)
-        figs["gel_outlines"] = fig
-    return figs
+        f.figs["gel_outlines"] = fig
 
 
 def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swelling=None) -> list[Path]:

@@ -238,7 +238,7 @@ def _run_stages(scene: Scene, plan: Plan, out: Path, progress: _Progress, *, res
         sdir, key = progress.running
         try:
             casedir.write_status(sdir, {"key": key, "status": "failed", "results": None,
-                                        "error": str(error), "log": getattr(error, "log", None)})
+                                        "error": str(error), "log": error.log})
         except (OSError, OutputWriteError):
             pass  # a full disk: the error is still returned and reported
     return error

@@ -9,7 +9,7 @@ import pytest
 
 from cosim.errors import MeshError
 from cosim.foam import MESH_LEVELS, block_layout, sphere_profile
-from cosim.foam._foamdict import Words, format_value, write_foam_dict
+from cosim.foam.foamdict import Words, format_value, write_foam_dict
 from cosim.foam.mesh import normalise_profile, write_block_geometry
 from cosim.hydraulics import choose_model
 

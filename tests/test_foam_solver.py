@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from stokes_reference import haberman_sayre_poiseuille
 
 from cosim.errors import ConvergenceError, FoamNotFoundError, SolverError
 from cosim.foam import FluidSolver, check_mesh, find_openfoam, run_app, sphere_profile
 from cosim.foam import run as foam_run
 from cosim.foam.results import read_patch_fluxes
-from cosim.stokes_reference import haberman_sayre_poiseuille
 
 R, U, D = 1.7e-3, 6e-3, 15e-3
 MU, RHO = 1e-3, 1000.0
@@ -84,7 +84,7 @@ def test_haberman_sayre_sphere_coarse(tmp_path):
 @pytest.mark.foam
 def test_haberman_sayre_sphere_medium_within_two_percent(tmp_path):
     """The issue's target: K_P within 2% on the medium mesh. Measured 0.9999 (coarse 0.9710, fine 1.0025,
-    xfine 1.0037); the Taylor-Hood reference of cosim.stokes_reference converges to 1.0046 K_P."""
+    xfine 1.0037); the Taylor-Hood reference of tests/stokes_reference.py converges to 1.0046 K_P."""
     a = 0.5 * R
     fs = _solver(tmp_path, inlet_pressure_pa=0.01, model="laminar", inlet="static", level="medium")
     res = fs.solve(sphere_profile(a))

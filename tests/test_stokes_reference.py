@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from cosim.stokes_reference import haberman_sayre_poiseuille, sphere_in_pipe_mesh, stokes_sphere_drag
+from stokes_reference import haberman_sayre_poiseuille, sphere_in_pipe_mesh, stokes_sphere_drag
 
 R = 1.7e-3
 

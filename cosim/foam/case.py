@@ -19,7 +19,7 @@ from typing import Any
 
 from .. import ownership
 from ..errors import MeshError, SceneError, SolverError
-from ._foamdict import write_foam_dict
+from .foamdict import write_foam_dict
 from .mesh import write_block_geometry
 from .run import log_tail, run_app
 from .settling import CHUNK_ITERATIONS, Numerics

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..choices import check_levels
 from ..errors import MeshError
-from ._foamdict import Words, write_foam_dict
+from .foamdict import Words, write_foam_dict
 
 __all__ = [
     "MeshLevel",

@@ -22,8 +22,8 @@ import numpy as np
 
 from ..errors import MeshError, SolverError
 from . import polymesh
-from ._foamdict import Words, write_foam_dict
 from .case import MAX_NON_ORTHOGONALITY_DEG, MAX_SKEWNESS, MeshQuality, check_owned, mesh_quality
+from .foamdict import Words, write_foam_dict
 from .run import log_tail, run_app
 
 __all__ = [

@@ -7,7 +7,7 @@ velocity profiles at both ends, no slip on the wall and the sphere, u_r = 0 on t
 the axial force on the sphere from the discrete residual (the consistent reaction force, which is
 more accurate than integrating the traction of the P2/P1 fields over the surface).
 
-    python -m cosim.stokes_reference           # K = F / (6 pi mu a U_max) at a/R = 0.5 by mesh level
+    python tests/stokes_reference.py          # K = F / (6 pi mu a U_max) at a/R = 0.5 by mesh level
 """
 
 from __future__ import annotations
