@@ -8,6 +8,7 @@ or a script that wants another fluid passes its own ``FluidFactory`` to ``run_sc
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -47,9 +48,8 @@ def gel_solver(scene: Scene, *, contact: bool, level: str | None = None) -> GelS
     """The scikit-fem gel solver of the scene (at ``level``, default the scene's gel level); ``contact``
     puts the pipe wall in as an obstacle."""
     from solid import GelShellSolver
-    from solid.mesh import LEVELS
 
-    check_levels("gel", LEVELS)
+    _check_gel_levels()
     geo = scene.geometry
     return GelShellSolver(
         gel_material(scene),
@@ -60,6 +60,14 @@ def gel_solver(scene: Scene, *, contact: bool, level: str | None = None) -> GelS
         level=level or scene.mesh.solid,
         pipe_radius=mm(geo.pipe_radius_mm) if contact else None,
     )
+
+
+@functools.cache
+def _check_gel_levels() -> None:
+    """The gel's level table (solid.mesh, which does not import cosim) has the names of cosim.choices."""
+    from solid.mesh import LEVELS
+
+    check_levels("gel", LEVELS)
 
 
 def fluid_tolerance(coupling_tolerance: float) -> float:

@@ -362,6 +362,11 @@ class IQNIMVJ(IQNILS):
         super()._restore(arrays)
         self._J = J
 
+    @property
+    def prior_jacobian(self) -> np.ndarray | None:
+        """The inverse-Jacobian estimate the next problem starts from (None: no earlier problem)."""
+        return None if self._J is None else self._J.copy()
+
     def reset(self) -> None:
         if self._V:
             self._J = self._estimate(*self._filtered())

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -190,7 +191,7 @@ class FoamFluid:
 
     def __init__(self, driver: FlowDriver | None, *, pipe_radius: float, closure_gap: float,
                  inlet_pressure_pa: float, outlet_pressure_pa: float, pressure_reference: PressureReference,
-                 build: Any = None):
+                 build: Callable[[], FlowDriver] | None = None):
         if (driver is None) == (build is None):
             raise ValueError("FoamFluid needs a flow driver or a function that builds one, not both")
         self._driver = driver

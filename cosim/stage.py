@@ -19,7 +19,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -41,6 +41,9 @@ from .participants import (
 from .plan import StagePlan
 from .progress import Reporter
 from .scene import Scene
+
+if TYPE_CHECKING:
+    from solid import GelShellSolver
 
 __all__ = ["StageResult", "StageRun", "run_stage", "flow_numerics", "RESULT_FIELDS", "CLOSURE_GAP_FRACTION",
            "flow_area_reduction"]
@@ -106,16 +109,14 @@ class StageRun:
     """Everything one stage needs: its plan and directory, the run's gel solver (None without swelling),
     the previous stage's fluid case (a warm start and the FSI predictor's source) and the accelerator.
 
-    A stage is one steady state today. A time axis would enter here without another rewrite: a
-    ``time_s`` window in this object, ``run_stage`` yielding one StageResult per time step (each gaining a
-    ``time_s`` field, None for steady rows so today's rows keep their keys) and the runner writing them
-    into the same stage directory; the steps inside a stage stay the functions below.
+    The inputs of a stage are this one object (and its results one StageResult), so a time axis is an
+    added field here, not a new signature (see ``run_stage``).
     """
 
     scene: Scene
     stage: StagePlan
     sdir: Path
-    gel: Any
+    gel: GelShellSolver | None
     prev_fluid_case: Path | None
     accelerator: Accelerator
     reporter: Reporter
@@ -133,7 +134,14 @@ def flow_area_reduction(pipe_radius: float, r_no_fsi: float, r_fsi: float) -> fl
 
 def run_stage(run: StageRun) -> StageResult:
     """Compute one stage into ``run.sdir``; the gel solver ends in the stage's unloaded state (the next
-    stage continues from it). Solver failures raise (CosimError, solid.GelConvergenceError)."""
+    stage continues from it). Solver failures raise (CosimError, solid.GelConvergenceError).
+
+    A stage is one steady state today. A time axis (a pH ramp, swelling kinetics) grows without another
+    rewrite: ``StageRun`` gains the stage's time window, ``StageResult`` a ``time_s`` field (None for a
+    steady row, so today's rows keep their keys and values), and the body below becomes the step of a loop
+    over time steps that yields one StageResult per step, carrying the gel state and the accelerator from
+    step to step as the runner now carries them from stage to stage; the step functions stay as they are.
+    """
     t0 = time.monotonic()
     stage = run.stage
     res = StageResult(stage=stage.index, pH=stage.pH, fsi=stage.fsi, flow_model=stage.flow_model,

@@ -236,7 +236,7 @@ def test_iqn_imvj_prior_is_the_exact_inverse_jacobian_after_a_spanning_problem()
     assert first.converged and first.iterations >= 6  # at least 4 secant columns
     acc.reset()  # the end of a problem folds its columns into the prior
     M = fluid.A
-    np.testing.assert_allclose(acc._J, M @ np.linalg.inv(M - np.eye(4)), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(acc.prior_jacobian, M @ np.linalg.inv(M - np.eye(4)), rtol=0, atol=1e-6)
     fluid2, solid2, exact2 = _small_problem(b_scale=-1.7)  # the next "stage": same Jacobian, other load
     second = couple(solid2, fluid2, acc, tolerance=1e-8, max_iterations=30, reference=solid2.x0)
     assert second.converged and second.iterations == 3
@@ -260,7 +260,7 @@ def test_iqn_imvj_reuse_speeds_up_the_next_problem_and_forget_drops_the_prior():
     span = np.linalg.norm(exact - fresh_solid.x0)
     assert np.linalg.norm(second.profile.ravel() - exact) < 1e-4 * span
     acc.forget()
-    assert acc._J is None
+    assert acc.prior_jacobian is None
     np.testing.assert_allclose(acc.next(np.zeros(4), np.ones(4)), 0.25 * np.ones(4))
 
 

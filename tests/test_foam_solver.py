@@ -25,7 +25,7 @@ def _solver(tmp_path, **kw) -> FluidSolver:
 
 def test_missing_openfoam_names_the_install_command(monkeypatch, tmp_path):
     monkeypatch.setenv("WM_PROJECT_DIR", str(tmp_path / "nowhere"))
-    monkeypatch.setattr(foam_run, "_CACHE", {})
+    foam_run.forget_openfoam()  # look again, with the environment above
     with pytest.raises(FoamNotFoundError, match="apt-get install -y openfoam"):
         find_openfoam()
 

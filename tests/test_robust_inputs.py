@@ -111,7 +111,7 @@ def no_openfoam(tmp_path, monkeypatch):
     empty.mkdir()
     monkeypatch.setenv("PATH", str(empty))
     monkeypatch.setenv("WM_PROJECT_DIR", str(tmp_path / "no-openfoam-here"))
-    monkeypatch.setattr(foam_run, "_CACHE", {})
+    foam_run.forget_openfoam()  # look again, with the environment above
     with pytest.raises(FoamNotFoundError):
         foam_run.find_openfoam()
     return empty

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..errors import FoamNotFoundError, SolverError
 
-__all__ = ["FoamInstall", "find_openfoam", "run_app", "log_tail"]
+__all__ = ["FoamInstall", "find_openfoam", "forget_openfoam", "run_app", "log_tail"]
 
 # Debian/Ubuntu package layout (apt-get install openfoam): etc/ lives here.
 _DEBIAN_PROJECT_DIR = Path("/usr/share/openfoam")
@@ -59,8 +59,15 @@ def _version_of(project_dir: Path) -> str:
 _CACHE: dict[str, FoamInstall] = {}
 
 
+def forget_openfoam() -> None:
+    """Forget the installs ``find_openfoam`` found, so that the next call looks again (PATH or
+    WM_PROJECT_DIR changed)."""
+    _CACHE.clear()
+
+
 def find_openfoam() -> FoamInstall:
-    """Locate OpenFOAM: ``$WM_PROJECT_DIR`` if set, else the Debian layout; FoamNotFoundError otherwise."""
+    """Locate OpenFOAM: ``$WM_PROJECT_DIR`` if set, else the Debian layout; FoamNotFoundError otherwise.
+    The answer is cached per ``$WM_PROJECT_DIR`` (``forget_openfoam`` clears it)."""
     env_dir = os.environ.get("WM_PROJECT_DIR")
     key = env_dir or ""
     if key in _CACHE:
