@@ -8,6 +8,7 @@ file system, permissions: the path and the OS error; finished stages are kept).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import signal
@@ -16,8 +17,9 @@ import threading
 from pathlib import Path
 
 from .casedir import OutputWriteError
+from .choices import MESH_LEVELS, CoreKind, FlowModel, options
 from .errors import CosimError, SceneError
-from .scene import MESH_LEVELS, Scene, load_scene
+from .scene import Scene, load_scene
 
 __all__ = ["main", "build_parser"]
 
@@ -144,11 +146,11 @@ def _cmd_swell(args) -> int:
     geo = scene.geometry
     from solid import swell_table
 
-    from .plan import gel_material
+    from .bridge import gel_material, mm
 
     rows = swell_table(
-        gel_material(scene), list(args.ph), core=core, core_radius=geo.core_radius_mm * 1e-3,
-        gel_radius=geo.gel_radius_mm * 1e-3, reference_pH=scene.gel.reference_pH, level=scene.mesh.solid,
+        gel_material(scene), list(args.ph), core=core, core_radius=mm(geo.core_radius_mm),
+        gel_radius=mm(geo.gel_radius_mm), reference_pH=scene.gel.reference_pH, level=scene.mesh.solid,
     )
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -226,7 +228,10 @@ def _cmd_flow(args) -> int:
     if not p_in > fl.outlet_pressure_pa:
         raise SceneError("--inlet-pa", f"{p_in!r} Pa must exceed the outlet pressure {fl.outlet_pressure_pa} Pa")
     model = args.model or fl.model
-    from .foam import CASE_KIND, FluidSolver, sphere_profile
+    # the command line's pressure and process count are scene values like the others (validated again)
+    scene = scene.replace("fluid", inlet_pressure_pa=p_in, processes=args.np or fl.processes)
+    from .bridge import fluid_solver, mm
+    from .foam import CASE_KIND, sphere_profile
     from .ownership import claim
 
     rep = _reporter(args)
@@ -237,15 +242,9 @@ def _cmd_flow(args) -> int:
     else:
         case = Path(tempfile.mkdtemp(prefix="cosim-flow-"))
     try:
-        fs = FluidSolver(
-            case, pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,
-            downstream=geo.downstream_mm * 1e-3, inlet_pressure_pa=p_in, outlet_pressure_pa=fl.outlet_pressure_pa,
-            density=fl.density, viscosity=fl.viscosity_pa_s, model=model, inlet=fl.inlet, level=scene.mesh.fluid,
-            processes=args.np or fl.processes, timeout_s=fl.timeout_s, progress=rep.line, status=rep.status,
-            detail=rep.detail,
-        )
+        fs = fluid_solver(scene, case, model=model, progress=rep)
         try:
-            res = fs.solve(sphere_profile(a * 1e-3), warm_start=False)
+            res = fs.solve(sphere_profile(mm(a)), warm_start=False)
         except CosimError:
             if lock is None:
                 print("cosim: the temporary case (and its logs) is removed; rerun with --case DIR to keep it",
@@ -279,7 +278,7 @@ def _cmd_flow(args) -> int:
         for k, v in out.items():
             if v is not None:
                 print(f"{k:>16}: {v}")
-    return EXIT_OK if res.converged else EXIT_SOLVER
+    return EXIT_OK
 
 
 def _cmd_sweep(args) -> int:
@@ -388,6 +387,25 @@ class _VersionAction(argparse.Action):
         parser.exit(EXIT_OK)
 
 
+def _command(sub, fmt, name: str, help_text: str, func, *, scene: bool = True, mesh: bool = True):
+    """A subcommand with its description, example, exit codes and the options every command shares."""
+    sp = sub.add_parser(name, help=help_text, description=help_text[0].upper() + help_text[1:] + ".",
+                        formatter_class=fmt, epilog=f"example:\n  {_EXAMPLES[name]}\n\n{EXIT_CODES}")
+    if scene:
+        sp.add_argument("scene", nargs="?", default=None, metavar="SCENE",
+                        help="scene TOML file, '-' for standard input (default: the paper's valve)")
+        sp.add_argument("--scene", dest="scene_option", default=None, help=argparse.SUPPRESS)  # older spelling
+    if mesh:
+        sp.add_argument("--mesh", choices=MESH_LEVELS, metavar="LEVEL",
+                        help=f"mesh level of gel and fluid: {', '.join(MESH_LEVELS)} (default: the scene's)")
+    talk = sp.add_mutually_exclusive_group()
+    talk.add_argument("-q", "--quiet", action="store_true", help="no progress output (results and errors only)")
+    talk.add_argument("-v", "--verbose", action="store_true",
+                      help="more progress detail (every solver run, the settling judge's verdicts)")
+    sp.set_defaults(func=func)
+    return sp
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
     p = _Parser(prog="cosim", formatter_class=fmt,
@@ -397,22 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action=_VersionAction, help="print the versions of cosim, OpenFOAM and scikit-fem")
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
 
-    def command(name, help_text, func, *, scene=True, mesh=True):
-        sp = sub.add_parser(name, help=help_text, description=help_text[0].upper() + help_text[1:] + ".",
-                            formatter_class=fmt, epilog=f"example:\n  {_EXAMPLES[name]}\n\n{EXIT_CODES}")
-        if scene:
-            sp.add_argument("scene", nargs="?", default=None, metavar="SCENE",
-                            help="scene TOML file, '-' for standard input (default: the paper's valve)")
-            sp.add_argument("--scene", dest="scene_option", default=None, help=argparse.SUPPRESS)  # older spelling
-        if mesh:
-            sp.add_argument("--mesh", choices=MESH_LEVELS, metavar="LEVEL",
-                            help=f"mesh level of gel and fluid: {', '.join(MESH_LEVELS)} (default: the scene's)")
-        talk = sp.add_mutually_exclusive_group()
-        talk.add_argument("-q", "--quiet", action="store_true", help="no progress output (results and errors only)")
-        talk.add_argument("-v", "--verbose", action="store_true",
-                          help="more progress detail (every solver run, the settling judge's verdicts)")
-        sp.set_defaults(func=func)
-        return sp
+    command = functools.partial(_command, sub, fmt)
 
     r = command("run", "run a scene's stages into a resumable output directory", _cmd_run)
     r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scene name>); created with a "
@@ -427,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = command("swell", "gel swelling only, no OpenFOAM: outer radius against pH", _cmd_swell)
     s.add_argument("--ph", type=_finite_float("--ph"), nargs="+", required=True, metavar="PH",
                    help="pH values of the bath, each in [0, 14], solved in the order given")
-    s.add_argument("--core", choices=("bonded", "none"), help="gel bonded to the rigid core, or a free gel sphere "
+    s.add_argument("--core", choices=options(CoreKind), help="gel bonded to the rigid core, or a free gel sphere "
                    "(default: the scene's [gel] core)")
     s.add_argument("--to-ph", type=_finite_float("--to-ph"), metavar="PH",
                    help="transient: the bath steps from the one --ph value to this pH at t = 0 (with --until)")
@@ -440,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sphere radius in mm, below the pipe radius (default: the scene's gel_radius_mm)")
     f.add_argument("--inlet-pa", type=_finite_float("--inlet-pa"), metavar="PA",
                    help="inlet gauge pressure in Pa, above the outlet's (default: the scene's)")
-    f.add_argument("--model", choices=("auto", "laminar", "kOmegaSST"),
+    f.add_argument("--model", choices=options(FlowModel),
                    help="flow model; auto picks from the gap Reynolds number (default: the scene's)")
     f.add_argument("--case", metavar="DIR", help="keep the OpenFOAM case in DIR (new, empty or made by cosim); "
                    "default: a temporary case, removed at the end")

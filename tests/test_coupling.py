@@ -13,6 +13,7 @@ class FakeLoad:
     def __init__(self, values: np.ndarray):
         self.values = values
         self.force = float(values.sum())
+        self.tolerance = None
 
 
 class LinearFluid:
@@ -23,7 +24,7 @@ class LinearFluid:
         self.calls = 0
         self.state = {"calls": 0}
 
-    def solve(self, profile):
+    def solve(self, profile, *, tolerance=None):
         self.calls += 1
         self.state["calls"] += 1
         return FakeLoad(self.A @ (profile.ravel() - self.x0) + self.b)
@@ -127,7 +128,7 @@ class GapFluid:
     def __init__(self, R=1.7e-3, dp=2000.0):
         self.R, self.dp = R, dp
 
-    def solve(self, profile):
+    def solve(self, profile, *, tolerance=None):
         r = profile[:, 1]
         gap = self.R - r.max()
         p = self.dp * (1.0 + 2e-4 / gap) * np.sin(np.linspace(0, np.pi, len(r)))
@@ -235,7 +236,7 @@ def test_iqn_imvj_prior_is_the_exact_inverse_jacobian_after_a_spanning_problem()
     assert first.converged and first.iterations >= 6  # at least 4 secant columns
     acc.reset()  # the end of a problem folds its columns into the prior
     M = fluid.A
-    np.testing.assert_allclose(acc._J, M @ np.linalg.inv(M - np.eye(4)), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(acc.prior_jacobian, M @ np.linalg.inv(M - np.eye(4)), rtol=0, atol=1e-6)
     fluid2, solid2, exact2 = _small_problem(b_scale=-1.7)  # the next "stage": same Jacobian, other load
     second = couple(solid2, fluid2, acc, tolerance=1e-8, max_iterations=30, reference=solid2.x0)
     assert second.converged and second.iterations == 3
@@ -259,7 +260,7 @@ def test_iqn_imvj_reuse_speeds_up_the_next_problem_and_forget_drops_the_prior():
     span = np.linalg.norm(exact - fresh_solid.x0)
     assert np.linalg.norm(second.profile.ravel() - exact) < 1e-4 * span
     acc.forget()
-    assert acc._J is None
+    assert acc.prior_jacobian is None
     np.testing.assert_allclose(acc.next(np.zeros(4), np.ones(4)), 0.25 * np.ones(4))
 
 
@@ -309,10 +310,13 @@ class InexactLinearFluid(LinearFluid):
         self.requested: list[float] = []
         self._rng = np.random.default_rng(7)
 
-    def set_tolerance(self, tolerance):
-        self.tolerance = tolerance
+    def settle_to(self, tolerance):
+        """The tolerance this fluid reaches when asked for ``tolerance``."""
+        return tolerance
 
-    def solve(self, profile):
+    def solve(self, profile, *, tolerance=None):
+        if tolerance is not None:
+            self.tolerance = self.settle_to(tolerance)
         self.requested.append(self.tolerance)
         load = super().solve(profile)
         load.values = load.values * (1.0 + self.tolerance * self._rng.uniform(-1.0, 1.0, size=load.values.shape))
@@ -350,8 +354,8 @@ def test_a_loose_load_never_counts_as_converged():
     """With a final tolerance the fluid never reaches, the loop must not stop on an unsettled load."""
 
     class StuckFluid(InexactLinearFluid):
-        def set_tolerance(self, tolerance):
-            self.tolerance = max(tolerance, 1e-4)  # cannot settle below 1e-4
+        def settle_to(self, tolerance):
+            return max(tolerance, 1e-4)  # cannot settle below 1e-4
 
     fluid, solid, _ = _problem([0.3])
     stuck = StuckFluid(fluid.A, fluid.b, fluid.x0, final=1e-4)
