@@ -1,15 +1,33 @@
 """scikit-fem solver for the gel coat of the hydrogel valve: material, 1D reference, axisymmetric FE."""
 
-from .fem import ContactInfo, GelConvergenceError, GelShellSolver, SolidState, SolveInfo, SurfaceLoad, swell_table
+from .fem import (
+    ContactInfo,
+    ContinuationMethod,
+    GelConvergenceError,
+    GelNoEquilibriumError,
+    GelShellSolver,
+    LimitPoint,
+    PathOutcome,
+    PathPoint,
+    SolidState,
+    SolveInfo,
+    SurfaceLoad,
+    swell_table,
+)
 from .material import GelMaterial, free_swelling_stretch
 from .reference import CoreShellSolution, core_shell_reference
 
 __all__ = [
     "ContactInfo",
+    "ContinuationMethod",
     "CoreShellSolution",
     "GelConvergenceError",
+    "GelNoEquilibriumError",
     "GelMaterial",
     "GelShellSolver",
+    "LimitPoint",
+    "PathOutcome",
+    "PathPoint",
     "SolidState",
     "SolveInfo",
     "SurfaceLoad",

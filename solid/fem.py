@@ -16,14 +16,23 @@ the total stress is P' - m det F' F'^-T (h(J) -> h(J) - m), m = p / (kT/v) on th
 zero flux into the core, and Div(c(J) F'^-1 F'^-T Grad m) = 0 inside with c = det F' k(J) = (J - 1) /
 lambda0^3 (pulled back from div(M grad mu) = 0, M = D C / kT, C = (J - 1) / (v J)). Newton runs on
 (u, m) together (docs/drained.md).
+
+Continuation: ``solve`` moves pH and load together along a path parameter t in [0, 1] (the load factor of
+the change). Load steps first; where they fail (a limit point: the tangent turns singular, the suction of
+the gap pulling a soft shell towards the wall), pseudo-arc-length continuation (Riks's normal-plane
+constraint, t as the extra unknown, the bordered tangent solved as one sparse system) follows the path
+past the fold. Every converged point records the smallest eigenvalue and the determinant's sign of the
+free-DOF tangent (``SolveInfo.path``), so a snap-through is seen, not guessed (docs/robustness.md).
 """
 
 from __future__ import annotations
 
 import copy
+import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Literal
 
 import meshio
 import numpy as np
@@ -39,24 +48,64 @@ from .mesh import LEVELS, shell_mesh
 __all__ = [
     "ContactInfo",
     "GelConvergenceError",
+    "GelNoEquilibriumError",
     "GelShellSolver",
+    "LimitPoint",
+    "ContinuationMethod",
+    "PathOutcome",
+    "PathPoint",
     "SolidState",
     "SolveInfo",
     "SurfaceLoad",
     "swell_table",
 ]
 
+_log = logging.getLogger(__name__)
+
+#: How ``solve`` moves along the path: "auto" load steps, arc-length where they fail near a limit point;
+#: "load" load steps only (the solver before arc-length); "arc-length" arc-length from the start.
+ContinuationMethod = Literal["auto", "load", "arc-length"]
+#: "equilibrium": the full load is carried on the branch the solve started on; "snapped": the path passed
+#: a limit point (the load factor went through a maximum) and came back to the full load on another stable
+#: branch (a snap-through, e.g. onto the wall); "no_equilibrium": past a limit point the followed path does
+#: not come back to the full load (raised as GelNoEquilibriumError).
+PathOutcome = Literal["equilibrium", "snapped", "no_equilibrium"]
+
 
 # ------------------------------------------------------------------------------------------------------
 # data
 class GelConvergenceError(Exception):
-    """Newton failed even after halving the continuation step; the solver keeps the last converged state."""
+    """Newton failed even after halving the continuation step; the solver keeps the last converged state.
 
-    def __init__(self, message: str, *, reached_pH: float, target_pH: float, residual: float):
+    residual: the residual norm the last try ended with (above ``tolerance``, both in kT/v L^2);
+    reason: what failed in that try (stalled residual, inverted element, singular tangent, ...).
+    """
+
+    def __init__(self, message: str, *, reached_pH: float, target_pH: float, residual: float,
+                 tolerance: float = float("nan"), reason: str = ""):
         self.reached_pH = reached_pH
         self.target_pH = target_pH
         self.residual = residual
+        self.tolerance = tolerance
+        self.reason = reason
         super().__init__(message)
+
+
+class GelNoEquilibriumError(GelConvergenceError):
+    """The full load has no equilibrium on the followed path: it passed a limit point (the stable branch
+    ends at ``limit_load_factor`` of the change) and did not come back to the full load.
+
+    ``info`` is the SolveInfo of the attempt (outcome "no_equilibrium", the path with its eigenvalues, the
+    limit points, ``info.reaches_wall_past_limit``); the solver keeps the last stable equilibrium, at the
+    limit point. A physics outcome, not a solver failure: a caller may classify it (gel snapping onto the
+    wall: a closed valve; otherwise no steady state under this load).
+    """
+
+    def __init__(self, message: str, *, info: SolveInfo, target_pH: float, reason: str):
+        self.info = info
+        self.limit_load_factor = info.limit_load_factor
+        super().__init__(message, reached_pH=info.pH, target_pH=target_pH, residual=info.residual,
+                         tolerance=float("nan"), reason=reason)
 
 
 @dataclass(frozen=True)
@@ -151,8 +200,71 @@ class ContactInfo:
 
 
 @dataclass(frozen=True)
+class PathPoint:
+    """One converged equilibrium on the continuation path of a ``solve``.
+
+    load_factor: the path parameter t, the fraction of the pH and load change applied (0: the state the
+    solve started from, 1: the target); pH: the pH there. peak_displacement_m: largest |u| over the
+    outer-surface nodes (m); peak_radial_displacement_m: largest u_r there (m); effective_radius_m: largest
+    radial coordinate of the deformed surface (m, quadratic facets, not bounded by the wall). min_eigenvalue:
+    real part of
+    the eigenvalue of smallest magnitude of the free-DOF tangent (for a drained load: of its displacement
+    Schur complement), in kT/v times the gel radius (residual per unit displacement in gel radii; nan if
+    ARPACK did not converge); det_sign: the sign of that tangent's determinant (+1 on a stable branch);
+    stable: both positive. in_contact: a surface node presses on the wall. method: "load" (a load step),
+    "arc-length" (an arc-length step) or "landing" (the load-controlled solve at the target after an
+    arc-length step crossed it).
+    """
+
+    load_factor: float
+    pH: float
+    peak_displacement_m: float
+    peak_radial_displacement_m: float
+    effective_radius_m: float
+    min_eigenvalue: float
+    det_sign: int
+    in_contact: bool
+    method: str
+
+    @property
+    def stable(self) -> bool:
+        return self.det_sign > 0 and self.min_eigenvalue > 0.0
+
+
+@dataclass(frozen=True)
+class LimitPoint:
+    """A fold of the path: the load factor goes through a maximum (the stable branch ends: a snap-through
+    under load control) or a minimum (the path turns back towards the target).
+
+    load_factor, pH, peak_displacement_m, in_contact: at the fold, located by bisection on the arc length
+    until the two bracketing equilibria are 1e-6 of the arc-length step apart; eigenvalues and det_signs:
+    ``PathPoint.min_eigenvalue`` and ``det_sign`` at those two equilibria (before, after), which show the
+    tangent turning singular there; bracket: their load factors. path_index: the number of
+    ``SolveInfo.path`` points before the fold.
+    """
+
+    kind: Literal["maximum", "minimum"]
+    path_index: int
+    load_factor: float
+    pH: float
+    peak_displacement_m: float
+    in_contact: bool
+    eigenvalues: tuple[float, float]
+    det_signs: tuple[int, int]
+    bracket: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class SolveInfo:
-    """Outcome of ``GelShellSolver.solve``; residual is the final Newton residual norm (units kT/v L^2)."""
+    """Outcome of ``GelShellSolver.solve``; residual is the final Newton residual norm (units kT/v L^2).
+
+    outcome (``PathOutcome``): "equilibrium" (the full load on the starting branch), "snapped" (past a
+    limit point, the full load on another stable branch; ``contact`` says whether that is on the wall) or
+    "no_equilibrium" (only in ``GelNoEquilibriumError.info``). path: the converged equilibria in order
+    (load factor, peak displacement, smallest tangent eigenvalue, determinant sign, contact), limit_points:
+    the folds passed, contact_load_factor: the load factor of the first path point touching the wall (None:
+    none did), path_end: why the path stopped when it did not reach the full load.
+    """
 
     converged: bool
     pH: float
@@ -160,6 +272,31 @@ class SolveInfo:
     continuation_steps: int
     residual: float
     contact: ContactInfo = field(default_factory=ContactInfo)
+    outcome: PathOutcome = "equilibrium"
+    path: tuple[PathPoint, ...] = ()
+    limit_points: tuple[LimitPoint, ...] = ()
+    contact_load_factor: float | None = None
+    path_end: str = ""
+
+    @property
+    def limit_point_passed(self) -> bool:
+        """The path went through a maximum of the load factor (the starting branch ends below the load)."""
+        return any(lp.kind == "maximum" for lp in self.limit_points)
+
+    @property
+    def snapped(self) -> bool:
+        return self.outcome == "snapped"
+
+    @property
+    def limit_load_factor(self) -> float | None:
+        """Load factor of the first maximum (the largest share of the change the starting branch carries)."""
+        return next((lp.load_factor for lp in self.limit_points if lp.kind == "maximum"), None)
+
+    @property
+    def reaches_wall_past_limit(self) -> bool:
+        """Some path point beyond the first maximum touches the pipe wall: the shell snaps towards it."""
+        first = next((lp for lp in self.limit_points if lp.kind == "maximum"), None)
+        return first is not None and any(point.in_contact for point in self.path[first.path_index:])
 
 
 @dataclass
@@ -233,11 +370,13 @@ class SolidState:
 
 
 class _StepFailure(Exception):
-    """A Newton solve did not converge (internal: triggers step halving)."""
+    """A Newton solve did not converge (internal: triggers step halving); reason says what failed."""
 
-    def __init__(self, residual: float, iterations: int = 0):
+    def __init__(self, residual: float, iterations: int = 0, reason: str = ""):
         self.residual = residual
         self.iterations = iterations
+        self.reason = reason or ("an element inverted (J <= 1 at a quadrature point) or the residual is not "
+                                 "finite" if not np.isfinite(residual) else "Newton did not converge")
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -368,6 +507,75 @@ def _p2_peak(r: NDArray) -> float:
     if np.any(inside):
         best = max(best, float(np.max(r0[inside] - b[inside] ** 2 / (4 * a[inside]))))
     return best
+
+
+_ARC_SWITCH = 1.0 / 64.0  # "auto": a load step this small failing hands the path to arc-length
+_DS_MAX = 0.25  # largest arc-length step, scaled norm (RMS displacement in gel radii, load factor)
+_ARC_NEWTON = 8  # corrector iterations per arc-length step before the step is halved
+_RUNAWAY = 2.0  # an arc-length path stops when a surface node has moved this many gel radii
+
+
+class _Route:
+    """The path of one solve: pH and load as functions of the load factor t (0: the start state)."""
+
+    def __init__(self, solver: GelShellSolver, pH0: float, target: float, load0: SurfaceLoad | None,
+                 load: SurfaceLoad | None):
+        self.pH0, self.target, self.load0, self.load = pH0, target, load0, load
+        self.same_load = load is load0 or (load is None and load0 is None)
+        self.drained = load.drained if load is not None else (load0 is not None and load0.drained)
+        self.free = solver._drained_free if self.drained else solver._free
+        self._system = solver._drained_system if self.drained else solver._system
+
+    def at(self, t: float) -> tuple[float, SurfaceLoad | None]:
+        pH_t = self.pH0 + t * (self.target - self.pH0)
+        if t == 1.0 or self.same_load:
+            return pH_t, self.load
+        return pH_t, (self.load0 or _ZERO_LOAD).blend(self.load, t)
+
+    def system(self, x: NDArray, t: float, tangent: bool = True):
+        pH_t, load_t = self.at(t)
+        return self._system(x, pH_t, load_t, tangent)
+
+    def dR_dt(self, x: NDArray, t: float) -> NDArray:
+        """d residual / d t at fixed x: exact at fixed pH (the residual is affine in the load), else a
+        central difference (step 1e-6 of the path)."""
+        if self.target == self.pH0:
+            return self.system(x, 1.0, False)[0] - self.system(x, 0.0, False)[0]
+        h = 1e-6
+        return (self.system(x, t + h, False)[0] - self.system(x, t - h, False)[0]) / (2.0 * h)
+
+
+@dataclass
+class _ArcResult:
+    """What an arc-length path reached: x at the full load (None if not), or why and where it stopped."""
+
+    last_x: NDArray
+    last_t: float
+    x: NDArray | None = None
+    residual: float = 0.0
+    iterations: int = 0
+    steps: int = 0
+    end: str = ""
+    limit_state: tuple | None = None  # (x, t) on the stable side of the first maximum
+
+
+def _first_contact(points: list[PathPoint]) -> float | None:
+    return next((p.load_factor for p in points if p.in_contact), None)
+
+
+def _parity(perm: NDArray) -> int:
+    """Sign of a permutation given as an index array."""
+    perm = np.asarray(perm)
+    seen = np.zeros(perm.size, dtype=bool)
+    cycles = 0
+    for i in range(perm.size):
+        if not seen[i]:
+            cycles += 1
+            j = i
+            while not seen[j]:
+                seen[j] = True
+                j = perm[j]
+    return -1 if (perm.size - cycles) % 2 else 1
 
 
 class GelShellSolver:
@@ -617,24 +825,35 @@ class GelShellSolver:
     # -- Newton --------------------------------------------------------------------------------------
     def _newton(self, u0: NDArray, pH: float, load: SurfaceLoad | None) -> tuple[NDArray, int, float]:
         """Newton with a backtracking line search on u, or on (u, m) when u0 carries m (drained path)."""
-        u = u0.copy()
-        drained = u.size > self._basis.N
+        drained = u0.size > self._basis.N
         system = self._drained_system if drained else self._system
         free = self._drained_free if drained else self._free
-        res, K = system(u, pH, load)
+        return self._newton_on(lambda x, tangent=True: system(x, pH, load, tangent), u0, free)
+
+    def _newton_on(self, system: Callable, x0: NDArray, free: NDArray, max_iter: int | None = None
+                   ) -> tuple[NDArray, int, float]:
+        """Newton with a backtracking line search on ``system(x, tangent) -> (residual, Jacobian)``.
+
+        Converged when the residual norm on ``free`` is at most the tolerance within ``max_iter`` iterations
+        (default: the solver's); otherwise _StepFailure with the residual reached (always above the
+        tolerance) and the reason.
+        """
+        max_iter = self._max_newton if max_iter is None else max_iter
+        x = x0.copy()
+        res, K = system(x)
         norm = float(np.linalg.norm(res[free]))
-        for it in range(1, self._max_newton + 1):
+        for it in range(1, max_iter + 1):
             if norm <= self._tol:
-                return u, it - 1, norm
-            du = np.zeros_like(u)
-            du[free] = spla.spsolve(K[free][:, free].tocsc(), -res[free], permc_spec="MMD_AT_PLUS_A")
-            if not np.all(np.isfinite(du)):
-                raise _StepFailure(norm, it)
+                return x, it - 1, norm
+            dx = np.zeros_like(x)
+            dx[free] = spla.spsolve(K[free][:, free].tocsc(), -res[free], permc_spec="MMD_AT_PLUS_A")
+            if not np.all(np.isfinite(dx)):
+                raise _StepFailure(norm, it, "the Newton direction is not finite (singular tangent)")
             alpha = 1.0
             while True:
                 try:
-                    trial = u + alpha * du
-                    res_t, _ = system(trial, pH, load, tangent=False)
+                    trial = x + alpha * dx
+                    res_t, _ = system(trial, tangent=False)
                     norm_t = float(np.linalg.norm(res_t[free]))
                 except _StepFailure:
                     norm_t = np.inf
@@ -642,39 +861,50 @@ class GelShellSolver:
                     break
                 alpha *= 0.5
                 if alpha < 1e-3:
-                    raise _StepFailure(norm, it)
-            u = trial
-            if np.max(np.abs(alpha * du)) < 1e-14 and alpha == 1.0:
-                return u, it, norm_t
-            res, K = system(u, pH, load)
+                    raise _StepFailure(norm, it, "every line-search trial down to 1/1024 of the Newton step "
+                                                 "inverted an element (J <= 1) or gave a non-finite residual")
+            x = trial
+            if np.max(np.abs(alpha * dx)) < 1e-14 and alpha == 1.0:
+                return x, it, norm_t
+            res, K = system(x)
             norm = float(np.linalg.norm(res[free]))
         if norm <= self._tol:
-            return u, self._max_newton, norm
-        raise _StepFailure(norm, self._max_newton)
+            return x, max_iter, norm
+        raise _StepFailure(norm, max_iter, f"the residual stalled at {norm:.3e} after {max_iter} iterations, "
+                                           f"above the tolerance {self._tol:.3e}")
 
-    def solve(self, pH: float, load: SurfaceLoad | None = None, *, max_pH_step: float = 0.5) -> SolveInfo:
+    def solve(self, pH: float, load: SurfaceLoad | None = None, *, max_pH_step: float = 0.5,
+              continuation: ContinuationMethod = "auto", max_path_steps: int = 200) -> SolveInfo:
         """Continue from the current state to ``pH`` under ``load`` (None: traction-free).
 
-        Adaptive steps in a continuation parameter that moves pH and load together: halved on a failed
-        Newton solve, grown after easy ones. Raises GelConvergenceError (keeping the last converged state)
-        when the step falls below 1e-6 of the path. The path is drained (Newton on u and m) if ``load`` is
-        a drained load, or if it is None and the current one is.
+        Adaptive steps in a continuation parameter t (the load factor) that moves pH and load together:
+        halved on a failed Newton solve, grown after easy ones. ``continuation="auto"`` switches to arc-length
+        continuation when the load step falls below 1/64 of the path (a limit point: Newton has no nearby
+        equilibrium to converge to), ``"arc-length"`` uses it from the start, ``"load"`` never; an
+        arc-length path takes at most ``max_path_steps`` steps. The path is drained (Newton on u and m) if
+        ``load`` is a drained load, or if it is None and the current one is.
+
+        Returns a SolveInfo with outcome "equilibrium" or "snapped" (see ``PathOutcome``) and the path.
+        Raises GelNoEquilibriumError when the path passes a limit point and does not come back to the full
+        load (the solver keeps the stable equilibrium at the limit point), GelConvergenceError when the
+        step falls below 1e-6 of the path or the arc-length path stops without a limit point (the solver
+        keeps the last converged state).
         """
         target = float(_check_pH(pH))
         if load is not None and not isinstance(load, SurfaceLoad):
             raise TypeError(f"load must be a SurfaceLoad or None, got {type(load).__name__}")
-        pH0, load0 = self._pH, self._load
-        drained = load.drained if load is not None else (load0 is not None and load0.drained)
-        u0 = np.concatenate([self._u, self._mu]) if drained else self._u
-        span = abs(target - pH0)
+        if continuation not in ("auto", "load", "arc-length"):
+            raise ValueError(f"continuation must be 'auto', 'load' or 'arc-length', got {continuation!r}")
+        route = _Route(self, self._pH, target, self._load, load)
+        u0 = np.concatenate([self._u, self._mu]) if route.drained else self._u
+        span = abs(target - route.pH0)
         dt = 1.0 if span == 0.0 else min(1.0, max_pH_step / span)
         t, steps, iters, norm = 0.0, 0, 0, 0.0
         u_prev, dt_prev = None, None
-        same_load = load is load0 or (load is None and load0 is None)
-        while t < 1.0:
+        points = [self._path_point(route, u0, 0.0, "load")]
+        while t < 1.0 and continuation != "arc-length":
             t_try = min(1.0, t + dt)
-            pH_t = pH0 + t_try * (target - pH0)
-            load_t = load if (t_try == 1.0 or same_load) else (load0 or _ZERO_LOAD).blend(load, t_try)
+            pH_t, load_t = route.at(t_try)
             guess = u0 if u_prev is None else u0 + (u0 - u_prev) * ((t_try - t) / dt_prev)
             try:
                 u_new, it, norm = self._newton(guess, pH_t, load_t)
@@ -682,36 +912,38 @@ class GelShellSolver:
                 iters += fail.iterations
                 dt *= 0.5
                 u_prev = None  # retry from the converged state without the predictor
+                if continuation == "auto" and dt < _ARC_SWITCH:
+                    break
                 if dt < 1e-6:
-                    reached = pH0 + t * (target - pH0)
-                    self._set_unknowns(u0)
-                    self._pH = reached
-                    self._load = load0 if t == 0.0 or same_load else (load0 or _ZERO_LOAD).blend(load, t)
-                    loading = "" if same_load else f" under the new load ({t:.1%} of the load change applied)"
-                    raise GelConvergenceError(
-                        f"gel solver: Newton failed on the way from pH {pH0:.4f} to pH {target:.4f}{loading}; "
-                        f"reached pH {reached:.6f}, residual {fail.residual:.3e}",
-                        reached_pH=reached,
-                        target_pH=target,
-                        residual=fail.residual,
-                    ) from None
+                    self._keep(route, u0, t)
+                    raise self._step_error(route, t, 2.0 * dt, fail) from None
                 continue
             iters += it
             steps += 1
             u_prev, dt_prev, u0 = u0, t_try - t, u_new
             t = t_try
+            points.append(self._path_point(route, u0, t, "load"))
             if it <= 4:
                 dt *= 2.0 if it <= 2 else 1.5
+        folds: list[LimitPoint] = []
+        if t < 1.0:  # arc-length from the last converged state
+            arc = self._arc_length(route, u0, t, dt, points, folds, max_path_steps)
+            iters += arc.iterations
+            steps += arc.steps
+            if arc.x is None:
+                return self._path_failure(route, arc, points, folds, iters, steps)
+            u0, norm = arc.x, arc.residual
         self._set_unknowns(u0)
         self._pH, self._load = target, load
         self._last_residual = norm
         if not np.all(np.isfinite(self._u)):
             raise GelConvergenceError(
                 f"gel solver produced non-finite displacements at pH {target}",
-                reached_pH=pH0,
+                reached_pH=route.pH0,
                 target_pH=target,
                 residual=float("nan"),
             )
+        passed = any(lp.kind == "maximum" for lp in folds)
         return SolveInfo(
             converged=True,
             pH=target,
@@ -719,7 +951,278 @@ class GelShellSolver:
             continuation_steps=steps,
             residual=norm,
             contact=self.contact(),
+            outcome="snapped" if passed else "equilibrium",
+            path=tuple(points),
+            limit_points=tuple(folds),
+            contact_load_factor=_first_contact(points),
         )
+
+    def _keep(self, route: _Route, x: NDArray, t: float) -> None:
+        """Keep the converged state x at load factor t (after a failed solve)."""
+        self._set_unknowns(x)
+        self._pH = route.pH0 + t * (route.target - route.pH0)
+        self._load = route.load0 if t == 0.0 or route.same_load else route.at(t)[1]
+
+    def _step_error(self, route: _Route, t: float, dt: float, fail: _StepFailure) -> GelConvergenceError:
+        """The error of a load-controlled solve whose step fell below 1e-6 of the path (state kept at t)."""
+        reached = route.pH0 + t * (route.target - route.pH0)
+        loading = "" if route.same_load else f" under the new load ({t:.1%} of the load change applied)"
+        return GelConvergenceError(
+            f"gel solver: Newton failed on the way from pH {route.pH0:.4f} to pH {route.target:.4f}{loading}; "
+            f"reached pH {reached:.6f}; the last try (a step of {dt:.1e} of the path) ended with residual "
+            f"{fail.residual:.3e} (tolerance {self._tol:.3e}): {fail.reason}",
+            reached_pH=reached,
+            target_pH=route.target,
+            residual=fail.residual,
+            tolerance=self._tol,
+            reason=fail.reason,
+        )
+
+    def _path_failure(self, route: _Route, arc: _ArcResult, points: list[PathPoint], folds: list[LimitPoint],
+                      iters: int, steps: int) -> SolveInfo:
+        """Raise the outcome of an arc-length path that did not reach the full load on a stable branch."""
+        first = next((lp for lp in folds if lp.kind == "maximum"), None)
+        if first is None or arc.limit_state is None:  # a numerical failure on the starting branch
+            self._keep(route, arc.last_x, arc.last_t)
+            raise GelConvergenceError(
+                f"gel solver: arc-length continuation from pH {route.pH0:.4f} to pH {route.target:.4f} stopped at "
+                f"{arc.last_t:.1%} of the change without a limit point: {arc.end}",
+                reached_pH=self._pH, target_pH=route.target, residual=arc.residual, tolerance=self._tol,
+                reason=arc.end,
+            )
+        x_lim, t_lim = arc.limit_state
+        self._keep(route, x_lim, t_lim)
+        info = SolveInfo(
+            converged=False, pH=self._pH, newton_iterations=iters, continuation_steps=steps,
+            residual=arc.residual, contact=self.contact(), outcome="no_equilibrium", path=tuple(points),
+            limit_points=tuple(folds), contact_load_factor=_first_contact(points), path_end=arc.end,
+        )
+        change = "load change" if not route.same_load else "pH change"
+        wall = ("past it the shell moves onto the pipe wall" if info.reaches_wall_past_limit
+                else "past it the path does not touch the wall")
+        raise GelNoEquilibriumError(
+            f"gel solver: no equilibrium at the full load from pH {route.pH0:.4f} to pH {route.target:.4f}: "
+            f"limit point at {first.load_factor:.2%} of the {change} (smallest tangent eigenvalue "
+            f"{first.eigenvalues[0]:.2e} -> {first.eigenvalues[1]:.2e}); {wall}; the path then {arc.end}",
+            info=info, target_pH=route.target, reason=arc.end,
+        )
+
+    # -- path: stability and arc-length ---------------------------------------------------------------
+    def _path_point(self, route: _Route, x: NDArray, t: float, method: str) -> PathPoint:
+        """A converged equilibrium x at load factor t with the smallest tangent eigenvalue and det sign."""
+        _, K = route.system(x, t)
+        lam, sign = self._stability(K, route.free)
+        dofs = self._node_dofs[:, self._surface_nodes]
+        disp = x[dofs] * self._L
+        wall = self._wall_fields(x[: self._basis.N]) if self._penalty else None
+        point = PathPoint(
+            load_factor=float(t), pH=route.pH0 + t * (route.target - route.pH0),
+            peak_displacement_m=float(np.max(np.hypot(disp[0], disp[1]))),
+            peak_radial_displacement_m=float(np.max(disp[1])),
+            effective_radius_m=_p2_peak(self.mesh.doflocs[1, self._surface_nodes] * self._L + disp[1]),
+            min_eigenvalue=lam, det_sign=sign,
+            in_contact=wall is not None and bool(np.any(wall["active"])), method=method,
+        )
+        _log.debug("gel path %s t=%.6f peak |u|=%.4e m  lambda_min=%.3e det%+d%s", method, t,
+                   point.peak_displacement_m, lam, sign, " contact" if point.in_contact else "")
+        return point
+
+    def _stability(self, K: sp.spmatrix, free: NDArray) -> tuple[float, int]:
+        """Smallest-magnitude eigenvalue (real part) and determinant sign of the free-DOF tangent.
+
+        One sparse LU gives the determinant's sign (SuperLU: unit L, so the U diagonal and the two
+        permutations) and drives shift-invert ARPACK at sigma = 0. For the drained system (u, m) both are
+        those of the displacement Schur complement (the m block, a Dirichlet-seepage operator, has a
+        positive determinant), whose inverse is the u-block of the full inverse.
+        """
+        Kf = K[free][:, free].tocsc()
+        try:
+            lu = spla.splu(Kf, permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError:  # exactly singular
+            return 0.0, 0
+        d = lu.U.diagonal()
+        sign = int(np.prod(np.sign(d))) * _parity(lu.perm_r) * _parity(lu.perm_c)
+        n_u = self._free.size
+        pad = np.zeros(Kf.shape[0])
+
+        def inverse(v):
+            pad[:n_u] = v
+            pad[n_u:] = 0.0
+            return lu.solve(pad)[:n_u]
+
+        op = spla.LinearOperator((n_u, n_u), matvec=inverse, dtype=float)
+        try:
+            vals = spla.eigs(op, k=min(2, n_u - 2), sigma=0.0, OPinv=op, which="LM", return_eigenvectors=False,
+                             v0=np.full(n_u, 1.0 / np.sqrt(n_u)), maxiter=2000)
+            lam = float(np.real(vals[np.argmin(np.abs(vals))]))
+        except spla.ArpackNoConvergence:
+            lam = float("nan")
+        return lam, sign
+
+    def _arc_length(self, route: _Route, x0: NDArray, t0: float, dt0: float, points: list[PathPoint],
+                    folds: list[LimitPoint], max_steps: int) -> _ArcResult:
+        """Pseudo-arc-length continuation from the converged (x0, t0) until the path crosses t = 1 on a
+        stable branch (then a load-controlled solve at t = 1 lands on it).
+
+        Unknowns (x, t); the constraint is Riks's normal plane tau . (x - x_k, t - t_k) = ds in the scaled
+        norm |(dx, dt)|^2 = mean(du^2 over the free displacement DOFs) + dt^2. The tangent tau solves the
+        bordered system [K, R_t; tau_prev^T] tau = e (orientation kept by the last row). Folds (dt/ds
+        changing sign) are located by bisection on the arc length and appended to ``folds``; converged
+        points to ``points``.
+        """
+        free = route.free
+        w = np.zeros(x0.size)
+        w[self._free] = 1.0 / self._free.size
+        n = x0.size
+        aug_free = np.concatenate([free, [n]])
+
+        def tangent(x, t, prev):
+            _, K = route.system(x, t)
+            rt = route.dR_dt(x, t)
+            if prev is None:
+                A = K[free][:, free].tocsc()
+                z = np.zeros(n)
+                z[free] = spla.spsolve(A, -rt[free], permc_spec="MMD_AT_PLUS_A")
+                zt = 1.0
+            else:
+                A = sp.bmat([[K[free][:, free], sp.csr_matrix(rt[free][:, None])],
+                             [sp.csr_matrix((w * prev[0])[free][None, :]), sp.csr_matrix([[prev[1]]])]], format="csc")
+                rhs = np.zeros(free.size + 1)
+                rhs[-1] = 1.0
+                sol = spla.spsolve(A, rhs, permc_spec="MMD_AT_PLUS_A")
+                z = np.zeros(n)
+                z[free] = sol[:-1]
+                zt = float(sol[-1])
+            scale = np.sqrt(np.sum(w * z * z) + zt * zt)
+            if not np.isfinite(scale) or scale == 0.0:
+                raise _StepFailure(np.inf, 0, "the path tangent is not finite")
+            return z / scale, zt / scale
+
+        def corrector(xa, ta, tau, ds):
+            def aug(z, tangent=True):
+                x, t = z[:n], z[n]
+                res, K = route.system(x, t, tangent)
+                c = float(np.sum(w * tau[0] * (x - xa)) + tau[1] * (t - ta) - ds)
+                r = np.concatenate([res, [c]])
+                if not tangent:
+                    return r, None
+                rt = route.dR_dt(x, t)
+                A = sp.bmat([[K, sp.csr_matrix(rt[:, None])],
+                             [sp.csr_matrix((w * tau[0])[None, :]), sp.csr_matrix([[tau[1]]])]], format="csr")
+                return r, A
+
+            z0 = np.concatenate([xa + ds * tau[0], [ta + ds * tau[1]]])
+            z, it, norm = self._newton_on(aug, z0, aug_free, _ARC_NEWTON)
+            return z[:n], float(z[n]), it, norm
+
+        result = _ArcResult(last_x=x0, last_t=t0)
+        x, t = x0, t0
+        try:
+            tau = tangent(x, t, None)
+        except _StepFailure as fail:
+            result.end = f"no path tangent at the start ({fail.reason})"
+            return result
+        ds = min(_DS_MAX, dt0 / tau[1]) if tau[1] > 0.0 else dt0
+        ds_min = 1e-7
+        while result.steps < max_steps:
+            try:
+                x1, t1, it, norm = corrector(x, t, tau, ds)
+                tau1 = tangent(x1, t1, tau)
+            except _StepFailure as fail:
+                result.iterations += fail.iterations
+                result.residual = fail.residual
+                ds *= 0.5
+                if ds < ds_min:
+                    result.end = f"stopped: the arc-length step fell below {ds_min:g} ({fail.reason})"
+                    return result
+                continue
+            result.iterations += it
+            crossed = (t - 1.0) * (t1 - 1.0) <= 0.0 and t1 != t
+            if crossed:  # land on the target with a load-controlled solve from the secant guess
+                s = (1.0 - t) / (t1 - t)
+                pH_1, load_1 = route.at(1.0)
+                try:
+                    xl, itl, norm_l = self._newton(x + s * (x1 - x), pH_1, load_1)
+                except _StepFailure as fail:
+                    result.iterations += fail.iterations
+                    ds *= 0.5
+                    if ds < ds_min:
+                        result.end = f"stopped: no landing on the full load ({fail.reason})"
+                        return result
+                    continue
+                result.iterations += itl
+            result.steps += 1
+            if tau[1] * tau1[1] < 0.0:
+                fold, stable_side = self._locate_fold(route, x, t, tau, ds, tau1, corrector, tangent, len(points))
+                folds.append(fold)
+                if fold.kind == "maximum" and result.limit_state is None:
+                    result.limit_state = stable_side
+            points.append(self._path_point(route, x1, t1, "arc-length"))
+            if crossed:
+                landing = self._path_point(route, xl, 1.0, "landing")
+                points.append(landing)
+                if landing.stable:
+                    result.x, result.residual = xl, norm_l
+                    return result
+            if t1 <= 0.0:
+                result.end = "returned to the start load (0% of the change)"
+                return result
+            if points[-1].peak_displacement_m > _RUNAWAY * self.gel_radius:
+                result.end = (f"ran away: the peak displacement {points[-1].peak_displacement_m * 1e3:.3g} mm exceeds "
+                              f"{_RUNAWAY:g} gel radii at {t1:.1%} of the change")
+                return result
+            result.last_x, result.last_t = x1, t1
+            x, t, tau = x1, t1, tau1
+            if it <= 4:
+                ds = min(_DS_MAX, ds * (2.0 if it <= 2 else 1.5))
+        result.end = f"stopped after {max_steps} arc-length steps at {t:.1%} of the change"
+        return result
+
+    def _locate_fold(self, route: _Route, xa: NDArray, ta: float, tau: tuple, ds: float, tau_b: tuple,
+                     corrector: Callable, tangent: Callable, path_index: int) -> tuple[LimitPoint, tuple]:
+        """Locate the sign change of dt/ds on the arc from (xa, ta) (s = 0) to the step ds beyond it
+        (Illinois regula falsi on s, bracket kept), until the bracket is 1e-6 of ds.
+
+        Returns the fold and the equilibrium (x, t) on its near side (for a maximum: the last one of the
+        starting branch, the state a solve without an equilibrium at the full load leaves the solver in).
+        """
+        s_lo, f_lo, state_lo = 0.0, tau[1], (xa, ta)
+        s_hi, f_hi, state_hi = ds, tau_b[1], None
+        side = 0
+        for _ in range(60):
+            if s_hi - s_lo <= 1e-6 * ds:
+                break
+            s_m = (s_lo * f_hi - s_hi * f_lo) / (f_hi - f_lo)
+            if not s_lo + 1e-7 * ds < s_m < s_hi - 1e-7 * ds:
+                s_m = 0.5 * (s_lo + s_hi)
+            try:
+                xm, tm, _, _ = corrector(xa, ta, tau, s_m)
+                f_m = tangent(xm, tm, tau)[1]
+            except _StepFailure:
+                break
+            if f_m * f_lo > 0.0:
+                s_lo, f_lo, state_lo = s_m, f_m, (xm, tm)
+                f_hi *= 0.5 if side == -1 else 1.0  # Illinois: the end kept twice counts half
+                side = -1
+            else:
+                s_hi, f_hi, state_hi = s_m, f_m, (xm, tm)
+                f_lo *= 0.5 if side == 1 else 1.0
+                side = 1
+        if state_hi is None:
+            xb, tb, _, _ = corrector(xa, ta, tau, s_hi)
+            state_hi = (xb, tb)
+        p_lo = self._path_point(route, state_lo[0], state_lo[1], "arc-length")
+        p_hi = self._path_point(route, state_hi[0], state_hi[1], "arc-length")
+        kind = "maximum" if tau[1] > 0.0 else "minimum"
+        best = (p_lo if (p_lo.load_factor >= p_hi.load_factor) == (kind == "maximum") else p_hi)
+        _log.info("gel path: limit point (%s) at t=%.6f, lambda_min %.3e -> %.3e", kind, best.load_factor,
+                  p_lo.min_eigenvalue, p_hi.min_eigenvalue)
+        return LimitPoint(
+            kind=kind, path_index=path_index, load_factor=best.load_factor, pH=best.pH,
+            peak_displacement_m=best.peak_displacement_m, in_contact=best.in_contact,
+            eigenvalues=(p_lo.min_eigenvalue, p_hi.min_eigenvalue), det_signs=(p_lo.det_sign, p_hi.det_sign),
+            bracket=(p_lo.load_factor, p_hi.load_factor),
+        ), state_lo
 
     def _set_unknowns(self, x: NDArray) -> None:
         """Store a converged u (traction path: m = 0) or (u, m) (drained path)."""

@@ -342,7 +342,7 @@ def test_gel_failure_under_a_load_says_how_much_of_it_was_applied(gel, monkeypat
 
     monkeypatch.setattr(fem.GelShellSolver, "_newton", never)
     with pytest.raises(GelConvergenceError, match=r"under the new load \(0\.0% of the load change applied\)"):
-        gel.solve(4.15, SurfaceLoad.uniform(2000.0))
+        gel.solve(4.15, SurfaceLoad.uniform(2000.0), continuation="load")
     monkeypatch.undo()
     assert np.array_equal(gel.get_state().u, start.u)
 

@@ -178,7 +178,7 @@ def test_failed_continuation_keeps_last_converged_state(monkeypatch):
 
     monkeypatch.setattr(solver, "_newton", newton_failing_above_4)
     with pytest.raises(GelConvergenceError, match="reached pH") as err:
-        solver.solve(5.0)
+        solver.solve(5.0, continuation="load")  # load steps only ("auto" would hand the path to arc-length)
     assert 3.99 < err.value.reached_pH <= 4.0 and err.value.target_pH == 5.0
     assert "1.500e-03" in str(err.value)
     assert solver.pH == err.value.reached_pH
