@@ -206,14 +206,17 @@ class PathPoint:
     load_factor: the path parameter t, the fraction of the pH and load change applied (0: the state the
     solve started from, 1: the target); pH: the pH there. peak_displacement_m: largest |u| over the
     outer-surface nodes (m); peak_radial_displacement_m: largest u_r there (m); effective_radius_m: largest
-    radial coordinate of the deformed surface (m, quadratic facets, not bounded by the wall). min_eigenvalue:
-    real part of
-    the eigenvalue of smallest magnitude of the free-DOF tangent (for a drained load: of its displacement
-    Schur complement), in kT/v times the gel radius (residual per unit displacement in gel radii; nan if
-    ARPACK did not converge); det_sign: the sign of that tangent's determinant (+1 on a stable branch);
-    stable: both positive. in_contact: a surface node presses on the wall. method: "load" (a load step),
-    "arc-length" (an arc-length step) or "landing" (the load-controlled solve at the target after an
-    arc-length step crossed it).
+    radial coordinate of the deformed surface (m, quadratic facets, not bounded by the wall).
+    min_eigenvalue: the smallest real part among the 6 eigenvalues nearest zero of the free-DOF tangent (for
+    a drained load: of its displacement Schur complement), in kT/v times the gel radius (residual per unit
+    displacement in gel radii; nan if ARPACK did not converge); it is the one that crosses zero at a fold.
+    det_sign: the sign of that tangent's determinant, exact from its LU factors (it flips whenever an odd
+    number of real eigenvalues crosses zero, also far from zero). in_contact: a surface node presses on the
+    wall. method: "load" (a load step), "arc-length" (an arc-length step) or "landing" (the load-controlled
+    solve at the target after an arc-length step crossed it). negative_eigenvalues: the number of negative
+    eigenvalues of the tangent's symmetric part (its inertia, Sylvester's law on a symmetric LDL^T-type LU;
+    -1: not computed, for a drained load or when the factorisation pivoted off the diagonal). stable: a
+    positive determinant and no negative eigenvalue in either count.
     """
 
     load_factor: float
@@ -225,25 +228,30 @@ class PathPoint:
     det_sign: int
     in_contact: bool
     method: str
+    negative_eigenvalues: int = -1
 
     @property
     def stable(self) -> bool:
-        return self.det_sign > 0 and self.min_eigenvalue > 0.0
+        """Positive determinant and no negative eigenvalue among those computed (nan counts as none)."""
+        return self.det_sign > 0 and not self.min_eigenvalue < 0.0 and self.negative_eigenvalues <= 0
 
 
 @dataclass(frozen=True)
 class LimitPoint:
-    """A fold of the path: the load factor goes through a maximum (the stable branch ends: a snap-through
-    under load control) or a minimum (the path turns back towards the target).
+    """A critical point of the path. kind "maximum": a fold where the load factor goes through a maximum
+    (the branch ends: under load control the shell snaps through); "minimum": a fold where the path turns
+    back towards the target; "bifurcation": the determinant changes sign between two path points while the
+    load factor keeps its direction (another branch crosses; the solver stays on the followed one).
 
-    load_factor, pH, peak_displacement_m, in_contact: at the fold, located by bisection on the arc length
-    until the two bracketing equilibria are 1e-6 of the arc-length step apart; eigenvalues and det_signs:
+    load_factor, pH, peak_displacement_m, in_contact: at the fold, located by regula falsi on the arc length
+    until the two bracketing equilibria are 1e-6 of the arc-length step apart (a bifurcation: the mean of
+    the two path points around it, not refined); eigenvalues and det_signs:
     ``PathPoint.min_eigenvalue`` and ``det_sign`` at those two equilibria (before, after), which show the
     tangent turning singular there; bracket: their load factors. path_index: the number of
     ``SolveInfo.path`` points before the fold.
     """
 
-    kind: Literal["maximum", "minimum"]
+    kind: Literal["maximum", "minimum", "bifurcation"]
     path_index: int
     load_factor: float
     pH: float
@@ -513,6 +521,8 @@ _ARC_SWITCH = 1.0 / 64.0  # "auto": a load step this small failing hands the pat
 _DS_MAX = 0.25  # largest arc-length step, scaled norm (RMS displacement in gel radii, load factor)
 _ARC_NEWTON = 8  # corrector iterations per arc-length step before the step is halved
 _RUNAWAY = 2.0  # an arc-length path stops when a surface node has moved this many gel radii
+_T_MAX = 2.0  # ... or when it passes this load factor (the target, 1, crossed only on unstable branches)
+_EIGS = 6  # eigenvalues nearest zero computed per path point
 
 
 class _Route:
@@ -549,8 +559,7 @@ class _Route:
 class _ArcResult:
     """What an arc-length path reached: x at the full load (None if not), or why and where it stopped."""
 
-    last_x: NDArray
-    last_t: float
+    stable_state: tuple  # (x, t): the last stable path point with t in [0, 1]
     x: NDArray | None = None
     residual: float = 0.0
     iterations: int = 0
@@ -561,6 +570,25 @@ class _ArcResult:
 
 def _first_contact(points: list[PathPoint]) -> float | None:
     return next((p.load_factor for p in points if p.in_contact), None)
+
+
+def _inertia(K: sp.spmatrix) -> int:
+    """Number of negative eigenvalues of the symmetric part of K: a symmetric-mode LU (diagonal pivots,
+    symmetric ordering) is an LDL^T factorisation, so the signs of U's diagonal are those of D (Sylvester).
+    -1 if the factorisation pivoted off the diagonal or failed."""
+    S = (0.5 * (K + K.T)).tocsc()
+    try:
+        lu = spla.splu(S, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:
+        return -1
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        return -1
+    return int(np.count_nonzero(lu.U.diagonal() < 0.0))
+
+
+def _det_sign(lu: spla.SuperLU) -> int:
+    """Sign of det A from SuperLU's Pr A Pc = L U (L has a unit diagonal)."""
+    return int(np.prod(np.sign(lu.U.diagonal()))) * _parity(lu.perm_r) * _parity(lu.perm_c)
 
 
 def _parity(perm: NDArray) -> int:
@@ -919,10 +947,18 @@ class GelShellSolver:
                     raise self._step_error(route, t, 2.0 * dt, fail) from None
                 continue
             iters += it
+            point = self._path_point(route, u_new, t_try, "load")
+            if continuation == "auto" and points[-1].stable and not point.stable:
+                # the step jumped across a loss of stability (a fold or a bifurcation lies between the states)
+                dt *= 0.5
+                u_prev = None
+                if dt < _ARC_SWITCH:
+                    break
+                continue
             steps += 1
             u_prev, dt_prev, u0 = u0, t_try - t, u_new
             t = t_try
-            points.append(self._path_point(route, u0, t, "load"))
+            points.append(point)
             if it <= 4:
                 dt *= 2.0 if it <= 2 else 1.5
         folds: list[LimitPoint] = []
@@ -982,11 +1018,17 @@ class GelShellSolver:
                       iters: int, steps: int) -> SolveInfo:
         """Raise the outcome of an arc-length path that did not reach the full load on a stable branch."""
         first = next((lp for lp in folds if lp.kind == "maximum"), None)
-        if first is None or arc.limit_state is None:  # a numerical failure on the starting branch
-            self._keep(route, arc.last_x, arc.last_t)
+        if first is None or arc.limit_state is None:  # no fold: a numerical failure or a bifurcation
+            self._keep(route, *arc.stable_state)
+            split = next((lp for lp in folds if lp.kind == "bifurcation"), None)
+            note = ("" if split is None else
+                    f"; it passed a bifurcation near {split.load_factor:.1%} of the change (the determinant changes "
+                    "sign without a fold), beyond which the followed branch is unstable and another branch may "
+                    "carry the load")
             raise GelConvergenceError(
-                f"gel solver: arc-length continuation from pH {route.pH0:.4f} to pH {route.target:.4f} stopped at "
-                f"{arc.last_t:.1%} of the change without a limit point: {arc.end}",
+                f"gel solver: no stable equilibrium found from pH {route.pH0:.4f} to pH {route.target:.4f}: the "
+                f"arc-length path {arc.end}{note}; kept the last stable state, at {arc.stable_state[1]:.1%} of the "
+                f"change (reached pH {self._pH:.6f})",
                 reached_pH=self._pH, target_pH=route.target, residual=arc.residual, tolerance=self._tol,
                 reason=arc.end,
             )
@@ -1012,6 +1054,7 @@ class GelShellSolver:
         """A converged equilibrium x at load factor t with the smallest tangent eigenvalue and det sign."""
         _, K = route.system(x, t)
         lam, sign = self._stability(K, route.free)
+        negative = -1 if route.drained else _inertia(K[route.free][:, route.free])
         dofs = self._node_dofs[:, self._surface_nodes]
         disp = x[dofs] * self._L
         wall = self._wall_fields(x[: self._basis.N]) if self._penalty else None
@@ -1022,6 +1065,7 @@ class GelShellSolver:
             effective_radius_m=_p2_peak(self.mesh.doflocs[1, self._surface_nodes] * self._L + disp[1]),
             min_eigenvalue=lam, det_sign=sign,
             in_contact=wall is not None and bool(np.any(wall["active"])), method=method,
+            negative_eigenvalues=negative,
         )
         _log.debug("gel path %s t=%.6f peak |u|=%.4e m  lambda_min=%.3e det%+d%s", method, t,
                    point.peak_displacement_m, lam, sign, " contact" if point.in_contact else "")
@@ -1040,8 +1084,7 @@ class GelShellSolver:
             lu = spla.splu(Kf, permc_spec="MMD_AT_PLUS_A")
         except RuntimeError:  # exactly singular
             return 0.0, 0
-        d = lu.U.diagonal()
-        sign = int(np.prod(np.sign(d))) * _parity(lu.perm_r) * _parity(lu.perm_c)
+        sign = _det_sign(lu)
         n_u = self._free.size
         pad = np.zeros(Kf.shape[0])
 
@@ -1052,9 +1095,9 @@ class GelShellSolver:
 
         op = spla.LinearOperator((n_u, n_u), matvec=inverse, dtype=float)
         try:
-            vals = spla.eigs(op, k=min(2, n_u - 2), sigma=0.0, OPinv=op, which="LM", return_eigenvectors=False,
+            vals = spla.eigs(op, k=min(_EIGS, n_u - 2), sigma=0.0, OPinv=op, which="LM", return_eigenvectors=False,
                              v0=np.full(n_u, 1.0 / np.sqrt(n_u)), maxiter=2000)
-            lam = float(np.real(vals[np.argmin(np.abs(vals))]))
+            lam = float(np.min(np.real(vals)))
         except spla.ArpackNoConvergence:
             lam = float("nan")
         return lam, sign
@@ -1115,7 +1158,7 @@ class GelShellSolver:
             z, it, norm = self._newton_on(aug, z0, aug_free, _ARC_NEWTON)
             return z[:n], float(z[n]), it, norm
 
-        result = _ArcResult(last_x=x0, last_t=t0)
+        result = _ArcResult(stable_state=(x0, t0))
         x, t = x0, t0
         try:
             tau = tangent(x, t, None)
@@ -1152,12 +1195,24 @@ class GelShellSolver:
                     continue
                 result.iterations += itl
             result.steps += 1
+            point = self._path_point(route, x1, t1, "arc-length")
             if tau[1] * tau1[1] < 0.0:
                 fold, stable_side = self._locate_fold(route, x, t, tau, ds, tau1, corrector, tangent, len(points))
                 folds.append(fold)
                 if fold.kind == "maximum" and result.limit_state is None:
                     result.limit_state = stable_side
-            points.append(self._path_point(route, x1, t1, "arc-length"))
+            elif point.det_sign != points[-1].det_sign:  # a real eigenvalue crossed zero without a fold
+                before = points[-1]
+                folds.append(LimitPoint(
+                    kind="bifurcation", path_index=len(points), load_factor=0.5 * (t + t1),
+                    pH=0.5 * (before.pH + point.pH),
+                    peak_displacement_m=0.5 * (before.peak_displacement_m + point.peak_displacement_m),
+                    in_contact=before.in_contact or point.in_contact,
+                    eigenvalues=(before.min_eigenvalue, point.min_eigenvalue),
+                    det_signs=(before.det_sign, point.det_sign), bracket=(t, t1),
+                ))
+                _log.info("gel path: determinant sign change without a fold between t=%.6f and t=%.6f", t, t1)
+            points.append(point)
             if crossed:
                 landing = self._path_point(route, xl, 1.0, "landing")
                 points.append(landing)
@@ -1167,11 +1222,15 @@ class GelShellSolver:
             if t1 <= 0.0:
                 result.end = "returned to the start load (0% of the change)"
                 return result
+            if t1 > _T_MAX:
+                result.end = f"passed the full load only on unstable branches, up to {_T_MAX:g} times the change"
+                return result
             if points[-1].peak_displacement_m > _RUNAWAY * self.gel_radius:
                 result.end = (f"ran away: the peak displacement {points[-1].peak_displacement_m * 1e3:.3g} mm exceeds "
                               f"{_RUNAWAY:g} gel radii at {t1:.1%} of the change")
                 return result
-            result.last_x, result.last_t = x1, t1
+            if point.stable and t1 <= 1.0:
+                result.stable_state = (x1, t1)
             x, t, tau = x1, t1, tau1
             if it <= 4:
                 ds = min(_DS_MAX, ds * (2.0 if it <= 2 else 1.5))
