@@ -1040,8 +1040,13 @@ class GelShellSolver:
             limit_points=tuple(folds), contact_load_factor=_first_contact(points), path_end=arc.end,
         )
         change = "load change" if not route.same_load else "pH change"
-        wall = ("past it the shell moves onto the pipe wall" if info.reaches_wall_past_limit
-                else "past it the path does not touch the wall")
+        touch = info.contact_load_factor
+        if touch is not None and touch <= first.load_factor:
+            wall = f"the shell is on the pipe wall from {touch:.1%} of the change on"
+        elif info.reaches_wall_past_limit:
+            wall = "past it the shell moves onto the pipe wall"
+        else:
+            wall = "the path does not touch the pipe wall"
         raise GelNoEquilibriumError(
             f"gel solver: no equilibrium at the full load from pH {route.pH0:.4f} to pH {route.target:.4f}: "
             f"limit point at {first.load_factor:.2%} of the {change} (smallest tangent eigenvalue "

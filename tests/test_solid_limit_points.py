@@ -95,7 +95,8 @@ def test_kept_state_is_the_stable_equilibrium_at_the_limit_point_on_the_wall(sof
     assert residual_norm(solver) <= 1e-10 * SOFT
     assert solver.contact().in_contact and err.info.contact.in_contact
     assert solver.effective_radius() == pytest.approx(PIPE, rel=1e-5)  # on the wall (penalty: ~4 nm in)
-    assert "limit point at 91.64% of the load change" in str(err) and "onto the pipe wall" in str(err)
+    assert "limit point at 91.64% of the load change" in str(err)
+    assert "on the pipe wall from 87.5% of the change on" in str(err)
 
 
 def test_tangent_eigenvalue_changes_sign_exactly_at_the_limit_point(soft_limit):
