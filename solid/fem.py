@@ -1056,10 +1056,15 @@ class GelShellSolver:
 
     # -- path: stability and arc-length ---------------------------------------------------------------
     def _path_point(self, route: _Route, x: NDArray, t: float, method: str) -> PathPoint:
-        """A converged equilibrium x at load factor t with the smallest tangent eigenvalue and det sign."""
-        _, K = route.system(x, t)
-        lam, sign = self._stability(K, route.free)
-        negative = -1 if route.drained else _inertia(K[route.free][:, route.free])
+        """A converged equilibrium x at load factor t with the smallest tangent eigenvalue and det sign
+        (nan, 0 and -1 if the tangent cannot be assembled there: the point is then not counted stable)."""
+        try:
+            _, K = route.system(x, t)
+        except _StepFailure:
+            lam, sign, negative = float("nan"), 0, -1
+        else:
+            lam, sign = self._stability(K, route.free)
+            negative = -1 if route.drained else _inertia(K[route.free][:, route.free])
         dofs = self._node_dofs[:, self._surface_nodes]
         disp = x[dofs] * self._L
         wall = self._wall_fields(x[: self._basis.N]) if self._penalty else None
@@ -1077,7 +1082,8 @@ class GelShellSolver:
         return point
 
     def _stability(self, K: sp.spmatrix, free: NDArray) -> tuple[float, int]:
-        """Smallest-magnitude eigenvalue (real part) and determinant sign of the free-DOF tangent.
+        """Smallest real part among the eigenvalues nearest zero, and the determinant sign, of the
+        free-DOF tangent.
 
         One sparse LU gives the determinant's sign (SuperLU: unit L, so the U diagonal and the two
         permutations) and drives shift-invert ARPACK at sigma = 0. For the drained system (u, m) both are
