@@ -244,7 +244,8 @@ class LimitPoint:
     load factor keeps its direction (another branch crosses; the solver stays on the followed one).
 
     load_factor, pH, peak_displacement_m, in_contact: at the fold, located by regula falsi on the arc length
-    until the two bracketing equilibria are 1e-6 of the arc-length step apart (a bifurcation: the mean of
+    until the two bracketing equilibria are 1e-6 of the arc-length step apart (at most 30 tries: a corner of
+    the path, where the contact set changes, may leave a wider bracket; a bifurcation: the mean of
     the two path points around it, not refined); eigenvalues and det_signs:
     ``PathPoint.min_eigenvalue`` and ``det_sign`` at those two equilibria (before, after), which show the
     tangent turning singular there; bracket: their load factors. path_index: the number of
@@ -523,6 +524,7 @@ _ARC_NEWTON = 8  # corrector iterations per arc-length step before the step is h
 _RUNAWAY = 2.0  # an arc-length path stops when a surface node has moved this many gel radii
 _T_MAX = 2.0  # ... or when it passes this load factor (the target, 1, crossed only on unstable branches)
 _EIGS = 6  # eigenvalues nearest zero computed per path point
+_STALL_STEPS, _STALL_LENGTH = 8, 1e-4  # ... or when this many accepted steps advanced less than this in all
 
 
 class _Route:
@@ -1178,6 +1180,7 @@ class GelShellSolver:
             return result
         ds = min(_DS_MAX, dt0 / tau[1]) if tau[1] > 0.0 else dt0
         ds_min = 1e-7
+        recent: list[float] = []  # arc lengths of the last accepted steps (a stall test)
         while result.steps < max_steps:
             try:
                 x1, t1, it, norm = corrector(x, t, tau, ds)
@@ -1206,6 +1209,7 @@ class GelShellSolver:
                     continue
                 result.iterations += itl
             result.steps += 1
+            recent = [*recent[-(_STALL_STEPS - 1):], ds]
             point = self._path_point(route, x1, t1, "arc-length")
             if tau[1] * tau1[1] < 0.0:
                 fold, stable_side = self._locate_fold(route, x, t, tau, ds, tau1, corrector, tangent, len(points))
@@ -1243,6 +1247,10 @@ class GelShellSolver:
             if point.stable and t1 <= 1.0:
                 result.stable_state = (x1, t1)
             x, t, tau = x1, t1, tau1
+            if len(recent) == _STALL_STEPS and sum(recent) < _STALL_LENGTH:
+                result.end = (f"stalled at {t1:.1%} of the change: its last {_STALL_STEPS} arc-length steps advanced "
+                              f"{sum(recent):.1e} in all (a corner of the path, e.g. where the contact set changes)")
+                return result
             if it <= 4:
                 ds = min(_DS_MAX, ds * (2.0 if it <= 2 else 1.5))
         result.end = f"stopped after {max_steps} arc-length steps at {t:.1%} of the change"
@@ -1251,7 +1259,7 @@ class GelShellSolver:
     def _locate_fold(self, route: _Route, xa: NDArray, ta: float, tau: tuple, ds: float, tau_b: tuple,
                      corrector: Callable, tangent: Callable, path_index: int) -> tuple[LimitPoint, tuple]:
         """Locate the sign change of dt/ds on the arc from (xa, ta) (s = 0) to the step ds beyond it
-        (Illinois regula falsi on s, bracket kept), until the bracket is 1e-6 of ds.
+        (Illinois regula falsi on s, bracket kept), until the bracket is 1e-6 of ds or after 30 tries.
 
         Returns the fold and the equilibrium (x, t) on its near side (for a maximum: the last one of the
         starting branch, the state a solve without an equilibrium at the full load leaves the solver in).
@@ -1259,7 +1267,7 @@ class GelShellSolver:
         s_lo, f_lo, state_lo = 0.0, tau[1], (xa, ta)
         s_hi, f_hi, state_hi = ds, tau_b[1], None
         side = 0
-        for _ in range(60):
+        for _ in range(30):
             if s_hi - s_lo <= 1e-6 * ds:
                 break
             s_m = (s_lo * f_hi - s_hi * f_lo) / (f_hi - f_lo)
