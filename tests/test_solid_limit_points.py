@@ -160,3 +160,13 @@ def test_determinant_sign_and_inertia_match_dense_linear_algebra():
         negative = _inertia(sp.csr_matrix(A))
         if negative >= 0:
             assert negative == int(np.count_nonzero(np.linalg.eigvalsh(0.5 * (A + A.T)) < 0.0))
+
+
+def test_the_figure_table_holds_this_limit_point(soft_limit):
+    """benchmarks/limit_points.csv (scripts/limit_point_path.py) has the soft gel's first fold as computed here."""
+    import csv
+
+    with (Path(__file__).parents[1] / "benchmarks" / "limit_points.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["case"] == "soft-2000Pa" and r["kind"] == "maximum"]
+    assert float(rows[0]["load_factor"]) == pytest.approx(soft_limit[1].limit_load_factor, abs=1e-7)
+    assert rows[0]["outcome"] == "no_equilibrium" and float(rows[0]["contact_load_factor"]) == 0.875
