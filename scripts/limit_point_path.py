@@ -3,7 +3,9 @@
 The loads are the first coupling loads of coarse runs at pH 4.15 (tests/data/gel_loads/README.md): the soft
 gel (Nv = 2.5e-4) at the paper's 2000 Pa and at 20 kPa, the paper's gel (Nv = 1e-3) at 20 kPa, each with the
 paper's transfer (gauge pressure to the outlet) and, at 20 kPa, with pressure_reference = mean (the uniform
-part removed); the paper's gel at 2000 Pa is the stable reference. Each case runs ``GelShellSolver.solve``
+part removed); the paper's gel at 2000 Pa is the stable reference, and the soft gel at 2000 Pa without the
+wall shows what a stage without contact (cosim.plan turns the wall off when the unloaded gel stays below 0.9
+of the pipe radius) computes. Each case runs ``GelShellSolver.solve``
 with its default continuation (load steps, arc-length where they fail) on the coarse gel mesh with the wall
 at 1.7 mm, and records ``SolveInfo.path`` (for a load without an equilibrium: ``GelNoEquilibriumError.info``).
 
@@ -40,6 +42,7 @@ class Case:
     Nv: float
     load_file: str
     reference: str  # "outlet" or "mean"
+    wall: bool = True  # False: no pipe wall (how cosim.plan runs a stage whose unloaded gel is far from it)
 
 
 CASES = (
@@ -48,6 +51,7 @@ CASES = (
     Case("soft-20kPa-mean", "soft gel, 20 kPa, mean", 2.5e-4, "soft20k", "mean"),
     Case("paper-20kPa", "paper gel, 20 kPa, outlet", 1e-3, "paper20k", "outlet"),
     Case("paper-2000Pa", "paper gel, 2000 Pa, outlet", 1e-3, "paper2000", "outlet"),
+    Case("soft-2000Pa-nowall", "soft gel, 2000 Pa, outlet, no wall", 2.5e-4, "soft2000", "outlet", wall=False),
 )
 
 
@@ -61,7 +65,8 @@ def surface_load(case: Case) -> SurfaceLoad:
 
 
 def run(case: Case) -> tuple[SolveInfo, float, str]:
-    solver = GelShellSolver(GelMaterial(Nv=case.Nv), 0.25e-3, 1e-3, 2.0, level="coarse", pipe_radius=PIPE)
+    solver = GelShellSolver(GelMaterial(Nv=case.Nv), 0.25e-3, 1e-3, 2.0, level="coarse",
+                            pipe_radius=PIPE if case.wall else None)
     solver.solve(PH)
     t0 = time.perf_counter()
     try:
@@ -76,12 +81,12 @@ def write_csvs(results: dict[str, tuple[Case, SolveInfo]]) -> None:
     PATH_CSV.parent.mkdir(parents=True, exist_ok=True)
     with PATH_CSV.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["case", "Nv", "reference", "index", "method", "load_factor", "peak_displacement_mm",
+        w.writerow(["case", "Nv", "reference", "wall", "index", "method", "load_factor", "peak_displacement_mm",
                     "peak_radial_displacement_mm", "effective_radius_mm", "min_eigenvalue", "det_sign",
                     "negative_eigenvalues", "stable", "in_contact"])
         for case, info in results.values():
             for i, p in enumerate(info.path):
-                w.writerow([case.name, case.Nv, case.reference, i, p.method, f"{p.load_factor:.10f}",
+                w.writerow([case.name, case.Nv, case.reference, int(case.wall), i, p.method, f"{p.load_factor:.10f}",
                             f"{p.peak_displacement_m * 1e3:.6f}", f"{p.peak_radial_displacement_m * 1e3:.6f}",
                             f"{p.effective_radius_m * 1e3:.6f}", f"{p.min_eigenvalue:.6e}", p.det_sign,
                             p.negative_eigenvalues, int(p.stable), int(p.in_contact)])
@@ -114,7 +119,7 @@ def plot(results: dict[str, tuple[Case, SolveInfo]]) -> None:
         t = np.array([p.load_factor for p in info.path])
         stable = np.array([p.stable for p in info.path])
         order = [i for i, p in enumerate(info.path) if p.method != "landing"]
-        ax.plot(u[order], t[order], "-", color=colour, lw=1.0, alpha=0.5)
+        ax.plot(u[order], t[order], "-" if case.wall else "--", color=colour, lw=1.0, alpha=0.5)
         ax.plot(u[stable], t[stable], "o", color=colour, ms=3.5, label=f"{case.label} ({info.outcome})")
         ax.plot(u[~stable], t[~stable], "o", color=colour, ms=3.5, mfc="none")
         contact = np.array([p.in_contact for p in info.path])
