@@ -127,11 +127,16 @@ def make_plan(scene: Scene) -> Plan:
                 )
         else:
             reasons.append("flow off: no OpenFOAM case is written and no OpenFOAM process starts")
-        contact = eff.contact and eff.swelling and radius >= 0.9 * geo.pipe_radius_mm
+        # the load of a coupled stage can carry a soft gel to the wall from any radius (docs/robustness.md:
+        # the soft gel at pH 4.15, 1.2 mm unloaded, reaches the wall under its first load); the penalty costs
+        # nothing while the gel stays clear
+        loaded = eff.flow and fsi != "none"
+        contact = eff.contact and eff.swelling and (loaded or radius >= 0.9 * geo.pipe_radius_mm)
         if eff.contact and not contact:
             reasons.append("contact inactive: the gel stays clear of the wall")
         elif contact:
-            reasons.append("contact active: the gel can reach the pipe wall")
+            reasons.append("contact active: the gel can reach the pipe wall"
+                           + (" (the flow's load can carry it there)" if loaded else ""))
         if eff.wall_shear and eff.flow:
             reasons.append("wall shear transferred to the gel (asked by the scene)")
         stages.append(

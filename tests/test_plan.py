@@ -20,7 +20,9 @@ def test_paper_scene_plan():
     for s in plan.stages:
         assert s.solvers == ("gel", "openfoam") and s.fsi == "two-way"
         assert s.flow_model == "kOmegaSST" and s.reynolds_estimate > 100
-    assert plan.stages[-1].contact and not plan.stages[0].contact  # only the late stages come near the wall
+    assert all(s.contact for s in plan.stages)  # the flow's load can carry the gel to the wall at any stage
+    rigid = make_plan(parse_scene({"effects": {"fsi": "none"}}))
+    assert rigid.stages[-1].contact and not rigid.stages[0].contact  # without a load: only near the wall
     d = plan.to_dict()
     assert d["needs_openfoam"] and len(d["stages"]) == 6
 
