@@ -378,7 +378,7 @@ class SolidState:
                    mu=None if mu is None else np.array(mu, dtype=float))
 
 
-class _StepFailure(Exception):
+class StepFailure(Exception):
     """A Newton solve did not converge (internal: triggers step halving); reason says what failed."""
 
     def __init__(self, residual: float, iterations: int = 0, reason: str = ""):
@@ -498,14 +498,14 @@ def seepage_stiffness(du, q, w):
 
 
 # ------------------------------------------------------------------------------------------------------
-def _inv2(F: NDArray) -> tuple[NDArray, NDArray]:
+def inv2(F: NDArray) -> tuple[NDArray, NDArray]:
     """Inverse and determinant of 2x2 fields (2, 2, ...)."""
     det = F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
     inv = np.array([[F[1, 1], -F[0, 1]], [-F[1, 0], F[0, 0]]]) / det
     return inv, det
 
 
-def _p2_peak(r: NDArray) -> float:
+def p2_peak(r: NDArray) -> float:
     """Exact maximum of the piecewise-quadratic function with nodal values ``r`` (vertex, mid, vertex, ...)."""
     r0, rm, r1 = r[0:-1:2], r[1::2], r[2::2]
     a, b = 2 * r0 - 4 * rm + 2 * r1, -3 * r0 + 4 * rm - r1
@@ -535,8 +535,8 @@ class _Route:
         self.pH0, self.target, self.load0, self.load = pH0, target, load0, load
         self.same_load = load is load0 or (load is None and load0 is None)
         self.drained = load.drained if load is not None else (load0 is not None and load0.drained)
-        self.free = solver._drained_free if self.drained else solver._free
-        self._system = solver._drained_system if self.drained else solver._system
+        self.free = solver._drained_free if self.drained else solver.free_dofs
+        self._assemble = solver.drained_system if self.drained else solver.system
 
     def at(self, t: float) -> tuple[float, SurfaceLoad | None]:
         pH_t = self.pH0 + t * (self.target - self.pH0)
@@ -546,7 +546,7 @@ class _Route:
 
     def system(self, x: NDArray, t: float, tangent: bool = True):
         pH_t, load_t = self.at(t)
-        return self._system(x, pH_t, load_t, tangent)
+        return self._assemble(x, pH_t, load_t, tangent)
 
     def dR_dt(self, x: NDArray, t: float) -> NDArray:
         """d residual / d t at fixed x: exact at fixed pH (the residual is affine in the load), else a
@@ -668,31 +668,31 @@ class GelShellSolver:
         sm = shell_mesh(self.core_radius / self._L, level)
         self.mesh = sm.mesh
         element = ElementVector(ElementTriP2())
-        self._basis = Basis(self.mesh, element, intorder=4)
+        self.basis = Basis(self.mesh, element, intorder=4)
         # drained loads: m = mu / kT on the same quadratic nodes (scalar DOF i = mesh node i)
-        self._mbasis = Basis(self.mesh, ElementTriP2(), intorder=4)
-        self._fbasis = FacetBasis(self.mesh, element, facets=sm.outer, intorder=6)
+        self.mbasis = Basis(self.mesh, ElementTriP2(), intorder=4)
+        self.fbasis = FacetBasis(self.mesh, element, facets=sm.outer, intorder=6)
         # the wall penalty acts at the surface nodes (Simpson's rule on each quadratic facet)
         simpson = (np.array([[0.0, 0.5, 1.0]]), np.array([1.0, 4.0, 1.0]) / 6.0)
         self._cbasis = FacetBasis(self.mesh, element, facets=sm.outer, quadrature=simpson)
-        fixed = [self._basis.get_dofs(sm.axis).all("u^2")]
-        self._core_axial_dofs = self._basis.get_dofs(sm.core).all("u^1")
+        fixed = [self.basis.get_dofs(sm.axis).all("u^2")]
+        self._core_axial_dofs = self.basis.get_dofs(sm.core).all("u^1")
         if core == "bonded":
-            fixed.append(self._basis.get_dofs(sm.core).all())
+            fixed.append(self.basis.get_dofs(sm.core).all())
         else:
-            fixed.append(self._basis.nodal_dofs[:, [sm.centre_vertex]][0])
-        self._fixed = np.unique(np.concatenate(fixed))
-        self._free = np.setdiff1d(np.arange(self._basis.N), self._fixed)
-        self._drained_free = np.concatenate([self._free, self._basis.N + np.arange(self._mbasis.N)])
+            fixed.append(self.basis.nodal_dofs[:, [sm.centre_vertex]][0])
+        self.fixed_dofs = np.unique(np.concatenate(fixed))
+        self.free_dofs = np.setdiff1d(np.arange(self.basis.N), self.fixed_dofs)
+        self._drained_free = np.concatenate([self.free_dofs, self.basis.N + np.arange(self.mbasis.N)])
         # mesh node -> (u_x, u_r) DOFs; outer-surface nodes ordered upstream pole -> downstream pole
-        self._node_dofs = np.hstack([self._basis.nodal_dofs, self._basis.facet_dofs])
+        self.node_dofs = np.hstack([self.basis.nodal_dofs, self.basis.facet_dofs])
         outer_nodes = np.unique(np.concatenate([self.mesh.facets[:, sm.outer].ravel(), self.mesh.nvertices + sm.outer]))
         X = self.mesh.doflocs[:, outer_nodes]
-        self._surface_nodes = outer_nodes[np.argsort(-np.arctan2(X[1], X[0]), kind="stable")]
+        self.surface_nodes = outer_nodes[np.argsort(-np.arctan2(X[1], X[0]), kind="stable")]
         self._y = None  # warm start of the Donnan solve at the quadrature points
 
-        self._u = np.zeros(self._basis.N)
-        self._mu = np.zeros(self._mbasis.N)
+        self._u = np.zeros(self.basis.N)
+        self._mu = np.zeros(self.mbasis.N)
         self._pH = self.reference_pH
         self._load: SurfaceLoad | None = None
         self._last_residual = 0.0
@@ -701,7 +701,7 @@ class GelShellSolver:
     @property
     def dofs(self) -> int:
         """Number of displacement degrees of freedom."""
-        return int(self._basis.N)
+        return int(self.basis.N)
 
     @property
     def pH(self) -> float:
@@ -717,7 +717,7 @@ class GelShellSolver:
         u = np.array(state.u, dtype=float)
         if u.shape != self._u.shape or not np.all(np.isfinite(u)):
             raise ValueError(f"state.u must be a finite array of shape {self._u.shape}, got {u.shape}")
-        mu = np.zeros(self._mbasis.N) if state.mu is None else np.array(state.mu, dtype=float)
+        mu = np.zeros(self.mbasis.N) if state.mu is None else np.array(state.mu, dtype=float)
         if mu.shape != self._mu.shape or not np.all(np.isfinite(mu)):
             raise ValueError(f"state.mu must be a finite array of shape {self._mu.shape}, got {mu.shape}")
         self._u = u.copy()
@@ -727,23 +727,23 @@ class GelShellSolver:
         self._y = None
 
     # -- assembly ------------------------------------------------------------------------------------
-    def _material_fields(self, u: NDArray, pH: float, mu: NDArray | None = None) -> dict:
-        """Kinematics and material coefficients at the quadrature points; _StepFailure if J <= 1.
+    def material_fields(self, u: NDArray, pH: float, mu: NDArray | None = None) -> dict:
+        """Kinematics and material coefficients at the quadrature points; StepFailure if J <= 1.
 
         mu: nodal m = mu / kT (drained loads), entering as h(J) -> h(J) - m; None: the bath's, m = 0.
         """
-        uq = self._basis.interpolate(u)
-        R = self._basis.global_coordinates()[1]
+        uq = self.basis.interpolate(u)
+        R = self.basis.global_coordinates()[1]
         F = np.eye(2)[:, :, None, None] + uq.grad
         F_h = 1.0 + uq[1] / R
-        Finv, det = _inv2(F)
+        Finv, det = inv2(F)
         lam0 = self.lambda0
         J = lam0**3 * det * F_h
         if not np.all(J > 1.0 + 1e-12):
-            raise _StepFailure(np.inf)
+            raise StepFailure(np.inf)
         h, dh, self._y = self.material.osmotic(J, pH, self._y)
         if mu is not None:
-            h = h - np.asarray(self._mbasis.interpolate(mu))
+            h = h - np.asarray(self.mbasis.interpolate(mu))
         nv = self.material.Nv
         k = h * J - nv
         return {
@@ -755,8 +755,8 @@ class GelShellSolver:
             "kappa2": (dh * J + h) * J / lam0**3,
         }
 
-    def _surface_fields(self, u: NDArray, load: SurfaceLoad | None) -> dict:
-        fb = self._fbasis
+    def surface_fields(self, u: NDArray, load: SurfaceLoad | None) -> dict:
+        fb = self.fbasis
         uq = fb.interpolate(u)
         X = fb.global_coordinates()
         x, r = X[0] + uq[0], X[1] + uq[1]
@@ -774,71 +774,71 @@ class GelShellSolver:
         gap = self._cbasis.interpolate(u)[1] + self._cbasis.global_coordinates()[1] - self._wall
         return {"penalty": self._penalty, "gap": np.maximum(gap, 0.0), "active": (gap > 0.0).astype(float)}
 
-    def _system(self, u: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True,
+    def system(self, u: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True,
                 mu: NDArray | None = None):
         """Residual (internal minus external force) and, optionally, its Jacobian (in u at fixed mu)."""
-        mf = self._material_fields(u, pH, mu)
-        sf = self._surface_fields(u, load)
+        mf = self.material_fields(u, pH, mu)
+        sf = self.surface_fields(u, load)
         loaded = bool(np.any(sf["p"]) or np.any(sf["tau"]))
         wf = self._wall_fields(u) if self._penalty else None
         touching = wf is not None and bool(np.any(wf["active"]))
-        res = internal_force.assemble(self._basis, **mf)
+        res = internal_force.assemble(self.basis, **mf)
         if loaded:
-            res -= surface_force.assemble(self._fbasis, **sf)
+            res -= surface_force.assemble(self.fbasis, **sf)
         if touching:
             res -= wall_force.assemble(self._cbasis, **wf)
         if not np.all(np.isfinite(res)):
-            raise _StepFailure(np.inf)
+            raise StepFailure(np.inf)
         if not tangent:
             return res, None
-        K = tangent_stiffness.assemble(self._basis, **mf)
+        K = tangent_stiffness.assemble(self.basis, **mf)
         if loaded:
-            K -= surface_stiffness.assemble(self._fbasis, **sf)
+            K -= surface_stiffness.assemble(self.fbasis, **sf)
         if touching:
             K -= wall_stiffness.assemble(self._cbasis, **wf)
         return res, K
 
     def _seepage_fields(self, u: NDArray, mu: NDArray) -> dict:
         """Kinematics of the seepage forms at the quadrature points (reference swollen at lambda0)."""
-        uq = self._basis.interpolate(u)
-        R = self._basis.global_coordinates()[1]
+        uq = self.basis.interpolate(u)
+        R = self.basis.global_coordinates()[1]
         F = np.eye(2)[:, :, None, None] + uq.grad
         F_h = 1.0 + uq[1] / R
-        Finv, det = _inv2(F)
+        Finv, det = inv2(F)
         detF = det * F_h
         return {
             "Finv": Finv,
             "F_h": F_h,
             "detF": detF,
             "c": detF - 1.0 / self.lambda0**3,
-            "gm": mul(transpose(Finv), self._mbasis.interpolate(mu).grad),
+            "gm": mul(transpose(Finv), self.mbasis.interpolate(mu).grad),
         }
 
     def _wetted_values(self, u: NDArray, load: SurfaceLoad | None) -> tuple[NDArray, NDArray, NDArray]:
         """m = p / (kT/v) at the outer-surface nodes (at their deformed polar angle), its derivative in
         their displacement (2, n) and their displacement DOFs (2, n)."""
-        dofs = self._node_dofs[:, self._surface_nodes]
-        X = self.mesh.doflocs[:, self._surface_nodes] + u[dofs]
+        dofs = self.node_dofs[:, self.surface_nodes]
+        X = self.mesh.doflocs[:, self.surface_nodes] + u[dofs]
         theta = np.arctan2(np.clip(X[1], 0.0, None), X[0])
         p, dp, _, _ = (load or _ZERO_LOAD).evaluate(theta)
         dtheta = np.array([-X[1], X[0]]) / (X[0] ** 2 + X[1] ** 2)
         return p / self._kv, dp / self._kv * dtheta, dofs
 
-    def _drained_system(self, z: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True):
+    def drained_system(self, z: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True):
         """Residual and Jacobian in (u, m): equilibrium with the total stress; steady seepage inside,
         m = p / (kT/v) at the wetted-surface nodes (zero flux through the core and the axis is natural)."""
-        n = self._basis.N
+        n = self.basis.N
         u, mu = z[:n], z[n:]
-        res_u, K_uu = self._system(u, pH, load, tangent, mu=mu)
+        res_u, K_uu = self.system(u, pH, load, tangent, mu=mu)
         sf = self._seepage_fields(u, mu)
-        S = seepage.assemble(self._mbasis, **sf)
+        S = seepage.assemble(self.mbasis, **sf)
         res_m = S @ mu
-        wet = self._surface_nodes
+        wet = self.surface_nodes
         m_wet, dm_wet, dofs = self._wetted_values(u, load)
         res_m[wet] = mu[wet] - m_wet
         res = np.concatenate([res_u, res_m])
         if not np.all(np.isfinite(res)):
-            raise _StepFailure(np.inf)
+            raise StepFailure(np.inf)
         if not tangent:
             return res, None
         keep = np.ones(mu.size)
@@ -847,17 +847,17 @@ class GelShellSolver:
         dirichlet_u = sp.coo_matrix(
             (-dm_wet.ravel(), (np.tile(wet, 2), dofs.ravel())), shape=(mu.size, n)
         )
-        K_um = pore_coupling.assemble(self._mbasis, self._basis, **sf)
-        K_mu = inside @ seepage_stiffness.assemble(self._basis, self._mbasis, **sf) + dirichlet_u
+        K_um = pore_coupling.assemble(self.mbasis, self.basis, **sf)
+        K_mu = inside @ seepage_stiffness.assemble(self.basis, self.mbasis, **sf) + dirichlet_u
         K_mm = inside @ S + sp.diags(1.0 - keep)
         return res, sp.bmat([[K_uu, K_um], [K_mu, K_mm]], format="csr")
 
     # -- Newton --------------------------------------------------------------------------------------
-    def _newton(self, u0: NDArray, pH: float, load: SurfaceLoad | None) -> tuple[NDArray, int, float]:
+    def newton(self, u0: NDArray, pH: float, load: SurfaceLoad | None) -> tuple[NDArray, int, float]:
         """Newton with a backtracking line search on u, or on (u, m) when u0 carries m (drained path)."""
-        drained = u0.size > self._basis.N
-        system = self._drained_system if drained else self._system
-        free = self._drained_free if drained else self._free
+        drained = u0.size > self.basis.N
+        system = self.drained_system if drained else self.system
+        free = self._drained_free if drained else self.free_dofs
         return self._newton_on(lambda x, tangent=True: system(x, pH, load, tangent), u0, free)
 
     def _newton_on(self, system: Callable, x0: NDArray, free: NDArray, max_iter: int | None = None
@@ -865,7 +865,7 @@ class GelShellSolver:
         """Newton with a backtracking line search on ``system(x, tangent) -> (residual, Jacobian)``.
 
         Converged when the residual norm on ``free`` is at most the tolerance within ``max_iter`` iterations
-        (default: the solver's); otherwise _StepFailure with the residual reached (always above the
+        (default: the solver's); otherwise StepFailure with the residual reached (always above the
         tolerance) and the reason.
         """
         max_iter = self._max_newton if max_iter is None else max_iter
@@ -878,20 +878,20 @@ class GelShellSolver:
             dx = np.zeros_like(x)
             dx[free] = spla.spsolve(K[free][:, free].tocsc(), -res[free], permc_spec="MMD_AT_PLUS_A")
             if not np.all(np.isfinite(dx)):
-                raise _StepFailure(norm, it, "the Newton direction is not finite (singular tangent)")
+                raise StepFailure(norm, it, "the Newton direction is not finite (singular tangent)")
             alpha = 1.0
             while True:
                 try:
                     trial = x + alpha * dx
                     res_t, _ = system(trial, tangent=False)
                     norm_t = float(np.linalg.norm(res_t[free]))
-                except _StepFailure:
+                except StepFailure:
                     norm_t = np.inf
                 if norm_t <= (1.0 - 1e-4 * alpha) * norm or (np.isfinite(norm_t) and alpha < 0.1):
                     break
                 alpha *= 0.5
                 if alpha < 1e-3:
-                    raise _StepFailure(norm, it, "every line-search trial down to 1/1024 of the Newton step "
+                    raise StepFailure(norm, it, "every line-search trial down to 1/1024 of the Newton step "
                                                  "inverted an element (J <= 1) or gave a non-finite residual")
             x = trial
             if np.max(np.abs(alpha * dx)) < 1e-14 and alpha == 1.0:
@@ -900,7 +900,7 @@ class GelShellSolver:
             norm = float(np.linalg.norm(res[free]))
         if norm <= self._tol:
             return x, max_iter, norm
-        raise _StepFailure(norm, max_iter, f"the residual stalled at {norm:.3e} after {max_iter} iterations, "
+        raise StepFailure(norm, max_iter, f"the residual stalled at {norm:.3e} after {max_iter} iterations, "
                                            f"above the tolerance {self._tol:.3e}")
 
     def solve(self, pH: float, load: SurfaceLoad | None = None, *, max_pH_step: float = 0.5,
@@ -937,8 +937,8 @@ class GelShellSolver:
             pH_t, load_t = route.at(t_try)
             guess = u0 if u_prev is None else u0 + (u0 - u_prev) * ((t_try - t) / dt_prev)
             try:
-                u_new, it, norm = self._newton(guess, pH_t, load_t)
-            except _StepFailure as fail:
+                u_new, it, norm = self.newton(guess, pH_t, load_t)
+            except StepFailure as fail:
                 iters += fail.iterations
                 dt *= 0.5
                 u_prev = None  # retry from the converged state without the predictor
@@ -1001,7 +1001,7 @@ class GelShellSolver:
         self._pH = route.pH0 + t * (route.target - route.pH0)
         self._load = route.load0 if t == 0.0 or route.same_load else route.at(t)[1]
 
-    def _step_error(self, route: _Route, t: float, dt: float, fail: _StepFailure) -> GelConvergenceError:
+    def _step_error(self, route: _Route, t: float, dt: float, fail: StepFailure) -> GelConvergenceError:
         """The error of a load-controlled solve whose step fell below 1e-6 of the path (state kept at t)."""
         reached = route.pH0 + t * (route.target - route.pH0)
         loading = "" if route.same_load else f" under the new load ({t:.1%} of the load change applied)"
@@ -1062,19 +1062,19 @@ class GelShellSolver:
         (nan, 0 and -1 if the tangent cannot be assembled there: the point is then not counted stable)."""
         try:
             _, K = route.system(x, t)
-        except _StepFailure:
+        except StepFailure:
             lam, sign, negative = float("nan"), 0, -1
         else:
             lam, sign = self._stability(K, route.free)
             negative = -1 if route.drained else _inertia(K[route.free][:, route.free])
-        dofs = self._node_dofs[:, self._surface_nodes]
+        dofs = self.node_dofs[:, self.surface_nodes]
         disp = x[dofs] * self._L
-        wall = self._wall_fields(x[: self._basis.N]) if self._penalty else None
+        wall = self._wall_fields(x[: self.basis.N]) if self._penalty else None
         point = PathPoint(
             load_factor=float(t), pH=route.pH0 + t * (route.target - route.pH0),
             peak_displacement_m=float(np.max(np.hypot(disp[0], disp[1]))),
             peak_radial_displacement_m=float(np.max(disp[1])),
-            effective_radius_m=_p2_peak(self.mesh.doflocs[1, self._surface_nodes] * self._L + disp[1]),
+            effective_radius_m=p2_peak(self.mesh.doflocs[1, self.surface_nodes] * self._L + disp[1]),
             min_eigenvalue=lam, det_sign=sign,
             in_contact=wall is not None and bool(np.any(wall["active"])), method=method,
             negative_eigenvalues=negative,
@@ -1098,7 +1098,7 @@ class GelShellSolver:
         except RuntimeError:  # exactly singular
             return 0.0, 0
         sign = _det_sign(lu)
-        n_u = self._free.size
+        n_u = self.free_dofs.size
         pad = np.zeros(Kf.shape[0])
 
         def inverse(v):
@@ -1128,7 +1128,7 @@ class GelShellSolver:
         """
         free = route.free
         w = np.zeros(x0.size)
-        w[self._free] = 1.0 / self._free.size
+        w[self.free_dofs] = 1.0 / self.free_dofs.size
         n = x0.size
         aug_free = np.concatenate([free, [n]])
 
@@ -1151,7 +1151,7 @@ class GelShellSolver:
                 zt = float(sol[-1])
             scale = np.sqrt(np.sum(w * z * z) + zt * zt)
             if not np.isfinite(scale) or scale == 0.0:
-                raise _StepFailure(np.inf, 0, "the path tangent is not finite")
+                raise StepFailure(np.inf, 0, "the path tangent is not finite")
             return z / scale, zt / scale
 
         def corrector(xa, ta, tau, ds):
@@ -1175,7 +1175,7 @@ class GelShellSolver:
         x, t = x0, t0
         try:
             tau = tangent(x, t, None)
-        except _StepFailure as fail:
+        except StepFailure as fail:
             result.end = f"no path tangent at the start ({fail.reason})"
             return result
         ds = min(_DS_MAX, dt0 / tau[1]) if tau[1] > 0.0 else dt0
@@ -1185,7 +1185,7 @@ class GelShellSolver:
             try:
                 x1, t1, it, norm = corrector(x, t, tau, ds)
                 tau1 = tangent(x1, t1, tau)
-            except _StepFailure as fail:
+            except StepFailure as fail:
                 result.iterations += fail.iterations
                 result.residual = fail.residual
                 ds *= 0.5
@@ -1199,8 +1199,8 @@ class GelShellSolver:
                 s = (1.0 - t) / (t1 - t)
                 pH_1, load_1 = route.at(1.0)
                 try:
-                    xl, itl, norm_l = self._newton(x + s * (x1 - x), pH_1, load_1)
-                except _StepFailure as fail:
+                    xl, itl, norm_l = self.newton(x + s * (x1 - x), pH_1, load_1)
+                except StepFailure as fail:
                     result.iterations += fail.iterations
                     ds *= 0.5
                     if ds < ds_min:
@@ -1276,7 +1276,7 @@ class GelShellSolver:
             try:
                 xm, tm, _, _ = corrector(xa, ta, tau, s_m)
                 f_m = tangent(xm, tm, tau)[1]
-            except _StepFailure:
+            except StepFailure:
                 break
             if f_m * f_lo > 0.0:
                 s_lo, f_lo, state_lo = s_m, f_m, (xm, tm)
@@ -1304,21 +1304,21 @@ class GelShellSolver:
 
     def _set_unknowns(self, x: NDArray) -> None:
         """Store a converged u (traction path: m = 0) or (u, m) (drained path)."""
-        n = self._basis.N
+        n = self.basis.N
         self._u = x[:n].copy()
-        self._mu = x[n:].copy() if x.size > n else np.zeros(self._mbasis.N)
+        self._mu = x[n:].copy() if x.size > n else np.zeros(self.mbasis.N)
 
     # -- output --------------------------------------------------------------------------------------
     def _node_displacement(self) -> NDArray:
-        return self._u[self._node_dofs]  # (2, n_nodes), units of gel radius
+        return self._u[self.node_dofs]  # (2, n_nodes), units of gel radius
 
     def reference_surface_points(self) -> NDArray:
         """(n, 2) outer-surface nodes (x, r) in m in the reference state, upstream pole first."""
-        return (self.mesh.doflocs[:, self._surface_nodes] * self._L).T.copy()
+        return (self.mesh.doflocs[:, self.surface_nodes] * self._L).T.copy()
 
     def surface_points(self) -> NDArray:
         """(n, 2) deformed outer-surface nodes (x, r) in m, from the upstream to the downstream pole."""
-        X = self.mesh.doflocs[:, self._surface_nodes] + self._node_displacement()[:, self._surface_nodes]
+        X = self.mesh.doflocs[:, self.surface_nodes] + self._node_displacement()[:, self.surface_nodes]
         return (X * self._L).T.copy()
 
     def effective_radius(self) -> float:
@@ -1331,14 +1331,14 @@ class GelShellSolver:
         artefact of the discretisation, not a penetration.
         """
         r = self.surface_points()[:, 1]
-        peak = _p2_peak(r)
+        peak = p2_peak(r)
         return peak if self.pipe_radius is None else min(peak, max(self.pipe_radius, float(r.max())))
 
     def outer_radius_hoop_stretch(self) -> float:
         """Hoop stretch from the dry state at the equator of the outer surface: lambda0 r / R."""
-        X = self.mesh.doflocs[:, self._surface_nodes]
+        X = self.mesh.doflocs[:, self.surface_nodes]
         k = int(np.argmax(X[1]))
-        r = X[1, k] + self._node_displacement()[1, self._surface_nodes[k]]
+        r = X[1, k] + self._node_displacement()[1, self.surface_nodes[k]]
         return float(self.lambda0 * r / X[1, k])
 
     def contact(self) -> ContactInfo:
@@ -1368,13 +1368,13 @@ class GelShellSolver:
         """
         if self.core != "bonded":
             raise ValueError(f"core_axial_force needs a bonded core, this solver has core={self.core!r}")
-        f = internal_force.assemble(self._basis, **self._material_fields(self._u, self._pH, self._mu))
+        f = internal_force.assemble(self.basis, **self.material_fields(self._u, self._pH, self._mu))
         return float(-2.0 * np.pi * self._kv * self._L**2 * f[self._core_axial_dofs].sum())
 
     def load_axial_force(self) -> float:
         """Axial force (N, +x, whole circumference) of the applied surface load on the deformed surface."""
-        sf = self._surface_fields(self._u, self._load)
-        return float(2.0 * np.pi * self._kv * self._L**2 * axial_surface_force.assemble(self._fbasis, **sf))
+        sf = self.surface_fields(self._u, self._load)
+        return float(2.0 * np.pi * self._kv * self._L**2 * axial_surface_force.assemble(self.fbasis, **sf))
 
     def fields(self) -> dict[str, NDArray]:
         """Nodal fields on the quadratic mesh (element averages at shared nodes).

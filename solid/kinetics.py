@@ -34,10 +34,10 @@ from skfem import Basis, ElementTriP1, LinearForm
 from .fem import (
     GelShellSolver,
     SolidState,
+    StepFailure,
     SurfaceLoad,
-    _inv2,
-    _StepFailure,
     internal_force,
+    inv2,
     pore_coupling,
     seepage,
     seepage_stiffness,
@@ -257,18 +257,18 @@ class SwellingKinetics:
         self._tol = newton_tol
         self._max_newton = max_newton
         mesh = s.mesh
-        self._ub = s._basis
+        self._ub = s.basis
         self._pb = Basis(mesh, ElementTriP1(), intorder=4)  # m: linear, at the vertices (DOF i = vertex i)
         if not np.allclose(self._pb.X, self._ub.X):
             raise RuntimeError("the u and m bases must share the quadrature points")
         self._nu, self._nm = self._ub.N, self._pb.N
-        self._wet = s._surface_nodes[s._surface_nodes < mesh.nvertices]  # outer-surface vertices, in order
-        self._wet_dofs = s._node_dofs[:, self._wet]
+        self._wet = s.surface_nodes[s.surface_nodes < mesh.nvertices]  # outer-surface vertices, in order
+        self._wet_dofs = s.node_dofs[:, self._wet]
         interior = np.ones(self._nm)
         interior[self._wet] = 0.0
         self._interior = sp.diags(interior)
         self._surface_rows = sp.diags(1.0 - interior)
-        self._free = np.concatenate([s._free, self._nu + np.arange(self._nm)])
+        self.free_dofs = np.concatenate([s.free_dofs, self._nu + np.arange(self._nm)])
         self._R = self._ub.global_coordinates()[1]
         self._dx = self._ub.dx
 
@@ -277,7 +277,7 @@ class SwellingKinetics:
         uq = self._ub.interpolate(u)
         F = np.eye(2)[:, :, None, None] + uq.grad
         F_h = 1.0 + uq[1] / self._R
-        Finv, det = _inv2(F)
+        Finv, det = inv2(F)
         return {"Finv": Finv, "F_h": F_h, "detF": det * F_h}
 
     def det_f(self, u: NDArray) -> NDArray:
@@ -308,21 +308,21 @@ class SwellingKinetics:
         dtheta = np.array([-X[1], X[0]]) / (X[0] ** 2 + X[1] ** 2)
         return p / self._kv, dp / self._kv * dtheta
 
-    def _system(self, z: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float, dtau: float,
+    def system(self, z: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float, dtau: float,
                 tangent: bool = True):
         """Residual (u rows: force; m rows: storage + dtau seepage, m - p/(kT/v) at the surface) and the
         Jacobian. dJ_old: the old time levels' part of the BDF combination; a: its new-level weight."""
         s = self.solver
         u, m = z[: self._nu], z[self._nu:]
-        mf = s._material_fields(u, pH)
+        mf = s.material_fields(u, pH)
         kin = self._kinematics(u)
         pore = self._pb.interpolate(m) * kin["detF"]  # h(J) -> h(J) - m: kappa1, kappa2 lose m det F'
         mf["kappa1"] = mf["kappa1"] - pore
         mf["kappa2"] = mf["kappa2"] - pore
         res_u = internal_force.assemble(self._ub, **mf)
-        sf = s._surface_fields(u, load) if load is not None else None
+        sf = s.surface_fields(u, load) if load is not None else None
         if sf is not None:
-            res_u -= surface_force.assemble(s._fbasis, **sf)
+            res_u -= surface_force.assemble(s.fbasis, **sf)
         seep = {**kin, "c": kin["detF"] - s.lambda0**-3,
                 "gm": np.einsum("ji...,j...->i...", kin["Finv"], self._pb.interpolate(m).grad)}
         S = seepage.assemble(self._pb, **seep)
@@ -335,12 +335,12 @@ class SwellingKinetics:
         res_m[self._wet] = m[self._wet] - m_wet
         res = np.concatenate([res_u, res_m])
         if not np.all(np.isfinite(res)):
-            raise _StepFailure(np.inf)
+            raise StepFailure(np.inf)
         if not tangent:
             return res, raw, (storage, floor), None
         K_uu = tangent_stiffness.assemble(self._ub, **mf)
         if sf is not None:
-            K_uu -= surface_stiffness.assemble(s._fbasis, **sf)
+            K_uu -= surface_stiffness.assemble(s.fbasis, **sf)
         K_um = pore_coupling.assemble(self._pb, self._ub, **kin)
         K_mu = self._interior @ (-a * K_um.T + dtau * seepage_stiffness.assemble(self._ub, self._pb, **seep))
         K_mu = K_mu + sp.coo_matrix((-dm_wet.ravel(), (np.tile(self._wet, 2), self._wet_dofs.ravel())),
@@ -350,7 +350,7 @@ class SwellingKinetics:
 
     def _norm(self, res: NDArray) -> float:
         """Merit function of the line search: the u rows over Nv and the m rows (units of det F' dA)."""
-        ru = res[self.solver._free] / self.material.Nv
+        ru = res[self.solver.free_dofs] / self.material.Nv
         return float(np.sqrt(ru @ ru + res[self._nu:] @ res[self._nu:]))
 
     def _converged(self, res: NDArray, balance: tuple[NDArray, float], previous: float) -> tuple[bool, float]:
@@ -358,31 +358,31 @@ class SwellingKinetics:
         the solvent balance closes to round-off however small the step, or at their round-off level
         (``floor``), or stagnant there."""
         storage, floor = balance
-        ru = float(np.linalg.norm(res[self.solver._free])) / self.material.Nv
+        ru = float(np.linalg.norm(res[self.solver.free_dofs])) / self.material.Nv
         rm_abs = float(np.linalg.norm(res[self._nu:]))
         rm = rm_abs / max(float(np.linalg.norm(storage)), 1e-300)
         done = ru <= self._tol and (rm <= 1e-10 or rm_abs <= floor or (rm <= 1e-6 and rm > 0.1 * previous))
         return done, rm
 
-    def _newton(self, z0: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float,
+    def newton(self, z0: NDArray, pH: float, load: SurfaceLoad | None, dJ_old: NDArray, a: float,
                 dtau: float) -> tuple[NDArray, NDArray, int]:
         z = z0.copy()
-        free = self._free
-        res, raw, balance, K = self._system(z, pH, load, dJ_old, a, dtau)
+        free = self.free_dofs
+        res, raw, balance, K = self.system(z, pH, load, dJ_old, a, dtau)
         norm = self._norm(res)
         rm = np.inf
         for it in range(1, self._max_newton + 1):
             dz = np.zeros_like(z)
             dz[free] = spla.spsolve(K[free][:, free], -res[free])
             if not np.all(np.isfinite(dz)):
-                raise _StepFailure(norm, it)
+                raise StepFailure(norm, it)
             alpha = 1.0
             while True:
                 trial = z + alpha * dz
                 try:
-                    res_t, _, _, _ = self._system(trial, pH, load, dJ_old, a, dtau, tangent=False)
+                    res_t, _, _, _ = self.system(trial, pH, load, dJ_old, a, dtau, tangent=False)
                     norm_t = self._norm(res_t)
-                except _StepFailure:
+                except StepFailure:
                     norm_t = np.inf
                 if norm_t <= (1.0 - 1e-4 * alpha) * norm or (np.isfinite(norm_t) and alpha < 0.1):
                     break
@@ -391,14 +391,14 @@ class SwellingKinetics:
                     break
                 alpha *= 0.5
                 if alpha < 1e-3:
-                    raise _StepFailure(norm, it)
+                    raise StepFailure(norm, it)
             z = z + alpha * dz
-            res, raw, balance, K = self._system(z, pH, load, dJ_old, a, dtau)
+            res, raw, balance, K = self.system(z, pH, load, dJ_old, a, dtau)
             norm = self._norm(res)
             done, rm = self._converged(res, balance, rm)
             if done:
                 return z, raw, it
-        raise _StepFailure(norm, self._max_newton)
+        raise StepFailure(norm, self._max_newton)
 
     # -- the transient ------------------------------------------------------------------------------
     def equilibrium(self, pH: float) -> NDArray:
@@ -461,8 +461,8 @@ class SwellingKinetics:
             load = self.load(tau_new * T) if self.load is not None else None
             guess = z if len(hist) < 2 else z + (z - hist[-2][3]) * (h / (tau - hist[-2][0]))
             try:
-                z_new, raw, its = self._newton(guess, pH, load, dJ_old, a, h)
-            except _StepFailure as fail:
+                z_new, raw, its = self.newton(guess, pH, load, dJ_old, a, h)
+            except StepFailure as fail:
                 newton += fail.iterations
                 rejected += 1
                 h *= 0.25

@@ -346,9 +346,9 @@ def test_gel_failure_under_a_load_says_how_much_of_it_was_applied(gel, monkeypat
     start = gel.get_state()
 
     def never(self, u0, pH, load):
-        raise fem._StepFailure(1.0, 12)
+        raise fem.StepFailure(1.0, 12)
 
-    monkeypatch.setattr(fem.GelShellSolver, "_newton", never)
+    monkeypatch.setattr(fem.GelShellSolver, "newton", never)
     with pytest.raises(GelConvergenceError, match=r"under the new load \(0\.0% of the load change applied\)"):
         gel.solve(4.15, SurfaceLoad.uniform(2000.0), continuation="load")
     monkeypatch.undo()
@@ -404,7 +404,7 @@ def test_vtu_of_a_state_with_nodal_J_below_one_is_written_and_finite(tmp_path):
     state = solver.get_state()
     X = solver.mesh.doflocs  # (2, n) in gel radii; shrink to 0.2 of the reference: J = 0.2^3 lambda0^3 < 1
     state.u = np.zeros_like(state.u)
-    state.u[solver._node_dofs] = -0.8 * X
+    state.u[solver.node_dofs] = -0.8 * X
     solver.set_state(state)
     solver.write_vtu(tmp_path / "g.vtu")
     data = meshio.read(tmp_path / "g.vtu").point_data

@@ -88,7 +88,7 @@ def test_core_carries_the_integrated_surface_traction(shell_5):
         a, m, b = pts[k], pts[k + 1], pts[k + 2]
         X = np.outer((1 - s) * (1 - 2 * s), a) + np.outer(4 * s * (1 - s), m) + np.outer(s * (2 * s - 1), b)
         dX = np.outer(4 * s - 3, a) + np.outer(4 - 8 * s, m) + np.outer(4 * s - 1, b)
-        p, _, tau, _ = solver._load.evaluate(np.arctan2(X[:, 1], X[:, 0]))
+        p, _, tau, _ = solver.get_state().load.evaluate(np.arctan2(X[:, 1], X[:, 0]))
         total += np.sum(0.5 * wg * 2 * np.pi * X[:, 1] * (p * dX[:, 1] + tau * dX[:, 0]))
     assert total == pytest.approx(load, rel=1e-5)
     solver.set_state(state)
@@ -242,11 +242,11 @@ def test_drained_jacobian_against_finite_differences(shell_5):
     z = np.concatenate([st.u, st.mu])
     rng = np.random.default_rng(3)
     d = rng.standard_normal(z.size) * 1e-3
-    d[solver._fixed] = 0.0
+    d[solver.fixed_dofs] = 0.0
     d[st.u.size:] *= 1e-4  # mu is of order p / (kT/v)
-    _, K = solver._drained_system(z, 5.0, load)
-    rp, _ = solver._drained_system(z + 1e-5 * d, 5.0, load, tangent=False)
-    rm, _ = solver._drained_system(z - 1e-5 * d, 5.0, load, tangent=False)
+    _, K = solver.drained_system(z, 5.0, load)
+    rp, _ = solver.drained_system(z + 1e-5 * d, 5.0, load, tangent=False)
+    rm, _ = solver.drained_system(z - 1e-5 * d, 5.0, load, tangent=False)
     assert np.linalg.norm((rp - rm) / 2e-5 - K @ d) <= 1e-7 * np.linalg.norm(K @ d)
 
 
@@ -257,7 +257,7 @@ def test_mu_on_the_wetted_surface_checkpoint_and_vtu(shell_5, tmp_path):
     solver.solve(5.0, load)
     f = solver.fields()
     theta = np.arctan2(solver.surface_points()[:, 1], solver.surface_points()[:, 0])
-    np.testing.assert_allclose(f["mu_over_v"][solver._surface_nodes], load.evaluate(theta)[0], rtol=1e-12,
+    np.testing.assert_allclose(f["mu_over_v"][solver.surface_nodes], load.evaluate(theta)[0], rtol=1e-12,
                                atol=1e-9)
     assert f["mu_over_v"].min() >= -1e-6 and f["mu_over_v"].max() <= 2000.0 + 1e-6  # harmonic: bounded by p
     # the checkpoint carries mu; restoring it is a converged drained state (no Newton step needed)

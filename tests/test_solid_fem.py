@@ -16,7 +16,7 @@ from solid import (
     free_swelling_stretch,
     swell_table,
 )
-from solid.fem import _StepFailure
+from solid.fem import StepFailure
 
 MAT = GelMaterial()
 A, B = 0.25e-3, 1.0e-3
@@ -120,11 +120,11 @@ def _fd_check(solver: GelShellSolver, load: SurfaceLoad | None, pH: float) -> fl
     u = solver.get_state().u
     rng = np.random.default_rng(1)
     d = rng.standard_normal(u.size) * 1e-2
-    d[solver._fixed] = 0.0
-    _, K = solver._system(u, pH, load)
+    d[solver.fixed_dofs] = 0.0
+    _, K = solver.system(u, pH, load)
     eps = 1e-5
-    rp, _ = solver._system(u + eps * d, pH, load, tangent=False)
-    rm, _ = solver._system(u - eps * d, pH, load, tangent=False)
+    rp, _ = solver.system(u + eps * d, pH, load, tangent=False)
+    rm, _ = solver.system(u - eps * d, pH, load, tangent=False)
     return float(np.linalg.norm((rp - rm) / (2 * eps) - K @ d) / np.linalg.norm(K @ d))
 
 
@@ -141,8 +141,8 @@ def test_tangent_and_follower_load_linearisation_against_finite_differences(swol
 
     u = solver.get_state().u
     d = np.random.default_rng(2).standard_normal(u.size) * 1e-2
-    force = lambda uu: surface_force.assemble(solver._fbasis, **solver._surface_fields(uu, load))  # noqa: E731
-    Ks = surface_stiffness.assemble(solver._fbasis, **solver._surface_fields(u, load))
+    force = lambda uu: surface_force.assemble(solver.fbasis, **solver.surface_fields(uu, load))  # noqa: E731
+    Ks = surface_stiffness.assemble(solver.fbasis, **solver.surface_fields(u, load))
     fd = (force(u + 1e-6 * d) - force(u - 1e-6 * d)) / 2e-6
     assert np.linalg.norm(fd - Ks @ d) < 1e-7 * np.linalg.norm(Ks @ d)
 
@@ -169,21 +169,21 @@ def test_state_is_a_deep_copy(swollen_coarse):
 
 def test_failed_continuation_keeps_last_converged_state(monkeypatch):
     solver = GelShellSolver(MAT, level="coarse")
-    original = solver._newton
+    original = solver.newton
 
     def newton_failing_above_4(u0, pH, load):
         if pH > 4.0:
-            raise _StepFailure(1.5e-3)
+            raise StepFailure(1.5e-3)
         return original(u0, pH, load)
 
-    monkeypatch.setattr(solver, "_newton", newton_failing_above_4)
+    monkeypatch.setattr(solver, "newton", newton_failing_above_4)
     with pytest.raises(GelConvergenceError, match="reached pH") as err:
         solver.solve(5.0, continuation="load")  # load steps only ("auto" would hand the path to arc-length)
     assert 3.99 < err.value.reached_pH <= 4.0 and err.value.target_pH == 5.0
     assert "1.500e-03" in str(err.value)
     assert solver.pH == err.value.reached_pH
-    res, _ = solver._system(solver.get_state().u, solver.pH, None, tangent=False)
-    assert np.linalg.norm(res[solver._free]) < 1e-12  # the state kept is a converged one
+    res, _ = solver.system(solver.get_state().u, solver.pH, None, tangent=False)
+    assert np.linalg.norm(res[solver.free_dofs]) < 1e-12  # the state kept is a converged one
     assert np.all(np.isfinite(solver.surface_points()))
 
 
@@ -273,14 +273,14 @@ def test_bad_load_and_pH():
 
 
 def test_p2_peak_is_the_exact_maximum_of_the_quadratic_facets():
-    from solid.fem import _p2_peak
+    from solid.fem import p2_peak
 
     # nodes (vertex, mid, vertex, ...) of f(xi) = 1 - (xi - 2.3)^2 over 4 unit facets: peak 1 at xi = 2.3
     xi = np.linspace(0.0, 4.0, 9)
     f = 1.0 - (xi - 2.3) ** 2
-    assert _p2_peak(f) == pytest.approx(1.0, abs=1e-14)
+    assert p2_peak(f) == pytest.approx(1.0, abs=1e-14)
     assert f.max() == pytest.approx(1.0 - 0.04)  # the nodal maximum misses it by (0.2)^2
-    assert _p2_peak(np.array([0.0, 0.5, 1.0, 1.5, 2.0])) == 2.0  # monotone: the end node
+    assert p2_peak(np.array([0.0, 0.5, 1.0, 1.5, 2.0])) == 2.0  # monotone: the end node
 
 
 def test_effective_radius_of_a_loaded_gel_converges_faster_than_the_nodal_maximum():

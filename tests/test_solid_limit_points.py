@@ -37,8 +37,8 @@ def swollen(Nv: float) -> GelShellSolver:
 
 
 def residual_norm(solver: GelShellSolver) -> float:
-    res, _ = solver._system(solver._u, solver.pH, solver._load, tangent=False)
-    return float(np.linalg.norm(res[solver._free]))
+    res, _ = solver.system(solver.get_state().u, solver.pH, solver.get_state().load, tangent=False)
+    return float(np.linalg.norm(res[solver.free_dofs]))
 
 
 @pytest.fixture(scope="module")
