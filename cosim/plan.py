@@ -76,6 +76,24 @@ _TRANSFER_REASON = {
 }
 
 
+def _contact(scene: Scene, fsi: str, radius_mm: float, reasons: list[str]) -> bool:
+    """Whether the stage's gel solve enforces the wall, with its reason.
+
+    The load of a coupled stage can carry a soft gel to the wall from any radius (docs/robustness.md: the
+    soft gel at pH 4.15, 1.2 mm unloaded, reaches the wall under its first load); the penalty costs nothing
+    while the gel stays clear.
+    """
+    eff = scene.effects
+    loaded = eff.flow and fsi != "none"
+    contact = eff.contact and eff.swelling and (loaded or radius_mm >= 0.9 * scene.geometry.pipe_radius_mm)
+    if eff.contact and not contact:
+        reasons.append("contact inactive: the gel stays clear of the wall")
+    elif contact:
+        reasons.append("contact active: the gel can reach the pipe wall"
+                       + (" (the flow's load can carry it there)" if loaded else ""))
+    return contact
+
+
 def make_plan(scene: Scene) -> Plan:
     """Resolve every effect of every stage of ``scene``."""
     eff, fl, geo = scene.effects, scene.fluid, scene.geometry
@@ -127,16 +145,7 @@ def make_plan(scene: Scene) -> Plan:
                 )
         else:
             reasons.append("flow off: no OpenFOAM case is written and no OpenFOAM process starts")
-        # the load of a coupled stage can carry a soft gel to the wall from any radius (docs/robustness.md:
-        # the soft gel at pH 4.15, 1.2 mm unloaded, reaches the wall under its first load); the penalty costs
-        # nothing while the gel stays clear
-        loaded = eff.flow and fsi != "none"
-        contact = eff.contact and eff.swelling and (loaded or radius >= 0.9 * geo.pipe_radius_mm)
-        if eff.contact and not contact:
-            reasons.append("contact inactive: the gel stays clear of the wall")
-        elif contact:
-            reasons.append("contact active: the gel can reach the pipe wall"
-                           + (" (the flow's load can carry it there)" if loaded else ""))
+        contact = _contact(scene, fsi, radius, reasons)
         if eff.wall_shear and eff.flow:
             reasons.append("wall shear transferred to the gel (asked by the scene)")
         stages.append(
