@@ -608,6 +608,88 @@ def _parity(perm: NDArray) -> int:
     return -1 if (perm.size - cycles) % 2 else 1
 
 
+class _ArcSystem:
+    """The bordered systems of the pseudo-arc-length continuation on a route (GelShellSolver._arc_length):
+    the path tangent and the corrector onto Riks's normal plane, in the scaled norm
+    |(dx, dt)|^2 = mean(du^2 over the free displacement DOFs) + dt^2."""
+
+    def __init__(self, solver: GelShellSolver, route: _Route):
+        self.solver, self.route = solver, route
+        self.free = route.free
+        self.n = n = solver.basis.N + (solver.mbasis.N if route.drained else 0)
+        self.w = np.zeros(n)
+        self.w[solver.free_dofs] = 1.0 / solver.free_dofs.size
+        self.aug_free = np.concatenate([self.free, [n]])
+
+    def tangent(self, x: NDArray, t: float, prev: tuple | None) -> tuple[NDArray, float]:
+        """The unit path tangent at (x, t), oriented along ``prev`` (None: towards increasing t)."""
+        route, free, n, w = self.route, self.free, self.n, self.w
+        _, K = route.system(x, t)
+        rt = route.dR_dt(x, t)
+        if prev is None:
+            A = K[free][:, free].tocsc()
+            z = np.zeros(n)
+            z[free] = spla.spsolve(A, -rt[free], permc_spec="MMD_AT_PLUS_A")
+            zt = 1.0
+        else:
+            A = sp.bmat([[K[free][:, free], sp.csr_matrix(rt[free][:, None])],
+                         [sp.csr_matrix((w * prev[0])[free][None, :]), sp.csr_matrix([[prev[1]]])]], format="csc")
+            rhs = np.zeros(free.size + 1)
+            rhs[-1] = 1.0
+            sol = spla.spsolve(A, rhs, permc_spec="MMD_AT_PLUS_A")
+            z = np.zeros(n)
+            z[free] = sol[:-1]
+            zt = float(sol[-1])
+        scale = np.sqrt(np.sum(w * z * z) + zt * zt)
+        if not np.isfinite(scale) or scale == 0.0:
+            raise StepFailure(np.inf, 0, "the path tangent is not finite")
+        return z / scale, zt / scale
+
+    def corrector(self, xa: NDArray, ta: float, tau: tuple, ds: float) -> tuple[NDArray, float, int, float]:
+        """Newton from the predictor (xa, ta) + ds tau onto the normal plane at arc length ds."""
+        route, n, w = self.route, self.n, self.w
+
+        def aug(z, tangent=True):
+            x, t = z[:n], z[n]
+            res, K = route.system(x, t, tangent)
+            c = float(np.sum(w * tau[0] * (x - xa)) + tau[1] * (t - ta) - ds)
+            r = np.concatenate([res, [c]])
+            if not tangent:
+                return r, None
+            rt = route.dR_dt(x, t)
+            A = sp.bmat([[K, sp.csr_matrix(rt[:, None])],
+                         [sp.csr_matrix((w * tau[0])[None, :]), sp.csr_matrix([[tau[1]]])]], format="csr")
+            return r, A
+
+        z0 = np.concatenate([xa + ds * tau[0], [ta + ds * tau[1]]])
+        z, it, norm = self.solver._newton_on(aug, z0, self.aug_free, _ARC_NEWTON)
+        return z[:n], float(z[n]), it, norm
+
+
+def _bifurcation(before: PathPoint, point: PathPoint, index: int, t: float, t1: float) -> LimitPoint:
+    """A real eigenvalue crossed zero between two path points without a fold in t."""
+    _log.info("gel path: determinant sign change without a fold between t=%.6f and t=%.6f", t, t1)
+    return LimitPoint(
+        kind="bifurcation", path_index=index, load_factor=0.5 * (t + t1), pH=0.5 * (before.pH + point.pH),
+        peak_displacement_m=0.5 * (before.peak_displacement_m + point.peak_displacement_m),
+        in_contact=before.in_contact or point.in_contact,
+        eigenvalues=(before.min_eigenvalue, point.min_eigenvalue),
+        det_signs=(before.det_sign, point.det_sign), bracket=(t, t1),
+    )
+
+
+def _path_end(t1: float, peak_displacement_m: float, gel_radius: float) -> str:
+    """Why the path stops at load factor t1 ('' when it goes on)."""
+    if t1 <= 0.0:
+        return "returned to the start load (0% of the change)"
+    if t1 > _T_MAX:
+        return f"passed the full load only on unstable branches, up to {_T_MAX:g} times the change"
+    if peak_displacement_m > _RUNAWAY * gel_radius:
+        return (f"ran away: the peak displacement {peak_displacement_m * 1e3:.3g} mm exceeds "
+                f"{_RUNAWAY:g} gel radii at {t1:.1%} of the change")
+    return ""
+
+
 class GelShellSolver:
     """Gel coat on a rigid core (``core="bonded"``) or a free gel sphere (``core="none"``), axisymmetric.
 
@@ -1126,51 +1208,8 @@ class GelShellSolver:
         changing sign) are located by bisection on the arc length and appended to ``folds``; converged
         points to ``points``.
         """
-        free = route.free
-        w = np.zeros(x0.size)
-        w[self.free_dofs] = 1.0 / self.free_dofs.size
-        n = x0.size
-        aug_free = np.concatenate([free, [n]])
-
-        def tangent(x, t, prev):
-            _, K = route.system(x, t)
-            rt = route.dR_dt(x, t)
-            if prev is None:
-                A = K[free][:, free].tocsc()
-                z = np.zeros(n)
-                z[free] = spla.spsolve(A, -rt[free], permc_spec="MMD_AT_PLUS_A")
-                zt = 1.0
-            else:
-                A = sp.bmat([[K[free][:, free], sp.csr_matrix(rt[free][:, None])],
-                             [sp.csr_matrix((w * prev[0])[free][None, :]), sp.csr_matrix([[prev[1]]])]], format="csc")
-                rhs = np.zeros(free.size + 1)
-                rhs[-1] = 1.0
-                sol = spla.spsolve(A, rhs, permc_spec="MMD_AT_PLUS_A")
-                z = np.zeros(n)
-                z[free] = sol[:-1]
-                zt = float(sol[-1])
-            scale = np.sqrt(np.sum(w * z * z) + zt * zt)
-            if not np.isfinite(scale) or scale == 0.0:
-                raise StepFailure(np.inf, 0, "the path tangent is not finite")
-            return z / scale, zt / scale
-
-        def corrector(xa, ta, tau, ds):
-            def aug(z, tangent=True):
-                x, t = z[:n], z[n]
-                res, K = route.system(x, t, tangent)
-                c = float(np.sum(w * tau[0] * (x - xa)) + tau[1] * (t - ta) - ds)
-                r = np.concatenate([res, [c]])
-                if not tangent:
-                    return r, None
-                rt = route.dR_dt(x, t)
-                A = sp.bmat([[K, sp.csr_matrix(rt[:, None])],
-                             [sp.csr_matrix((w * tau[0])[None, :]), sp.csr_matrix([[tau[1]]])]], format="csr")
-                return r, A
-
-            z0 = np.concatenate([xa + ds * tau[0], [ta + ds * tau[1]]])
-            z, it, norm = self._newton_on(aug, z0, aug_free, _ARC_NEWTON)
-            return z[:n], float(z[n]), it, norm
-
+        arc = _ArcSystem(self, route)
+        tangent, corrector = arc.tangent, arc.corrector
         result = _ArcResult(stable_state=(x0, t0))
         x, t = x0, t0
         try:
@@ -1217,16 +1256,7 @@ class GelShellSolver:
                 if fold.kind == "maximum" and result.limit_state is None:
                     result.limit_state = stable_side
             elif point.det_sign != points[-1].det_sign:  # a real eigenvalue crossed zero without a fold
-                before = points[-1]
-                folds.append(LimitPoint(
-                    kind="bifurcation", path_index=len(points), load_factor=0.5 * (t + t1),
-                    pH=0.5 * (before.pH + point.pH),
-                    peak_displacement_m=0.5 * (before.peak_displacement_m + point.peak_displacement_m),
-                    in_contact=before.in_contact or point.in_contact,
-                    eigenvalues=(before.min_eigenvalue, point.min_eigenvalue),
-                    det_signs=(before.det_sign, point.det_sign), bracket=(t, t1),
-                ))
-                _log.info("gel path: determinant sign change without a fold between t=%.6f and t=%.6f", t, t1)
+                folds.append(_bifurcation(points[-1], point, len(points), t, t1))
             points.append(point)
             if crossed:
                 landing = self._path_point(route, xl, 1.0, "landing")
@@ -1234,15 +1264,8 @@ class GelShellSolver:
                 if landing.stable:
                     result.x, result.residual = xl, norm_l
                     return result
-            if t1 <= 0.0:
-                result.end = "returned to the start load (0% of the change)"
-                return result
-            if t1 > _T_MAX:
-                result.end = f"passed the full load only on unstable branches, up to {_T_MAX:g} times the change"
-                return result
-            if points[-1].peak_displacement_m > _RUNAWAY * self.gel_radius:
-                result.end = (f"ran away: the peak displacement {points[-1].peak_displacement_m * 1e3:.3g} mm exceeds "
-                              f"{_RUNAWAY:g} gel radii at {t1:.1%} of the change")
+            result.end = _path_end(t1, points[-1].peak_displacement_m, self.gel_radius)
+            if result.end:
                 return result
             if point.stable and t1 <= 1.0:
                 result.stable_state = (x1, t1)
