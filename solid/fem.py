@@ -1011,40 +1011,8 @@ class GelShellSolver:
         u0 = np.concatenate([self._u, self._mu]) if route.drained else self._u
         span = abs(target - route.pH0)
         dt = 1.0 if span == 0.0 else min(1.0, max_pH_step / span)
-        t, steps, iters, norm = 0.0, 0, 0, 0.0
-        u_prev, dt_prev = None, None
         points = [self._path_point(route, u0, 0.0, "load")]
-        while t < 1.0 and continuation != "arc-length":
-            t_try = min(1.0, t + dt)
-            pH_t, load_t = route.at(t_try)
-            guess = u0 if u_prev is None else u0 + (u0 - u_prev) * ((t_try - t) / dt_prev)
-            try:
-                u_new, it, norm = self.newton(guess, pH_t, load_t)
-            except StepFailure as fail:
-                iters += fail.iterations
-                dt *= 0.5
-                u_prev = None  # retry from the converged state without the predictor
-                if continuation == "auto" and dt < _ARC_SWITCH:
-                    break
-                if dt < 1e-6:
-                    self._keep(route, u0, t)
-                    raise self._step_error(route, t, 2.0 * dt, fail) from None
-                continue
-            iters += it
-            point = self._path_point(route, u_new, t_try, "load")
-            if continuation == "auto" and points[-1].stable and not point.stable:
-                # the step jumped across a loss of stability (a fold or a bifurcation lies between the states)
-                dt *= 0.5
-                u_prev = None
-                if dt < _ARC_SWITCH:
-                    break
-                continue
-            steps += 1
-            u_prev, dt_prev, u0 = u0, t_try - t, u_new
-            t = t_try
-            points.append(point)
-            if it <= 4:
-                dt *= 2.0 if it <= 2 else 1.5
+        u0, t, dt, steps, iters, norm = self._load_steps(route, u0, dt, points, continuation)
         folds: list[LimitPoint] = []
         if t < 1.0:  # arc-length from the last converged state
             arc = self._arc_length(route, u0, t, dt, points, folds, max_path_steps)
@@ -1076,6 +1044,46 @@ class GelShellSolver:
             limit_points=tuple(folds),
             contact_load_factor=_first_contact(points),
         )
+
+    def _load_steps(self, route: _Route, u0: NDArray, dt: float, points: list[PathPoint],
+                    continuation: ContinuationMethod) -> tuple[NDArray, float, float, int, int, float]:
+        """Load-controlled steps along the route from t = 0 (halved on a failure, grown after easy ones) until
+        t = 1, or until "auto" hands over to arc-length (the step fell below _ARC_SWITCH, or a step landed on an
+        unstable equilibrium). Returns (x, t, dt, steps, Newton iterations, residual); appends to ``points``."""
+        t, steps, iters, norm = 0.0, 0, 0, 0.0
+        u_prev, dt_prev = None, None
+        while t < 1.0 and continuation != "arc-length":
+            t_try = min(1.0, t + dt)
+            pH_t, load_t = route.at(t_try)
+            guess = u0 if u_prev is None else u0 + (u0 - u_prev) * ((t_try - t) / dt_prev)
+            try:
+                u_new, it, norm = self.newton(guess, pH_t, load_t)
+            except StepFailure as fail:
+                iters += fail.iterations
+                dt *= 0.5
+                u_prev = None  # retry from the converged state without the predictor
+                if continuation == "auto" and dt < _ARC_SWITCH:
+                    break
+                if dt < 1e-6:
+                    self._keep(route, u0, t)
+                    raise self._step_error(route, t, 2.0 * dt, fail) from None
+                continue
+            iters += it
+            point = self._path_point(route, u_new, t_try, "load")
+            if continuation == "auto" and points[-1].stable and not point.stable:
+                # the step jumped across a loss of stability (a fold or a bifurcation lies between the states)
+                dt *= 0.5
+                u_prev = None
+                if dt < _ARC_SWITCH:
+                    break
+                continue
+            steps += 1
+            u_prev, dt_prev, u0 = u0, t_try - t, u_new
+            t = t_try
+            points.append(point)
+            if it <= 4:
+                dt *= 2.0 if it <= 2 else 1.5
+        return u0, t, dt, steps, iters, norm
 
     def _keep(self, route: _Route, x: NDArray, t: float) -> None:
         """Keep the converged state x at load factor t (after a failed solve)."""

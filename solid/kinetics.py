@@ -494,9 +494,16 @@ class SwellingKinetics:
                 on_step(tau * T, z[: self._nu], z[self._nu:])
             grow = 2.0 if err == 0.0 else min(2.0, max(0.2, 0.9 * err ** (-1.0 / (order + 1))))
             h *= grow
-        t_arr, r_arr = np.array(times), np.array(radii)
         final = KineticState(time_s=tau * T, pH=pH, u=z[: self._nu].copy(), m=z[self._nu:].copy(),
                              u_prev=u_prev, dt_prev_s=h_prev * T, next_step_s=h * T)
+        return self._transient(times, radii, contents, inflows, pH_from, pH, (r_from, r_to), (s_from, s_to),
+                               (steps, rejected, newton), final)
+
+    def _transient(self, times, radii, contents, inflows, pH_from: float, pH: float, radius_ends, content_ends,
+                   counts, final: KineticState) -> Transient:
+        """The Transient of a finished march (times in s, radii in m, contents dimensionless)."""
+        t_arr, r_arr = np.array(times), np.array(radii)
+        (r_from, r_to), (s_from, s_to), (steps, rejected, newton) = radius_ends, content_ends, counts
         V = self.volume_m3
         return Transient(
             times_s=t_arr, outer_radius_m=r_arr, solvent_volume_m3=np.array([V(x) for x in contents]),
