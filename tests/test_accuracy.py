@@ -47,5 +47,10 @@ def test_rerunning_the_coarse_case_reproduces_the_committed_table(tmp_path):
                           studies=("both",), reporter=Reporter(quiet=True))
     (row,) = rows
     assert row["converged"] and row["coupling_iterations"] == int(committed[0]["coupling_iterations"])
+    # The committed rows predate the float64 face geometry (cosim/foam/polymesh.py), which moved the surface
+    # loads by up to 1e-6 relative: this case's r_FSI by 2.3e-6, its peak speed (one cell's value) by 1.5e-5
+    # and its FAR (a difference of two areas) by 3.5e-6 absolute. 1e-4 still catches any change of the
+    # numerics: a mesh level, a scheme or a tolerance moves these by 1e-3 and more (docs/accuracy.md).
     for key in OUTPUTS:
-        assert row[key] == pytest.approx(float(committed[0][key]), rel=1e-6), key
+        tol = {"abs": 1e-4} if key == "far" else {"rel": 1e-4}
+        assert row[key] == pytest.approx(float(committed[0][key]), **tol), key
