@@ -267,6 +267,10 @@ def _one_stage(scene: Scene, plan: Plan, out: Path, stage: StagePlan, progress: 
     result = run_stage(StageRun(scene=scene, stage=stage, sdir=sdir, gel=progress.gel,
                                 prev_fluid_case=progress.prev_fluid_case, accelerator=progress.accelerator,
                                 reporter=reporter, fluid_factory=fluid_factory))
+    bad = result.non_finite()
+    if bad:  # a stage never ends with a NaN written as a null: it failed, and says in which quantity
+        raise ConvergenceError(f"stage {stage.index} (pH {stage.pH:g}) produced non-finite {', '.join(bad)}; "
+                               f"its files are in {sdir}")
     if stage.swelling:
         casedir.save_arrays(sdir / _GEL_STATE, progress.gel.get_state().to_arrays())
     casedir.save_arrays(sdir / _ACCELERATOR_STATE, progress.accelerator.to_state())

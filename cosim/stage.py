@@ -89,6 +89,11 @@ class StageResult:
     solid_time_s: float | None = None
     wall_time_s: float | None = None
 
+    def non_finite(self) -> list[str]:
+        """The fields that hold a non-finite number (a result that must not be written as a null)."""
+        return [k for k in RESULT_FIELDS
+                if isinstance(v := getattr(self, k), float | np.floating) and not math.isfinite(float(v))]
+
     def to_row(self) -> dict[str, Any]:
         """The JSON/CSV row: every RESULT_FIELDS key, plain Python values, None for non-finite floats."""
         return {k: _clean(getattr(self, k)) for k in RESULT_FIELDS}

@@ -329,6 +329,27 @@ class _QuietFluid:
         return _flow(surface)
 
 
+class _NaNSpeedFluid(_QuietFluid):
+    """Finite loads, but a non-finite peak speed (a blown-up cell the loads do not show)."""
+
+    def solve(self, profile, warm_start=True, *, tolerance=None):
+        res = super().solve(profile, warm_start, tolerance=tolerance)
+        res.max_velocity_ms = float("nan")
+        return res
+
+
+def test_a_non_finite_result_fails_its_stage_naming_the_quantity(tmp_path):
+    """It used to be written as a silent null; now the stage fails, says which quantity, and writes nothing."""
+    scene = parse_scene(_scene("nan-speed", [4.15, 5.0], effects={"fsi": "none"}))
+    outcome = run_scene(scene, tmp_path, fluid_factory=_factory(_NaNSpeedFluid))
+    assert isinstance(outcome.error, ConvergenceError)
+    assert "non-finite max_velocity_no_fsi_ms" in str(outcome.error)
+    res = _read_results(tmp_path)
+    assert res["complete"] is False and res["stages"] == []
+    status = json.loads(next(tmp_path.glob("stage-01-*")).joinpath("status.json").read_text())
+    assert status["status"] == "failed" and "max_velocity_no_fsi_ms" in status["error"]
+
+
 def test_gel_that_never_closes_the_valve_finishes_the_run(tmp_path, capsys):
     """Stiff gel: the closure search finds no pH up to 14; the run still completes (it used to crash on it)."""
     scene = parse_scene(_scene("stiff", [5.6, 7.0], gel={"Nv": 4e-3}, effects={"fsi": "none"}))
