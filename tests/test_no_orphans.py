@@ -16,48 +16,22 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import our_processes, still_alive
 
 import cosim
 
 REPO = Path(cosim.__file__).resolve().parents[1]
 
 
-def _ours(name: str, root: Path) -> list[int]:
-    """PIDs of live processes called ``name`` whose working directory is inside ``root``."""
-    root = root.resolve()
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            argv0 = (entry / "cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
-            cwd = Path(os.readlink(entry / "cwd"))
-        except OSError:
-            continue
-        if Path(argv0).name == name and (cwd == root or root in cwd.parents):
-            pids.append(int(entry.name))
-    return pids
 
 
-def _alive(pid: int) -> bool:
-    """True while ``pid`` exists and has not exited (a zombie waiting for its reaper counts as gone)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def _still_alive(pids: list[int], timeout_s: float) -> list[int]:
-    deadline = time.monotonic() + timeout_s
-    while (alive := [p for p in pids if _alive(p)]) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return alive
 
 
 def _wait_for(name: str, root: Path, proc: subprocess.Popen, timeout_s: float, count: int = 1) -> list[int]:
     deadline = time.monotonic() + timeout_s
-    while len(pids := _ours(name, root)) < count and time.monotonic() < deadline:
+    while len(pids := our_processes(name, root)) < count and time.monotonic() < deadline:
         assert proc.poll() is None, f"the driver ended before {name} started: {proc.stderr.read()}"
         time.sleep(0.05)
     assert len(pids) >= count, f"{name} never started"
@@ -70,7 +44,7 @@ def _cleanup(proc: subprocess.Popen, root: Path, names: tuple[str, ...]) -> None
         proc.wait(30)
     proc.stderr.close()
     for name in names:
-        for pid in _ours(name, root):
+        for pid in our_processes(name, root):
             try:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
@@ -109,7 +83,7 @@ def test_sigkill_of_the_caller_ends_the_application(tmp_path):
         assert os.getsid(pid) == pid != os.getsid(proc.pid)
         proc.kill()
         proc.wait(30)
-        assert not _still_alive([pid], 5), "sleep outlived the SIGKILL of the process that started it"
+        assert not still_alive([pid], 5), "sleep outlived the SIGKILL of the process that started it"
     finally:
         _cleanup(proc, tmp_path, ("sleep",))
 
@@ -132,11 +106,11 @@ def test_sigkill_of_cosim_ends_mpirun_and_its_ranks(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     try:
         ranks = _wait_for("simpleFoam", tmp_path, proc, 120, count=2)
-        mpirun = _ours("mpirun", tmp_path)
+        mpirun = our_processes("mpirun", tmp_path)
         assert len(mpirun) == 1, mpirun
         proc.kill()
         proc.wait(30)
-        assert not _still_alive(mpirun, 3), "mpirun outlived the SIGKILL of cosim"
-        assert not _still_alive(ranks, 15), "simpleFoam ranks outlived mpirun"
+        assert not still_alive(mpirun, 3), "mpirun outlived the SIGKILL of cosim"
+        assert not still_alive(ranks, 15), "simpleFoam ranks outlived mpirun"
     finally:
         _cleanup(proc, tmp_path, ("mpirun", "simpleFoam"))

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import our_processes, still_alive
 
 import cosim
 from cosim.cli import main
@@ -29,27 +30,12 @@ SCENE = {"name": "fault", "mesh": {"level": "coarse"}, "stages": {"pH": [4.15]}}
 REL_TOL = 2e-4
 
 
-def _our_processes(name: str, root: Path) -> list[int]:
-    """PIDs of processes called ``name`` whose working directory is inside ``root`` (via /proc)."""
-    root = root.resolve()
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            argv0 = (entry / "cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
-            cwd = Path(os.readlink(entry / "cwd"))
-        except OSError:
-            continue
-        if Path(argv0).name == name and (cwd == root or root in cwd.parents):
-            pids.append(int(entry.name))
-    return pids
 
 
 def _kill_ours(name: str, root: Path) -> list[int]:
-    """SIGKILL the processes ``_our_processes`` finds; return only those the signal reached."""
+    """SIGKILL the processes ``our_processes`` finds; return only those the signal reached."""
     killed = []
-    for pid in _our_processes(name, root):
+    for pid in our_processes(name, root):
         try:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
@@ -58,21 +44,8 @@ def _kill_ours(name: str, root: Path) -> list[int]:
     return killed
 
 
-def _alive(pid: int) -> bool:
-    """True while ``pid`` exists and has not exited (a zombie waiting for its reaper counts as gone)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def _still_alive(pids: list[int], timeout_s: float) -> list[int]:
-    """The ``pids`` still alive after waiting up to ``timeout_s`` seconds for them to end."""
-    deadline = time.monotonic() + timeout_s
-    while (alive := [p for p in pids if _alive(p)]) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return alive
 
 
 def _radius(out: Path) -> float:
@@ -99,10 +72,10 @@ def test_simplefoam_killed_mid_solve_still_finishes(reference, tmp_path):
 
     def watcher():
         while not stop.is_set() and not killed:
-            if _our_processes("simpleFoam", tmp_path):
+            if our_processes("simpleFoam", tmp_path):
                 time.sleep(0.3)  # let it get into its iterations
                 pids = _kill_ours("simpleFoam", tmp_path)
-                survived.extend(_still_alive(pids, 10))
+                survived.extend(still_alive(pids, 10))
                 killed.extend(pids)
             time.sleep(0.05)
 
@@ -140,8 +113,8 @@ def test_whole_run_killed_in_coupled_stage_then_resume(reference, tmp_path, caps
         proc.wait(30)
         proc.stderr.close()
         # OpenFOAM runs in its own session, out of the group killed above: it ends because cosim did
-        left = _still_alive([p for app in ("simpleFoam", "blockMesh", "extrudeMesh", "checkMesh")
-                             for p in _our_processes(app, tmp_path)], 10)
+        left = still_alive([p for app in ("simpleFoam", "blockMesh", "extrudeMesh", "checkMesh")
+                             for p in our_processes(app, tmp_path)], 10)
         _kill_ours("simpleFoam", tmp_path)
         _kill_ours("blockMesh", tmp_path)
     assert not left, f"OpenFOAM processes {left} outlived the SIGKILL of cosim"
@@ -161,14 +134,14 @@ def test_sigterm_stops_openfoam_too(tmp_path):
                             start_new_session=True)
     try:
         deadline = time.monotonic() + 120
-        while not _our_processes("simpleFoam", tmp_path) and time.monotonic() < deadline and proc.poll() is None:
+        while not our_processes("simpleFoam", tmp_path) and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)
-        assert _our_processes("simpleFoam", tmp_path), "simpleFoam never started"
+        assert our_processes("simpleFoam", tmp_path), "simpleFoam never started"
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=30)
         assert proc.returncode == 143, err
         assert "Traceback" not in err and "interrupted" in err
-        assert not _our_processes("simpleFoam", tmp_path)
+        assert not our_processes("simpleFoam", tmp_path)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -186,7 +159,7 @@ def test_kill_9_of_cosim_flow_leaves_no_simplefoam(tmp_path):
                             env=env)
     try:
         deadline = time.monotonic() + 120
-        while not (pids := _our_processes("simpleFoam", tmp_path)) and time.monotonic() < deadline:
+        while not (pids := our_processes("simpleFoam", tmp_path)) and time.monotonic() < deadline:
             assert proc.poll() is None, f"cosim flow ended before simpleFoam started: {proc.stderr.read()}"
             time.sleep(0.05)
         assert pids, "simpleFoam never started"
@@ -194,9 +167,9 @@ def test_kill_9_of_cosim_flow_leaves_no_simplefoam(tmp_path):
         proc.kill()
         proc.wait(30)
         assert proc.returncode == -signal.SIGKILL
-        left = _still_alive(pids, 3)  # a coarse simpleFoam run alone takes longer than this
+        left = still_alive(pids, 3)  # a coarse simpleFoam run alone takes longer than this
         assert not left, f"simpleFoam {left} is still running 3 s after cosim was killed"
-        assert not _our_processes("simpleFoam", tmp_path)
+        assert not our_processes("simpleFoam", tmp_path)
         # it was killed, it did not finish its run on its own meanwhile ("End" is its last word)
         last = (case / "log.simpleFoam").read_text(errors="replace").split()
         assert last[-1:] != ["End"], "simpleFoam ran to its end: the test proves nothing"
