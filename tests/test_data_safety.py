@@ -228,13 +228,22 @@ def test_lock_is_held_for_the_run_and_released_after(tmp_path):
 
 
 # -------------------------------------------------------------------------------------- output errors
+def _mount_tmpfs(mnt: Path, options: str) -> None:
+    """Mount a small tmpfs at ``mnt``; without root a laptop skips, CI (CI=true, run as root) fails instead."""
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(mnt)], capture_output=True, text=True)
+    if done.returncode:
+        message = f"cannot mount a tmpfs here: {done.stderr.strip()}"
+        if os.environ.get("CI") == "true":
+            pytest.fail(message + " (CI runs as root and must run every test)")
+        pytest.skip(message)
+
+
 @pytest.fixture
 def tiny_fs(tmp_path):
     """A real 100 KiB file system (tmpfs; needs root), filled by the run."""
     mnt = tmp_path / "tiny"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=100k", "tmpfs", str(mnt)], capture_output=True).returncode:
-        pytest.skip("cannot mount a tmpfs here (not root)")
+    _mount_tmpfs(mnt, "size=100k")
     yield mnt
     subprocess.run(["umount", "-l", str(mnt)], check=False)
 
@@ -255,9 +264,7 @@ def test_a_full_disk_is_an_output_error_and_keeps_the_finished_stages(tiny_fs, t
 def test_a_read_only_file_system_is_refused_up_front(tmp_path, swell_scene, capsys):
     mnt = tmp_path / "ro"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=100k,ro", "tmpfs", str(mnt)],
-                      capture_output=True).returncode:
-        pytest.skip("cannot mount a tmpfs here (not root)")
+    _mount_tmpfs(mnt, "size=100k,ro")
     try:
         code, _, err = _run(["run", swell_scene(), "--out", mnt / "out", "--quiet"], capsys)
         _one_line_error(code, err, "--out", "read-only")
@@ -339,3 +346,13 @@ def test_dash_reads_the_scene_from_stdin_and_a_bom_is_accepted(monkeypatch, caps
     code, out, err = _run(["plan", "-", "--json"], capsys)
     assert code == 0, err
     assert json.loads(out)["scene"] == "piped"
+
+
+def test_a_refused_directory_keeps_even_a_file_named_like_the_lock(tmp_path, swell_scene, capsys):
+    """The ownership check runs under the lock, which writes nothing: refused, the directory is as it was."""
+    victim = _victim(tmp_path)
+    (victim / ".cosim.lock").write_text("a user's file\n")
+    before = _snapshot(victim)
+    code, _, err = _run(["run", swell_scene(), "--out", victim, "--quiet"], capsys)
+    _one_line_error(code, err, "--out", "not created by cosim")
+    assert _snapshot(victim) == before
