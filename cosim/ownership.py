@@ -18,7 +18,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from .casedir import OutputWriteError
+from .casedir import OutputWriteError, atomic_write_text
 from .errors import SceneError
 
 __all__ = [
@@ -29,6 +29,7 @@ __all__ = [
     "is_owned",
     "mark",
     "owner_kind",
+    "remove_entry",
 ]
 
 MARKER = ".cosim"
@@ -141,22 +142,21 @@ def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", m
     a directory another process holds.
     """
     path = check_output_path(path, field, foam=foam)
-    if path.exists():
-        found = owner_kind(path)
-        empty = not any(c.name != _LOCK for c in path.iterdir())
-        if not empty and found is None:
-            raise SceneError(field, f"{_short(path)} is not empty and was not created by cosim; nothing was "
-                                    "touched (choose a new or empty directory)")
-        if found is not None and found != kind:
-            raise SceneError(field, f"{_short(path)} is a cosim {found} directory, not a {kind} directory")
-        if fresh and not empty:
-            _check_deletable(path, field)
+    existed = path.exists()
+    if not existed:
+        try:
+            path.mkdir(parents=True)
+        except FileExistsError:  # another process made it meanwhile: judged below, under the lock
+            existed = True
+        except OSError as exc:
+            raise _output_error(exc, path) from None
+    # the checks run under the lock (an flock writes nothing), so a second process never judges a directory
+    # that the first is still filling; refused, nothing in it was touched
+    lock = OutputLock(path, field).acquire(note=False)
     try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise _output_error(exc, path) from None
-    lock = OutputLock(path, field).acquire()
-    try:
+        if existed:
+            _check_claimable(path, kind, fresh, field)
+        lock.note_pid()
         if fresh and owner_kind(path) is not None:
             _empty_marked(path, field)
         _write_marker(path, kind, meta or {})
@@ -164,6 +164,19 @@ def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", m
         lock.release()
         raise
     return lock
+
+
+def _check_claimable(path: Path, kind: str, fresh: bool, field: str) -> None:
+    """SceneError unless the existing ``path`` is empty or marked as ``kind`` (and, for ``fresh``, deletable)."""
+    found = owner_kind(path)
+    empty = not any(c.name != _LOCK for c in path.iterdir())
+    if not empty and found is None:
+        raise SceneError(field, f"{_short(path)} is not empty and was not created by cosim; nothing was "
+                                "touched (choose a new or empty directory)")
+    if found is not None and found != kind:
+        raise SceneError(field, f"{_short(path)} is a cosim {found} directory, not a {kind} directory")
+    if fresh and not empty:
+        _check_deletable(path, field)
 
 
 def _check_deletable(path: Path, field: str) -> None:
@@ -183,12 +196,18 @@ def _empty_marked(path: Path, field: str) -> None:
         if child.name == _LOCK:
             continue
         try:
-            if child.is_dir() and not child.is_symlink():
-                shutil.rmtree(child)
-            else:
-                child.unlink()
+            remove_entry(child)
         except OSError as exc:
             raise _output_error(exc, child) from None
+
+
+def remove_entry(path: Path) -> None:
+    """Delete one entry of a directory cosim owns: a real directory with its tree, anything else (a file, a
+    symlink, even one to a directory) by unlinking it, so a user's link is never followed into a delete."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
 
 
 def _write_marker(path: Path, kind: str, meta: dict) -> None:
@@ -198,10 +217,9 @@ def _write_marker(path: Path, kind: str, meta: dict) -> None:
     if is_owned(path, kind) and f.is_file():
         return
     data = {"kind": kind, "created_by": f"cosim {__version__}", **meta}
-    try:
-        f.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    except OSError as exc:
-        raise _output_error(exc, f) from None
+    # atomically: a second process looking in meanwhile must never read a half-written marker (it would take
+    # the directory for someone else's)
+    atomic_write_text(f, json.dumps(data, indent=2) + "\n")
 
 
 class OutputLock:
@@ -215,8 +233,11 @@ class OutputLock:
         self.path = Path(path)
         self.field = field
         self._fd: int | None = None
+        self._noted = False  # .cosim.lock written by this lock (only then is it removed on release)
 
-    def acquire(self) -> OutputLock:
+    def acquire(self, *, note: bool = True) -> OutputLock:
+        """Take the lock (SceneError naming the holder when another process has it); ``note``: also write
+        this process's pid into ``.cosim.lock`` (``note_pid`` does it later)."""
         fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -227,11 +248,17 @@ class OutputLock:
             raise SceneError(self.field, f"{_short(self.path)} is in use by pid {self._holder()}; wait for "
                                          "that run to end or choose another directory") from None
         self._fd = fd
+        if note:
+            self.note_pid()
+        return self
+
+    def note_pid(self) -> None:
+        """This process's pid in ``.cosim.lock``, for the message a second process prints."""
         try:
             (self.path / _LOCK).write_text(f"{os.getpid()}\n", encoding="utf-8")
+            self._noted = True
         except OSError:
             pass  # the lock holds without the pid note
-        return self
 
     def _holder(self) -> str:
         try:
@@ -242,10 +269,12 @@ class OutputLock:
     def release(self) -> None:
         if self._fd is None:
             return
-        try:
-            (self.path / _LOCK).unlink(missing_ok=True)
-        except OSError:
-            pass
+        if self._noted:
+            try:
+                (self.path / _LOCK).unlink(missing_ok=True)
+            except OSError:
+                pass
+            self._noted = False
         fcntl.flock(self._fd, fcntl.LOCK_UN)
         os.close(self._fd)
         self._fd = None

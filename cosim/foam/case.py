@@ -220,12 +220,8 @@ class FoamCase:
         case = self.path
         check_owned(case, "empty")  # only a case cosim made (marked) or an empty one is emptied
         for child in case.iterdir():
-            if child.name in _KEEP:
-                continue
-            if child.is_dir() and not child.is_symlink():
-                shutil.rmtree(child)
-            else:
-                child.unlink()
+            if child.name not in _KEEP:
+                ownership.remove_entry(child)
         template = resources.files("foam_templates").joinpath(TEMPLATE)
         with resources.as_file(template) as src:
             for sub in ("0", "constant", "system"):
