@@ -104,8 +104,9 @@ def fluid_solver(scene: Scene, case_dir: Path, *, model: str, progress: Reporter
         level=scene.mesh.fluid,
         tolerance=fluid_tolerance(scene.coupling.tolerance),
         progress=progress,
-        status=None if progress is None else progress.status,
-        detail=None if progress is None else progress.detail,
+        # no live status when nothing would show it: the watch reads the log and the monitors every second
+        status=None if progress is None or progress.quiet else progress.status,
+        detail=None if progress is None or not progress.verbose else progress.detail,
         processes=fl.processes,
         timeout_s=fl.timeout_s,
         mesh_motion=fl.mesh_motion,

@@ -291,10 +291,10 @@ def prepare_output(out: Path, scene_name: str, scene_toml: str, *, fresh: bool, 
     created, belongs to another scene (unless ``fresh``), is in use by another process, or cannot hold an
     OpenFOAM case (``foam``: a space, quote, ';', '#' or '$' in the path).
     """
-    from .ownership import check_output_path, claim
+    from .ownership import claim
 
-    out = check_output_path(Path(out), "--out", foam=foam)
-    lock = claim(out, "run", fresh=fresh, field="--out", foam=foam)
+    lock = claim(Path(out), "run", fresh=fresh, field="--out", foam=foam)  # checks the path first
+    out = lock.path
     try:
         name = _run_scene_name(out)
         if name is not None and name != scene_name:  # (with fresh the directory was emptied above)
