@@ -20,6 +20,7 @@ __all__ = [
     "PressureReference",
     "Acceleration",
     "CoreKind",
+    "StageOutcome",
     "options",
     "check_levels",
 ]
@@ -32,6 +33,10 @@ FsiMode = Literal["none", "one-way", "two-way", "auto"]
 PressureReference = Literal["outlet", "mean", "drained"]
 Acceleration = Literal["constant", "aitken", "iqn-ils", "iqn-imvj"]
 CoreKind = Literal["bonded", "none"]
+#: How a stage ended (cosim.stage): a converged open valve, a consistent closed one, no steady state (the
+#: open state's load closes the valve and the closed state's load opens it, or the gel has no equilibrium
+#: under the flow's load), or a genuine solver failure.
+StageOutcome = Literal["open", "closed", "no_steady_state", "failed"]
 
 
 def options(choice: Any) -> tuple[str, ...]:

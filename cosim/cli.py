@@ -111,7 +111,7 @@ def _cmd_run(args) -> int:
         output = isinstance(outcome.error, OutputWriteError)
         print(f"cosim: {'output not written' if output else 'solver failed'}: {outcome.error}", file=sys.stderr)
         if started:
-            done = sum(1 for r in outcome.results.get("stages", []) if r)
+            done = sum(1 for r in outcome.results.get("stages", []) if r and r.get("outcome") != "failed")
             print(f"cosim: {done} finished stage(s) are kept in {out}; rerun with --resume to continue",
                   file=sys.stderr)
         else:
@@ -125,13 +125,16 @@ def _print_table(results: dict) -> None:
             ("r FSI mm", "radius_fsi_mm", "{:.4f}"), ("FAR %", "far", "{:.1%}"),
             ("Q no-FSI m3/s", "flow_rate_no_fsi_m3s", "{:.3e}"), ("Q FSI m3/s", "flow_rate_fsi_m3s", "{:.3e}"),
             ("Umax FSI m/s", "max_velocity_fsi_ms", "{:.3f}"), ("iters", "coupling_iterations", "{}"),
-            ("closed", "valve_closed", "{}"), ("time s", "wall_time_s", "{:.1f}")]
+            ("outcome", "outcome", "{}"), ("time s", "wall_time_s", "{:.1f}")]
     from .report import figure_caption
 
-    print("  ".join(f"{title:>13}" for title, _, _ in cols))
+    print("  ".join(f"{title:>15}" for title, _, _ in cols))
     for row in results["stages"]:
         cells = ["-" if row.get(key) is None else fmt.format(row[key]) for _, key, fmt in cols]
-        print("  ".join(f"{c:>13}" for c in cells))
+        print("  ".join(f"{c:>15}" for c in cells))
+    for row in results["stages"]:  # why a stage is closed by FSI, has no steady state, or failed
+        if row.get("outcome_detail") and row.get("outcome") != "open":
+            print(f"stage {row['stage']} ({row['outcome']}): {row['outcome_detail']}")
     print(figure_caption(results))  # the mesh level and the load transfer the numbers above belong to
 
 

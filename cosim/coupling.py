@@ -63,6 +63,8 @@ class Fluid(Protocol):
 
     ``tolerance`` is the relative settling the flow of this solve needs (None: the fluid's own); the loop
     asks for loose ones early when ``couple(inexact=...)`` is given, and reads back ``load.tolerance``.
+    A fluid may also offer ``admissible(profile) -> str | None``: why it cannot take a profile (None: it
+    can); the loop then never hands it an accelerator's extrapolation it cannot mesh (see ``couple``).
     """
 
     def solve(self, profile: np.ndarray, *, tolerance: float | None = None) -> Load: ...
@@ -467,6 +469,26 @@ class InexactFluid:
         return load.tolerance is None or load.tolerance <= self.final * (1.0 + 1e-9)
 
 
+def _admissible_next(fluid: Fluid, accelerator: Accelerator, x: np.ndarray, x_tilde: np.ndarray,
+                     entry: dict, shape: tuple[int, ...]) -> np.ndarray:
+    """The accelerator's next iterate, or the gel's own answer x~ when the fluid cannot take the former
+    (the accelerator then forgets its columns); ConvergenceError when it cannot take either."""
+    proposal = accelerator.next(x, x_tilde)
+    check = getattr(fluid, "admissible", None)
+    if check is None:
+        return proposal
+    why = check(proposal.reshape(shape))
+    if why is None:
+        return proposal
+    accelerator.forget()
+    entry["restarted"] = f"accelerated iterate not admissible ({why}); took the gel's answer, columns dropped"
+    why_own = check(x_tilde.reshape(shape))
+    if why_own is not None:
+        raise ConvergenceError(f"coupling iteration {entry['iteration']}: the gel's deformed shape cannot be "
+                               f"handed to the fluid: {why_own}")
+    return x_tilde.copy()
+
+
 @dataclass
 class CouplingResult:
     """Outcome of one coupled solve: the committed interface, the last load and the history."""
@@ -502,6 +524,13 @@ def couple(
     participants are rolled back to the checkpoint taken at entry, so nothing half-done is committed.
     ``inexact`` solves the early iterations' flow loosely (the ``tolerance`` of ``fluid.solve``); an
     iterate then counts as converged only if its flow was settled to ``inexact.final``.
+
+    When the accelerator proposes an iterate the fluid calls inadmissible (``fluid.admissible``: e.g. a
+    shape its mesher cannot take, extrapolated from secant columns of another stage), the accelerator
+    forgets its columns and the loop takes the gel's own answer x~ (an equilibrium shape) instead; the
+    history entry says so (``restarted``). Each entry records whether the fluid's load was a closed
+    (blocked) valve (``closed``), for the stage's classification of a chattering valve. ``on_iteration``
+    may return a reason to stop (a non-empty string): the loop then ends unconverged with that message.
     """
     checkpoint = (copy.deepcopy(solid.get_state()), copy.deepcopy(fluid.get_state()))
     accelerator.reset()
@@ -536,14 +565,18 @@ def couple(
             }
             if inexact is not None:
                 entry["fluid_tolerance"] = load.tolerance
+            entry["closed"] = bool(getattr(load, "closed", False))
             history.append(entry)
-            if on_iteration is not None:
-                on_iteration(entry)
+            stop = on_iteration(entry) if on_iteration is not None else None
+            if stop:  # the caller has seen enough (e.g. a valve that chatters): not converged, its reason
+                solid.set_state(checkpoint[0])
+                fluid.set_state(checkpoint[1])
+                return CouplingResult(False, k, x_tilde.reshape(shape), load, history, str(stop))
             settled = inexact is None or inexact.settled(load)
             if res < tolerance and dforce < tolerance and settled:
                 return CouplingResult(True, k, x_tilde.reshape(shape), load, history, "converged")
             force_prev, res_prev = force, res
-            x = accelerator.next(x.ravel(), x_tilde).reshape(shape)
+            x = _admissible_next(fluid, accelerator, x.ravel(), x_tilde, entry, shape).reshape(shape)
     except Exception:
         solid.set_state(checkpoint[0])
         fluid.set_state(checkpoint[1])

@@ -34,6 +34,7 @@ __all__ = [
     "resample_profile",
     "surface_force",
     "peak_radius",
+    "no_equilibrium",
 ]
 
 
@@ -166,13 +167,22 @@ def surface_load_from_flow(flow: Any, *, pressure_reference: str, outlet_pressur
 def blocked_load(
     profile: np.ndarray, *, inlet_pressure_pa: float, outlet_pressure_pa: float, pressure_reference: str
 ):
-    """Closed valve: the upstream pressure on the upstream side of the contact, the downstream one behind it."""
+    """Closed valve: the upstream pressure up to the contact, the downstream one behind it; returns the load
+    and the polar angle (rad, about the core centre) of the contact's middle.
+
+    The contact is the band of surface points within 1e-4 of the peak radius (a gel pressed onto the wall
+    touches it along a band); the pressure falls linearly across the band (over at least pi/360), so the
+    load does not jump from one end of the band to the other as the gel slides along the wall.
+    """
     from solid import SurfaceLoad
 
     theta_nodes = np.arctan2(profile[:, 1], profile[:, 0])
-    theta_c = float(theta_nodes[np.argmax(profile[:, 1])])
+    r_max = float(profile[:, 1].max())
+    band = theta_nodes[profile[:, 1] >= r_max * (1.0 - 1e-4)]
+    lo, hi = float(band.min()), float(band.max())
+    theta_c = 0.5 * (lo + hi)
+    width = max(hi - lo, np.pi / 360.0)
     theta = np.linspace(0.0, np.pi, 721)
-    width = np.pi / 360.0
     s = np.clip((theta - theta_c) / width + 0.5, 0.0, 1.0)
     p = outlet_pressure_pa + (inlet_pressure_pa - outlet_pressure_pa) * s
     # surface-area weight of a sphere-like surface ~ sin(theta) for the "mean" reference
@@ -241,6 +251,23 @@ class FoamFluid:
         self._last = (profile.copy(), load)
         return load
 
+    def admissible(self, profile: np.ndarray) -> str | None:
+        """Why the fluid cannot take ``profile`` (its mesher's objection), None when it can; a profile
+        that closes the gap is always admissible (a blocked valve needs no mesh)."""
+        from .errors import MeshError
+        from .foam.mesh import normalise_profile
+
+        profile = np.asarray(profile, dtype=float)
+        if not np.all(np.isfinite(profile)):
+            return "non-finite coordinates"
+        if gap_of(profile, self.pipe_radius) <= self.closure_gap:
+            return None
+        try:
+            normalise_profile(resample_profile(profile), self.pipe_radius)
+        except MeshError as exc:
+            return str(exc)
+        return None
+
     @property
     def last_flow(self) -> Any:
         """The flow result of the last solve (None before any, or for a blocked valve)."""
@@ -251,6 +278,15 @@ class FoamFluid:
 
     def set_state(self, state: Any) -> None:
         self._last = state
+
+
+def no_equilibrium(exc: Exception) -> bool:
+    """Whether a gel solver error is physics, not numerics: the load has no equilibrium on the followed path
+    (a limit point, solid.GelNoEquilibriumError, or an equilibrium path that runs away to displacements of
+    more than two gel radii below the full load), as opposed to a Newton failure."""
+    from solid import GelNoEquilibriumError
+
+    return isinstance(exc, GelNoEquilibriumError) or str(getattr(exc, "reason", "")).startswith("ran away")
 
 
 class GelSolid:
@@ -266,6 +302,9 @@ class GelSolid:
         self.wall_shear = wall_shear
         self.newton_iterations = 0
         self.wall_time_s = 0.0
+        #: (the error, the solver's state where the path ended, the load) of the last solve whose load had no
+        #: equilibrium (``no_equilibrium``), kept before the coupling loop rolls the gel back
+        self.no_equilibrium: tuple[Any, Any, FlowLoad] | None = None
 
     def load_for(self, load: FlowLoad, profile: np.ndarray):
         if load.closed:
@@ -279,10 +318,18 @@ class GelSolid:
         return np.asarray(self.solver.surface_points(), dtype=float)
 
     def solve(self, load: FlowLoad) -> np.ndarray:
+        from solid import GelConvergenceError
+
         t0 = time.perf_counter()
         surface_load = self.load_for(load, self.interface())
-        info = self.solver.solve(self.pH, load=surface_load)
-        self.wall_time_s += time.perf_counter() - t0
+        try:
+            info = self.solver.solve(self.pH, load=surface_load)
+        except GelConvergenceError as exc:
+            if no_equilibrium(exc):
+                self.no_equilibrium = (exc, self.solver.get_state(), load)
+            raise
+        finally:
+            self.wall_time_s += time.perf_counter() - t0
         self.newton_iterations += int(info.newton_iterations)
         if not info.converged:
             raise ConvergenceError(

@@ -59,7 +59,7 @@ class _Progress:
     gel: Any = None
     prev_key: str = ""
     prev_fluid_case: Path | None = None
-    running: tuple[Path, str] | None = None  # the stage directory and key of the stage being computed
+    running: tuple[Path, str, StagePlan] | None = None  # directory, key and plan of the stage being computed
 
     def finish(self, sdir: Path, key: str, result: StageResult) -> None:
         self.results.append(result)
@@ -235,7 +235,12 @@ def _run_stages(scene: Scene, plan: Plan, out: Path, progress: _Progress, *, res
             reporter.line(f"stopped: {error}")
         reporter.close()
     if error is not None and progress.running is not None:  # the failed stage says why in its status file
-        sdir, key = progress.running
+        sdir, key, stage = progress.running
+        where = f" (log: {error.log})" if getattr(error, "log", None) else f" (stage files: {sdir})"
+        # its row in results.json / results.csv: outcome "failed", what failed and where to look
+        progress.results.append(StageResult(stage=stage.index, pH=stage.pH, outcome="failed", converged=False,
+                                            fsi=stage.fsi, flow_model=stage.flow_model if stage.flow else None,
+                                            outcome_detail=str(error).splitlines()[0] + where))
         try:
             casedir.write_status(sdir, {"key": key, "status": "failed", "results": None,
                                         "error": str(error), "log": error.log})
@@ -263,7 +268,7 @@ def _one_stage(scene: Scene, plan: Plan, out: Path, stage: StagePlan, progress: 
     sdir.mkdir(parents=True, exist_ok=True)
     before = casedir.snapshot(sdir)
     casedir.write_status(sdir, {"key": key, "status": "running", "results": None})
-    progress.running = (sdir, key)
+    progress.running = (sdir, key, stage)
     result = run_stage(StageRun(scene=scene, stage=stage, sdir=sdir, gel=progress.gel,
                                 prev_fluid_case=progress.prev_fluid_case, accelerator=progress.accelerator,
                                 reporter=reporter, fluid_factory=fluid_factory))

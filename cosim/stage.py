@@ -5,6 +5,10 @@ Each step runs only when the stage's plan asks for it:
   2. if the gel reaches the wall: the valve is closed, no CFD runs
   3. mesh the flow around the swollen shape and solve it (rigid gel)    -> the paper's "without FSI"
   4. couple gel and flow to a steady fixed point                        -> "with FSI"
+Every stage ends with an ``outcome`` (cosim.choices.StageOutcome): "open", "closed" (the gel on the wall
+under the blocked valve's load), "no_steady_state" (the open state's load closes the valve and the closed
+state's load opens it, or the gel has no equilibrium under the flow's load: both half-states and the
+evidence in the stage directory, ``outcome.json``) or "failed" (a solver failure; the runner writes it).
 The stage writes its own files (profiles, surfaces, VTU, coupling history) into its directory; the runner
 (cosim.runner) decides which stages run, where, and keeps the results. A ``StageResult`` becomes a JSON or
 CSV row only at that edge (``StageResult.to_row``, keys ``RESULT_FIELDS``).
@@ -25,6 +29,7 @@ import numpy as np
 
 from . import casedir
 from .bridge import FluidFactory, fluid_tolerance, mm
+from .choices import StageOutcome
 from .coupling import Accelerator, InexactFluid, couple
 from .errors import ConvergenceError
 from .export import export_fluid_vtu, write_pvd
@@ -50,6 +55,9 @@ __all__ = ["StageResult", "StageRun", "run_stage", "flow_numerics", "RESULT_FIEL
 
 # A gap below this fraction of the pipe radius counts as a closed valve: no CFD, blocked-flow loads.
 CLOSURE_GAP_FRACTION = 0.01
+# A coupling loop stops as a chattering valve (no steady state) once an open iterate's load has closed the
+# valve and a closed iterate's load has opened it this many times each.
+CHATTER_CYCLES = 2
 
 
 @dataclass
@@ -62,6 +70,7 @@ class StageResult:
 
     stage: int
     pH: float
+    outcome: StageOutcome | None = None
     radius_no_fsi_mm: float | None = None
     radius_fsi_mm: float | None = None
     far: float | None = None
@@ -88,6 +97,7 @@ class StageResult:
     fluid_time_no_fsi_s: float | None = None
     solid_time_s: float | None = None
     wall_time_s: float | None = None
+    outcome_detail: str | None = None  # why a stage is closed by FSI, has no steady state, or failed
 
     def non_finite(self) -> list[str]:
         """The fields that hold a non-finite number (a result that must not be written as a null)."""
@@ -158,6 +168,9 @@ def run_stage(run: StageRun) -> StageResult:
         if stage.fsi != "none" and stage.swelling:
             _coupled(run, res, profile, first_load, driver)
             run.gel.set_state(unloaded)  # the next stage continues from the traction-free state at this pH
+    if res.outcome is None:  # no FSI: the valve's state is the unloaded gel's
+        closed = res.valve_closed if stage.flow else gap_of(profile, _pipe(run)) <= CLOSURE_GAP_FRACTION * _pipe(run)
+        res.outcome = "closed" if closed else "open"
     res.wall_time_s = time.monotonic() - t0
     return res
 
@@ -235,23 +248,167 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
             and not first_load.closed):
         initial = _predicted_profile(run.prev_fluid_case.parent, profile, res.drag_no_fsi_n, pipe)
     res.predicted_start = initial is not None
-    if stage.fsi == "one-way":
-        final_profile, load, iterations, converged = solid.solve(first_load), first_load, 1, True
+    log = _IterationLog(run, fluid)
+    try:
+        if stage.fsi == "one-way":
+            final_profile, load, iterations, converged = solid.solve(first_load), first_load, 1, True
+        else:
+            final_profile, load, iterations, converged = _two_way(run, solid, fluid, profile, initial, log)
+    except _gel_error() as exc:  # a load without an equilibrium ends in physics: closed, or no steady state
+        if solid.no_equilibrium is None or solid.no_equilibrium[0] is not exc:
+            raise  # a Newton failure: the stage failed
+        final_profile = _without_equilibrium(run, res, solid, len(log.logged) + 1)
     else:
-        final_profile, load, iterations, converged = _two_way(run, solid, fluid, profile, initial)
-    _record_coupled(run, res, np.asarray(final_profile, dtype=float), load, iterations, converged)
+        _record_coupled(run, res, np.asarray(final_profile, dtype=float), load, iterations, converged)
+        res.outcome, res.outcome_detail = _outcome(run, res, log)
+        if res.outcome == "no_steady_state":  # a chattering valve: no FSI state to report, only its halves
+            res.valve_closed = False
+            res.radius_fsi_mm = res.far = res.flow_rate_fsi_m3s = res.max_velocity_fsi_ms = res.drag_fsi_n = None
+            final_profile = None
     res.fluid_solves = fluid.solves + res.fluid_solves
     res.fluid_iterations = fluid.iterations + res.fluid_iterations
     res.fluid_time_s = fluid.wall_time_s + (res.fluid_time_s or 0.0)
     res.solid_time_s = solid.wall_time_s + (res.solid_time_s or 0.0)
-    _write_coupled_files(run, res, profile, np.asarray(final_profile, dtype=float))
+    _write_coupled_files(run, res, profile, None if final_profile is None else np.asarray(final_profile, dtype=float))
 
 
-def _two_way(run: StageRun, solid: GelSolid, fluid: FoamFluid, profile: np.ndarray, initial: np.ndarray | None
-             ) -> tuple[np.ndarray, FlowLoad, int, bool]:
+def _gel_error() -> type[Exception]:
+    from solid import GelConvergenceError
+
+    return GelConvergenceError
+
+
+def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[StageOutcome, str | None]:
+    """The outcome of a coupling loop that ended without a gel failure: open, closed, a chattering valve
+    (no steady state: an open iterate's load closed it and a closed iterate's load opened it) or failed."""
+    if res.converged:
+        if res.valve_closed:
+            return "closed", "the gel rests on the pipe wall under the blocked valve's load"
+        return "open", None
+    opened, closed = log.closed_to_open(), log.open_to_closed()
+    if opened and closed:
+        detail = (f"the valve chatters: the open valve's flow load moved the gel onto the wall (coupling "
+                  f"iteration {closed[-1]}) and the closed valve's load moved it off again (iteration {opened[-1]})")
+        _write_evidence(run, {"outcome": "no_steady_state", "reason": detail, "open_to_closed_iterations": closed,
+                              "closed_to_open_iterations": opened,
+                              "open_half": f"iterations/gel_{closed[-1]:02d}.vtu",
+                              "closed_half": f"iterations/gel_{opened[-1]:02d}.vtu",
+                              "history": "coupling_history.json"})
+        return "no_steady_state", detail
+    last = log.logged[-1] if log.logged else {}
+    return "failed", (f"the coupling loop did not converge in {res.coupling_iterations} iterations (residual "
+                      f"{last.get('residual', float('nan')):.3g}, tolerance {run.scene.coupling.tolerance:g}); "
+                      f"history: {run.sdir / 'coupling_history.json'}")
+
+
+def _without_equilibrium(run: StageRun, res: StageResult, solid: GelSolid, iteration: int) -> np.ndarray | None:
+    """A stage whose gel has no equilibrium under a coupling iterate's load (``participants.no_equilibrium``).
+
+    Under an open valve's flow load whose path reaches the wall (a snap-through onto it): "closed" when the
+    blocked valve's load keeps the gel there, else "no_steady_state" (the valve would chatter). Under an
+    open load whose path does not reach the wall, or under the blocked valve's load: "no_steady_state".
+    Both half-states (profile CSV, gel VTU) and the evidence (outcome.json) are written to the stage
+    directory. Returns the closed profile (None without a closed state).
+    """
+    exc, end_state, load = solid.no_equilibrium
+    info, gel, pipe, stage = getattr(exc, "info", None), run.gel, _pipe(run), run.stage
+    res.coupling_iterations, res.converged, res.valve_closed = iteration, False, False
+    gel.set_state(end_state)
+    half = "closed_half" if load.closed else "open_half"
+    end_profile = np.asarray(gel.surface_points(), dtype=float)
+    _write_half(run, half, end_profile)
+    kind = "closed valve (blocked flow)" if load.closed else "open valve"
+    evidence: dict[str, Any] = {
+        "coupling_iteration": iteration,
+        half: {"load": f"coupling iteration {iteration}: the {kind}", "gap_mm": gap_of(end_profile, pipe) * 1e3,
+               "profile": f"profile_{half}.csv", "gel": f"gel_{half}.vtu", "path_end": getattr(exc, "reason", "")},
+        "gel_message": str(exc),
+    }
+    where = f"coupling iteration {iteration}'s {kind} load"
+
+    def ends(outcome: StageOutcome, detail: str) -> None:
+        res.outcome, res.outcome_detail = outcome, detail
+        run.reporter.line(f"stage {stage.index}: {'valve closed by FSI' if outcome == 'closed' else 'no steady state'}"
+                          f": {detail}")
+        _write_evidence(run, {"outcome": outcome, "reason": detail, **evidence})
+
+    if info is None or load.closed:  # no fold to report, or the closed valve cannot hold: no steady state
+        closed_no_fsi = " (and the unloaded gel already touches the wall)" if res.valve_closed_no_fsi else ""
+        ends("no_steady_state", f"the gel has no equilibrium under {where}{closed_no_fsi}: "
+                                f"{getattr(exc, 'reason', '') or str(exc).splitlines()[0]}")
+        return None
+    limit = info.limit_load_factor
+    evidence[half].update(limit_load_factor=limit, contact_load_factor=info.contact_load_factor,
+                          reaches_wall_past_limit=info.reaches_wall_past_limit,
+                          limit_points=[{"kind": lp.kind, "load_factor": lp.load_factor,
+                                         "eigenvalues": list(lp.eigenvalues)} for lp in info.limit_points])
+    if not (info.contact_load_factor is not None or info.reaches_wall_past_limit):
+        ends("no_steady_state", f"the gel has no equilibrium under {where}: a limit point at {limit:.1%} of the "
+                                f"load, and the followed path does not reach the pipe wall ({info.path_end})")
+        return None
+    snap = (f"{where} pulls the gel onto the pipe wall (limit point at {limit:.1%} of the load"
+            + (f", on the wall from {info.contact_load_factor:.1%}" if info.contact_load_factor is not None else "")
+            + ")")
+    closed_half, why = _closed_half(run, solid, end_profile)
+    if closed_half is None:
+        evidence["closed_half"] = {"load": "the closed valve (blocked flow)", "error": why}
+        ends("no_steady_state", f"{snap}, and the gel has no equilibrium under the closed valve's load ({why})")
+        return None
+    _write_half(run, "closed_half", closed_half)
+    evidence["closed_half"] = {"load": "the closed valve: upstream pressure up to the contact, downstream behind it",
+                               "gap_mm": gap_of(closed_half, pipe) * 1e3, "profile": "profile_closed_half.csv",
+                               "gel": "gel_closed_half.vtu"}
+    if gap_of(closed_half, pipe) > CLOSURE_GAP_FRACTION * pipe:
+        ends("no_steady_state", f"{snap}, and the closed valve's load moves it off again (gap "
+                                f"{gap_of(closed_half, pipe) * 1e3:.4f} mm): the valve would chatter")
+        return None
+    blocked = FlowLoad.blocked(inlet_pressure_pa=run.scene.fluid.inlet_pressure_pa,
+                               outlet_pressure_pa=run.scene.fluid.outlet_pressure_pa, pipe_radius=pipe)
+    _record_coupled(run, res, closed_half, blocked, iteration + 1, True)
+    ends("closed", f"{snap}, and the closed valve's load keeps it there")
+    return closed_half
+
+
+def _closed_half(run: StageRun, solid: GelSolid, start: np.ndarray, rounds: int = 6
+                 ) -> tuple[np.ndarray | None, str]:
+    """The gel under the blocked valve's load, from its state at the wall (the load follows the contact's
+    polar angle, iterated until the profile stops moving): (profile, "") or (None, why not)."""
+    from solid import GelConvergenceError
+
+    fl, pipe, gel = run.scene.fluid, _pipe(run), run.gel
+    blocked = FlowLoad.blocked(inlet_pressure_pa=fl.inlet_pressure_pa, outlet_pressure_pa=fl.outlet_pressure_pa,
+                               pipe_radius=pipe)
+    profile = start
+    try:
+        for _ in range(rounds):
+            gel.solve(run.stage.pH, load=solid.load_for(blocked, profile))
+            new = np.asarray(gel.surface_points(), dtype=float)
+            moved = float(np.abs(new - profile).max())
+            profile = new
+            if moved < 1e-6 * mm(run.scene.geometry.gel_radius_mm):
+                break
+    except GelConvergenceError as exc:
+        return None, str(exc).splitlines()[0]
+    return profile, ""
+
+
+def _write_half(run: StageRun, name: str, profile: np.ndarray) -> None:
+    """One half-state of a valve without a steady state: its profile (CSV) and the gel (VTU)."""
+    np.savetxt(run.sdir / f"profile_{name}.csv", profile, delimiter=",", header="x_m,r_m", comments="")
+    try:
+        run.gel.write_vtu(str(run.sdir / f"gel_{name}.vtu"))
+    except Exception as exc:  # a viewer file never costs the run
+        run.reporter.line(f"gel VTU of the {name.replace('_', ' ')} not written: {exc}")
+
+
+def _write_evidence(run: StageRun, evidence: dict) -> None:
+    casedir.atomic_write_text(run.sdir / "outcome.json", json.dumps(evidence, indent=2, default=str))
+
+
+def _two_way(run: StageRun, solid: GelSolid, fluid: FoamFluid, profile: np.ndarray, initial: np.ndarray | None,
+             log: _IterationLog) -> tuple[np.ndarray, FlowLoad, int, bool]:
     """The coupling loop of a two-way stage: (final profile, its load, iterations, converged)."""
     scene, stage = run.scene, run.stage
-    log = _IterationLog(run, fluid)
     final = fluid_tolerance(scene.coupling.tolerance)
     inexact = InexactFluid(final=final, loosest=max(final, 1e-4)) if scene.coupling.inexact_fluid else None
     try:
@@ -291,10 +448,11 @@ def _record_coupled(run: StageRun, res: StageResult, final_profile: np.ndarray, 
     _save_surface(run.sdir / "surface_fsi.csv", flow)
 
 
-def _write_coupled_files(run: StageRun, res: StageResult, profile: np.ndarray, final_profile: np.ndarray) -> None:
+def _write_coupled_files(run: StageRun, res: StageResult, profile: np.ndarray, final_profile: np.ndarray | None
+                         ) -> None:
     """The coupled stage's viewer files and both profiles (the next stage's predictor reads them)."""
     sdir = run.sdir
-    if res.converged:
+    if res.converged and final_profile is not None:
         run.gel.write_vtu(str(sdir / "gel_fsi.vtu"))
     if (sdir / "fluid" / "system").is_dir():
         try:
@@ -302,7 +460,8 @@ def _write_coupled_files(run: StageRun, res: StageResult, profile: np.ndarray, f
         except Exception as exc:  # a viewer file never costs the run
             run.reporter.line(f"fluid VTU not written: {exc}")
     np.savetxt(sdir / "profile_no_fsi.csv", profile, delimiter=",", header="x_m,r_m", comments="")
-    np.savetxt(sdir / "profile_fsi.csv", final_profile, delimiter=",", header="x_m,r_m", comments="")
+    if final_profile is not None:  # no FSI profile without a steady state
+        np.savetxt(sdir / "profile_fsi.csv", final_profile, delimiter=",", header="x_m,r_m", comments="")
 
 
 class _IterationLog:
@@ -317,7 +476,7 @@ class _IterationLog:
         self.seen = (0, 0.0)  # fluid iterations and seconds up to the previous coupling iteration
         self.logged: list[dict] = []
 
-    def __call__(self, entry: dict) -> None:
+    def __call__(self, entry: dict) -> str | None:
         k = entry["iteration"]
         fluid = self.fluid
         # the cost of this iteration's flow solve (0 when it was reused), kept in the history
@@ -331,7 +490,16 @@ class _IterationLog:
                 for a in (flow.attempts or [])
             ]
         self.seen = (fluid.iterations, fluid.wall_time_s)
+        # did the gel's answer to this load close the valve? (with entry["closed"], the load's own state:
+        # the evidence of a chattering valve)
+        pipe = _pipe(self.run)
+        entry["answer_closed"] = gap_of(np.asarray(self.run.gel.surface_points(), dtype=float), pipe) <= (
+            CLOSURE_GAP_FRACTION * pipe)
         self.logged.append(entry)
+        stop = None
+        if min(len(self.closed_to_open()), len(self.open_to_closed())) >= CHATTER_CYCLES:
+            stop = (f"the valve chatters: {CHATTER_CYCLES} times each, an open iterate's flow load closed it and a "
+                    "closed iterate's load opened it")
         casedir.atomic_write_text(self.run.sdir / "coupling_history.json",
                                   json.dumps(self.logged, indent=2, default=str))
         self._viewer_files(k)
@@ -340,6 +508,15 @@ class _IterationLog:
             f"force change {entry['force_change']:.2e}, max displacement {entry['max_displacement'] * 1e6:.2f} um"
             + (f", fluid settled to {entry['fluid_tolerance']:.1e}" if entry.get("fluid_tolerance") else "")
         )
+        return stop
+
+    def closed_to_open(self) -> list[int]:
+        """The iterations whose closed (blocked) valve's load moved the gel off the wall."""
+        return [e["iteration"] for e in self.logged if e.get("closed") and not e.get("answer_closed")]
+
+    def open_to_closed(self) -> list[int]:
+        """The iterations whose open valve's flow load moved the gel onto the wall."""
+        return [e["iteration"] for e in self.logged if not e.get("closed") and e.get("answer_closed")]
 
     def _viewer_files(self, k: int) -> None:
         reporter, sdir = self.run.reporter, self.run.sdir

@@ -151,4 +151,9 @@ def test_a_failed_stage_says_why_in_its_status_file(tmp_path, monkeypatch):
     assert status["status"] == "failed" and status["log"] == "/case/log.simpleFoam"
     assert "did not converge" in status["error"]
     res = json.loads((tmp_path / "out" / "results.json").read_text())
-    assert not res["complete"] and "did not converge" in res["error"] and len(res["stages"]) == 1
+    assert not res["complete"] and "did not converge" in res["error"] and len(res["stages"]) == 2
+    # the failed stage has its row: outcome "failed", what failed and where the log is; nothing else computed
+    done, failed = res["stages"]
+    assert done["outcome"] == "open" and failed["outcome"] == "failed" and failed["stage"] == 2
+    assert "did not converge" in failed["outcome_detail"] and "/case/log.simpleFoam" in failed["outcome_detail"]
+    assert failed["radius_no_fsi_mm"] is None and failed["converged"] is False

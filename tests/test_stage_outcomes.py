@@ -1,0 +1,113 @@
+"""Every stage ends with a classified outcome (cosim.stage): open, closed, no_steady_state, failed.
+
+The real gel solver (coarse) with analytic fake fluids (no OpenFOAM): a uniform gauge pressure on the gel,
+transferred with the paper's "outlet" reference (a traction) or drained. At pH 7 the unloaded gel touches
+the wall (1.7 mm): the closed valve's load either keeps it there (drained: only the pressure difference
+acts) or squeezes it off (outlet: 2000 Pa of compression), and an open valve's suction may pull it back on.
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from cosim.runner import run_scene
+from cosim.scene import parse_scene
+
+PIPE_MM = 1.7
+
+
+def _scene(name: str, pH: list[float], **sections) -> dict:
+    return {"name": name, "mesh": {"level": "coarse"}, "stages": {"pH": pH}, **sections}
+
+
+class _UniformFluid:
+    """A converged fluid solve with a uniform gauge pressure ``p`` on the gel (Pa)."""
+
+    p = 0.0
+
+    def solve(self, profile, warm_start=True, *, tolerance=None):
+        theta = np.linspace(0.0, np.pi, 50)
+        surface = {"theta": theta, "pressure_pa": np.full(50, self.p), "shear_pa": np.zeros(50),
+                   "area_m2": np.ones(50), "x": np.zeros(50), "r": np.zeros(50)}
+        return SimpleNamespace(converged=True, flow_rate_m3s=1e-5, max_velocity_ms=2.0, drag_n=1e-3, iterations=10,
+                               wall_time_s=0.0, surface=surface, log="fake", settings="default", tolerance=None,
+                               mesh="fake", attempts=[])
+
+
+class _Pressing(_UniformFluid):
+    p = 2000.0
+
+
+class _Sucking(_UniformFluid):
+    p = -3000.0
+
+
+def _factory(cls):
+    return lambda scene, case_dir, **kwargs: cls()
+
+
+def _run(tmp_path, name, cls, **effects):
+    out = tmp_path / name
+    outcome = run_scene(parse_scene(_scene(name, [7.0], effects=effects)), out, fluid_factory=_factory(cls))
+    assert outcome.error is None, outcome.error
+    res = json.loads((out / "results.json").read_text())
+    csv_header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert "outcome" in csv_header and "outcome_detail" in csv_header
+    (st,) = res["stages"]
+    return st, out / "stage-01-pH7.00"
+
+
+def test_open_when_the_closed_valves_load_pushes_the_gel_off_and_the_flow_keeps_it_off(tmp_path):
+    st, _ = _run(tmp_path, "open", _Pressing, pressure_reference="outlet")
+    assert st["valve_closed_no_fsi"] and st["converged"]
+    assert st["outcome"] == "open" and st["radius_fsi_mm"] < PIPE_MM - 0.05
+
+
+def test_closed_when_the_blocked_valves_load_keeps_the_gel_on_the_wall(tmp_path):
+    """Drained: a uniform pressure is only a shift of the solvent's potential; the blocked valve's load (the
+    difference across the contact) leaves the gel on the wall: a consistent closed state."""
+    st, _ = _run(tmp_path, "closed", _Pressing, pressure_reference="drained")
+    assert st["outcome"] == "closed" and st["valve_closed"] and st["converged"]
+    assert st["radius_fsi_mm"] == pytest.approx(PIPE_MM, abs=1e-3)
+    assert st["flow_rate_fsi_m3s"] == 0.0 and st["far"] == 1.0
+
+
+def test_no_steady_state_when_the_open_load_closes_and_the_closed_load_opens(tmp_path):
+    """Outlet transfer: the closed valve's 2000 Pa squeeze the gel off the wall; the open valve's 3000 Pa of
+    suction inflate it back onto it. Neither state holds: the valve chatters, and the stage says so with
+    both half-states on disk."""
+    st, sdir = _run(tmp_path, "chatter", _Sucking, pressure_reference="outlet")
+    assert st["outcome"] == "no_steady_state", st
+    assert not st["converged"] and not st["valve_closed"]
+    assert st["radius_fsi_mm"] is None and st["far"] is None
+    evidence = json.loads((sdir / "outcome.json").read_text())
+    assert evidence["outcome"] == "no_steady_state" and evidence["reason"] == st["outcome_detail"]
+    halves = [evidence[k] for k in ("open_half", "closed_half") if isinstance(evidence.get(k), str | dict)]
+    assert len(halves) == 2
+    for half in halves:  # the two half-states: one on the wall, one off it
+        path = half if isinstance(half, str) else half["gel"]
+        assert (sdir / path).is_file(), path
+
+
+def test_a_gel_without_equilibrium_under_the_flow_is_no_steady_state_not_an_error(tmp_path):
+    """The soft gel (Nv = 2.5e-4) under 20 kPa of uniform suction with the paper's transfer: the load passes a
+    limit point (an inflating shell). The stage ends in physics: closed (on the wall, held by the closed
+    valve's load) or no steady state, never a solver error, and the evidence names the limit point."""
+
+    class _Strong(_UniformFluid):
+        p = -20000.0
+
+    out = tmp_path / "soft"
+    scene = _scene("soft", [4.15], gel={"Nv": 2.5e-4}, effects={"pressure_reference": "outlet"})
+    outcome = run_scene(parse_scene(scene), out, fluid_factory=_factory(_Strong))
+    assert outcome.error is None, outcome.error
+    (st,) = json.loads((out / "results.json").read_text())["stages"]
+    assert st["outcome"] in ("closed", "no_steady_state"), st
+    evidence = json.loads((out / "stage-01-pH4.15" / "outcome.json").read_text())
+    half = evidence["open_half"]
+    assert 0.0 < half["limit_load_factor"] < 1.0
+    assert any(lp["kind"] == "maximum" for lp in half["limit_points"])
