@@ -270,9 +270,31 @@ def _radius_figure(f: _Figures) -> None:
             ax.fill_between(x, r * (1 - band), r * (1 + band), color=c["fsi"], alpha=0.2, lw=0,
                             label=f"mesh error at this level, ±{band:.2%} (docs/accuracy.md)")
     f.paper_pair(ax, "radius_no_fsi_mm", "radius_fsi_mm")
+    _mark_outcomes(ax, st, "radius_fsi_mm", fallback="radius_no_fsi_mm")
     ax.set(xlabel="pH", ylabel="effective radius (mm)")
     ax.legend(fontsize=8)
     figs["effective_radius"] = fig
+
+
+#: How a figure marks a stage's outcome other than "open" (cosim.choices.StageOutcome).
+OUTCOME_MARKERS = {"closed": ("v", "black", "closed (gel on the wall)"),
+                   "no_steady_state": ("X", "tab:red", "no steady state (outcome.json)"),
+                   "failed": ("*", "tab:orange", "failed")}
+
+
+def _mark_outcomes(ax, st: list[dict], key: str, *, fallback: str | None = None, scale=lambda v: v) -> None:
+    """Mark each stage that is not an open valve at its value of ``key`` (or ``fallback``; 0 without either)."""
+    for outcome, (marker, colour, label) in OUTCOME_MARKERS.items():
+        pts = []
+        for s in st:
+            if s.get("outcome") != outcome:
+                continue
+            v = s.get(key)
+            v = s.get(fallback) if v is None and fallback else v
+            pts.append((s["pH"], scale(v) if v is not None else 0.0))
+        if pts:
+            x, y = zip(*pts, strict=True)
+            ax.scatter(x, y, marker=marker, s=70, color=colour, zorder=5, label=label)
 
 
 def _flow_figures(f: _Figures) -> None:
@@ -322,6 +344,7 @@ def _flow_figures(f: _Figures) -> None:
     ax.plot(pH, [_ml_min(s["flow_rate_no_fsi_m3s"]) for s in st], "o-", color=c["no_fsi"],
             label="no FSI (rigid swollen gel)")
     ax.plot(pH, [_ml_min(s["flow_rate_fsi_m3s"]) for s in st], "s-", color=c["fsi"], label="with FSI")
+    _mark_outcomes(ax, st, "flow_rate_fsi_m3s", fallback="flow_rate_no_fsi_m3s", scale=_ml_min)
     ax.set(xlabel="pH", ylabel="flow rate (ml/min)")
     ax.legend(fontsize=8)
     figs["flow_rate"] = fig

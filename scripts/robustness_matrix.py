@@ -1,13 +1,15 @@
 """Robustness matrix: hard cases through ``cosim.runner.run_scene`` on the coarse mesh (and every mesh level
 on the hardest stage), each in its own process with a timeout.
 
-Requirement per case: every stage either converged or is reported as a closed valve, or the run stopped
-with a clear framework error (a ``CosimError``, what the CLI turns into exit 3); never NaN/inf in an output
-and never a hang. Writes one row per stage to ``benchmarks/robustness.csv``, the figure
-``docs/robustness.png`` and the table ``docs/robustness.md``. Residual histories stay in each stage's
-``coupling_history.json`` under ``--work``.
+Requirement per case: every planned stage ends with a physical outcome (``open``, ``closed`` or
+``no_steady_state``, cosim.stage), no stage ``failed`` and no run error, never NaN/inf in an output and never
+a hang. Writes one row per stage to ``benchmarks/robustness.csv``, the figure ``docs/robustness.png`` and
+the matrix section of ``docs/robustness.md`` (between its ``matrix`` markers; the rest of that file is kept).
+Residual histories stay in each stage's ``coupling_history.json`` under ``--work``.
 
     python scripts/robustness_matrix.py --subset ci|full [--work DIR] [--only NAME ...]
+
+``CASES`` is also what tests/test_robustness_live.py runs a small subset of.
 """
 
 from __future__ import annotations
@@ -46,9 +48,11 @@ class Case:
 
 
 def _scene(name: str, pH: list[float], *, level: str = "coarse", effects: dict | None = None,
-           gel: dict | None = None, fluid: dict | None = None) -> dict:
+           gel: dict | None = None, fluid: dict | None = None, geometry: dict | None = None,
+           coupling: dict | None = None) -> dict:
     d: dict = {"name": name, "stages": {"pH": pH}, "mesh": {"level": level}}
-    for key, value in (("effects", effects), ("gel", gel), ("fluid", fluid)):
+    for key, value in (("effects", effects), ("gel", gel), ("fluid", fluid), ("geometry", geometry),
+                       ("coupling", coupling)):
         if value:
             d[key] = value
     return d
@@ -59,7 +63,7 @@ CASES: tuple[Case, ...] = (
     Case("gel-closure", "paper gel, pH at and past closure, wall contact",
          _scene("gel-closure", PAST_CLOSURE, effects=GEL_ONLY)),
     Case("gel-soft", f"soft gel Nv={SOFT:g}, past closure", _scene("gel-soft", PAST_CLOSURE, effects=GEL_ONLY,
-                                                                   gel={"Nv": SOFT})),
+                                                                   gel={"Nv": SOFT}), subsets=("ci", "full", "live")),
     Case("gel-stiff", f"stiff gel Nv={STIFF:g}, past closure", _scene("gel-stiff", PAST_CLOSURE, effects=GEL_ONLY,
                                                                       gel={"Nv": STIFF})),
     Case("gel-salt-0.1mM", "salt 0.1 mM (v c = 6.02e-6), past closure",
@@ -68,12 +72,18 @@ CASES: tuple[Case, ...] = (
          _scene("gel-salt-100mM", PAST_CLOSURE, effects=GEL_ONLY, gel={"salt_vc": SALT_HIGH})),
     Case("gel-pH14-soft", "soft gel to pH 14 with contact", _scene("gel-pH14-soft", [7.0, 10.0, 14.0],
                                                                     effects=GEL_ONLY, gel={"Nv": SOFT})),
-    # two-way FSI, one or two stages each
+    # two-way FSI, one or two stages each (the paper's valve, drained load, with one change each)
     Case("fsi-closure", "two-way FSI, pH 6.0 and 7.0 (valve closes)",
          _scene("fsi-closure", [6.0, 7.0])),
     Case("fsi-pH5.6-coarse", "two-way FSI at the hardest paper stage, coarse mesh",
          _scene("fsi-pH5.6-coarse", [5.6])),
     Case("fsi-soft", f"soft gel Nv={SOFT:g}, pH 4.15 and 5.6", _scene("fsi-soft", [4.15, 5.6], gel={"Nv": SOFT}),
+         subsets=("full", "live")),
+    Case("fsi-soft-20kPa", f"soft gel Nv={SOFT:g}, inlet 20000 Pa, pH 4.15",
+         _scene("fsi-soft-20kPa", [4.15], gel={"Nv": SOFT}, fluid={"inlet_pressure_pa": 20000.0}),
+         subsets=("full", "live")),
+    Case("fsi-soft-outlet", f"soft gel Nv={SOFT:g}, pressure_reference = outlet (the paper's transfer), pH 4.15",
+         _scene("fsi-soft-outlet", [4.15], gel={"Nv": SOFT}, effects={"pressure_reference": "outlet"}),
          subsets=("full",)),
     Case("fsi-stiff", f"stiff gel Nv={STIFF:g}, pH 5.6 and 7.0", _scene("fsi-stiff", [5.6, 7.0], gel={"Nv": STIFF}),
          subsets=("full",)),
@@ -81,12 +91,49 @@ CASES: tuple[Case, ...] = (
          subsets=("full",)),
     Case("fsi-20000Pa", "inlet 20000 Pa, pH 4.15 and 5.6",
          _scene("fsi-20000Pa", [4.15, 5.6], fluid={"inlet_pressure_pa": 20000.0}), subsets=("full",)),
+    Case("fsi-20000Pa-outlet", "inlet 20000 Pa, pressure_reference = outlet, pH 4.15 and 5.6",
+         _scene("fsi-20000Pa-outlet", [4.15, 5.6], fluid={"inlet_pressure_pa": 20000.0},
+                effects={"pressure_reference": "outlet"}), subsets=("full",)),
     Case("fsi-20000Pa-mean", "inlet 20000 Pa, pressure_reference = mean (only the non-uniform part loads the gel)",
          _scene("fsi-20000Pa-mean", [4.15, 5.6], fluid={"inlet_pressure_pa": 20000.0},
                 effects={"pressure_reference": "mean"}), subsets=("full",)),
+    Case("fsi-outlet", "pressure_reference = outlet (the paper's transfer), pH 5.6",
+         _scene("fsi-outlet", [5.6], effects={"pressure_reference": "outlet"}), subsets=("full",)),
+    Case("fsi-mean", "pressure_reference = mean, pH 5.6",
+         _scene("fsi-mean", [5.6], effects={"pressure_reference": "mean"}), subsets=("full",)),
     Case("fsi-salt-0.1mM", "salt 0.1 mM, pH 5.6", _scene("fsi-salt-0.1mM", [5.6], gel={"salt_vc": SALT_LOW}),
          subsets=("full",)),
     Case("fsi-salt-100mM", "salt 100 mM, pH 5.6", _scene("fsi-salt-100mM", [5.6], gel={"salt_vc": SALT_HIGH}),
+         subsets=("full",)),
+    Case("fsi-chi-0.4", "Flory chi = 0.4 (a poorer solvent), pH 5.6", _scene("fsi-chi-0.4", [5.6], gel={"chi": 0.4}),
+         subsets=("full",)),
+    Case("fsi-f-0.1", "acid-group fraction f = 0.1, pH 4.55 and 5.6",
+         _scene("fsi-f-0.1", [4.55, 5.6], gel={"f": 0.1}), subsets=("full",)),
+    Case("fsi-pKa-5", "pKa = 5.0, pH 5.6 and 6.5", _scene("fsi-pKa-5", [5.6, 6.5], gel={"pKa": 5.0}),
+         subsets=("full",)),
+    Case("fsi-refpH-3", "reference pH 3.0 (the dry network's state), pH 5.6",
+         _scene("fsi-refpH-3", [5.6], gel={"reference_pH": 3.0}), subsets=("full",)),
+    Case("fsi-geometry", "core 0.4 mm, gel 1.2 mm, pipe 2.2 mm, pH 4.15 and 5.6",
+         _scene("fsi-geometry", [4.15, 5.6], geometry={"core_radius_mm": 0.4, "gel_radius_mm": 1.2,
+                                                      "pipe_radius_mm": 2.2}), subsets=("full",)),
+    Case("fsi-core-none", 'core = "none" (a free gel sphere, held at its centre), pH 4.15 and 5.6',
+         _scene("fsi-core-none", [4.15, 5.6], gel={"core": "none"}), subsets=("full",)),
+    Case("fsi-laminar", 'model = "laminar", pH 4.15', _scene("fsi-laminar", [4.15], fluid={"model": "laminar"}),
+         subsets=("full", "live")),
+    Case("fsi-kOmegaSST", 'model = "kOmegaSST", pH 4.15',
+         _scene("fsi-kOmegaSST", [4.15], fluid={"model": "kOmegaSST"}), subsets=("full",)),
+    Case("fsi-static-inlet", 'inlet = "static" (2000 Pa static, not total), pH 4.15 and 5.6',
+         _scene("fsi-static-inlet", [4.15, 5.6], fluid={"inlet": "static"}), subsets=("full",)),
+    Case("fsi-moveMesh", 'mesh_motion = "moveMesh", pH 4.15 and 5.6',
+         _scene("fsi-moveMesh", [4.15, 5.6], fluid={"mesh_motion": "moveMesh"}), subsets=("full",)),
+    Case("fsi-constant", 'acceleration = "constant" (relaxation 0.5), pH 4.15',
+         _scene("fsi-constant", [4.15], coupling={"acceleration": "constant", "max_iterations": 60}),
+         subsets=("full",)),
+    Case("fsi-aitken", 'acceleration = "aitken", pH 4.15 and 5.6',
+         _scene("fsi-aitken", [4.15, 5.6], coupling={"acceleration": "aitken"}), subsets=("full",)),
+    Case("fsi-iqn-imvj", 'acceleration = "iqn-imvj", pH 4.15 and 5.6',
+         _scene("fsi-iqn-imvj", [4.15, 5.6], coupling={"acceleration": "iqn-imvj"}), subsets=("full",)),
+    Case("fsi-one-way", 'fsi = "one-way", pH 5.6', _scene("fsi-one-way", [5.6], effects={"fsi": "one-way"}),
          subsets=("full",)),
     Case("fsi-pH5.6-medium", "two-way FSI at pH 5.6, medium mesh", _scene("fsi-pH5.6-medium", [5.6], level="medium"),
          subsets=("full",), timeout_s=1200.0, level="medium"),
@@ -95,39 +142,14 @@ CASES: tuple[Case, ...] = (
 )
 
 # What the results mean, per case (written after reading them; shown when the case is in the table).
-NOTES = {
-    "gel-soft": "Gel only, contact on: the soft gel reaches the wall before pH 5.6 and the penalty holds it there "
-                "(1.7000 mm) up to pH 14 (gel-pH14-soft); the stiff and the 100 mM-salt gels never reach it.",
-    "fsi-closure": "pH 6.0: with the paper's load transfer (pressure_reference = outlet) the 2000 Pa compress the "
-                   "shell, so the FSI radius is smaller than the unloaded one (FAR < 0). pH 7.0: the unloaded gel "
-                   "touches the wall (closed, no CFD), the blocked-valve load then pushes it off and the coupled "
-                   "state is open with a small flow; the stage reports valve_closed_no_fsi = true, "
-                   "valve_closed = false and no FAR (an earlier version kept valve_closed = true and FAR = 1 there).",
-    "fsi-soft": "Soft gel at 2000 Pa: the gel Newton solve stops at a limit point, 92% of the way into the first "
-                "flow load: the jet's suction (negative gauge pressure relative to the outlet) pulls the soft shell "
-                "onto the wall, where the smallest tangent eigenvalue drops towards zero. Reported as one clear "
-                "error (exit 3); before this suite it escaped as a GelConvergenceError traceback.",
-    "fsi-20000Pa": "20000 Pa with the paper's load transfer: the same limit point (43% of the first load). With "
-                   "pressure_reference = mean (fsi-20000Pa-mean), i.e. without the uniform part that a gel in "
-                   "solvent does not feel, see that row.",
-    "fsi-20000Pa-mean": "With pressure_reference = mean the gel carries the first 20000 Pa load (0.70 mm "
-                        "displacement), "
-                        "then stops at a limit point at 22% of the second load change (46% before the fluid "
-                        "schemes were corrected): a load ten times the "
-                        "paper's is beyond what this shell carries in the model. Before the nodal-J fix this case "
-                        "stopped earlier, on the per-iteration VTU output (J < 1 at a node of a strongly deformed "
-                        "element made the material evaluation raise).",
-    "fsi-stiff": "The stiff gel never reaches the wall up to pH 14: the closure search after the stages used to "
-                 "crash on formatting None (TypeError traceback after all stages had finished); it now records "
-                 "pH_no_fsi = null.",
-    "fsi-pH5.6-fine": "Mesh levels at pH 5.6: coarse, medium and fine all converge (FSI radius 1.5715, 1.5771 and "
-                      "1.5804 mm; 8 coupling iterations on medium and fine). Before the full non-orthogonal "
-                      "correction the fine case's first kOmegaSST solve did not settle with the default numerics "
-                      "and the relaxed attempt hit the 600 s limit per OpenFOAM run (a clear error, no result).",
-}
+NOTES: dict[str, str] = {}
 
-CSV_FIELDS = ("case", "level", "stage", "pH", "outcome", "radius_no_fsi_mm", "radius_fsi_mm", "far", "converged",
-              "valve_closed", "coupling_iterations", "fluid_iterations", "stage_wall_time_s", "case_wall_time_s",
+PHYSICAL = ("open", "closed", "no_steady_state")  # the outcomes a case may end with (cosim.choices.StageOutcome)
+MARKERS = ("<!-- matrix:begin (scripts/robustness_matrix.py writes this part) -->", "<!-- matrix:end -->")
+
+CSV_FIELDS = ("case", "level", "stage", "pH", "outcome", "stage_outcome", "radius_no_fsi_mm", "radius_fsi_mm", "far",
+              "converged", "valve_closed", "coupling_iterations", "fluid_iterations", "stage_wall_time_s",
+              "case_wall_time_s",
               "error")
 
 
@@ -155,6 +177,24 @@ def _run_child(case_name: str, out: Path) -> int:
                        clear_error=False)
     (out / "outcome.json").write_text(json.dumps(summary, indent=2))
     return 0
+
+
+def judge(stages: list[dict], planned: int, error: str | None) -> list[str]:
+    """What keeps a case from passing: a stage without a physical outcome (``failed`` or none), a non-finite
+    number, fewer stages than planned, or a run error. Empty: the case passes."""
+    problems = []
+    for st in stages:
+        for k, v in st.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                problems.append(f"stage {st['stage']}: {k} = {v}")
+        if st.get("outcome") not in PHYSICAL:
+            problems.append(f"stage {st['stage']} pH {st['pH']}: outcome {st.get('outcome')!r}"
+                            + (f" ({st['outcome_detail']})" if st.get("outcome_detail") else ""))
+    if error:
+        problems.append(f"run error: {error}")
+    if len(stages) != planned:
+        problems.append(f"{len(stages)} of {planned} stages in results.json")
+    return problems
 
 
 def _run_case(case: Case, work: Path) -> dict:
@@ -187,47 +227,23 @@ def _run_case(case: Case, work: Path) -> dict:
             info["stages"] = res["stages"]
         except ValueError as exc:
             info["problems"].append(str(exc))
-    for st in info["stages"]:
-        for k, v in st.items():
-            if isinstance(v, float) and not math.isfinite(v):
-                info["problems"].append(f"stage {st['stage']}: {k} = {v}")
-        if not (st.get("converged") or st.get("valve_closed")):
-            info["problems"].append(f"stage {st['stage']} pH {st['pH']}: neither converged nor closed")
+    info["problems"] += judge(info["stages"], len(case.scene["stages"]["pH"]), info.get("error"))
     if info.get("error") and not info.get("clear_error", True):
         info["problems"].append(f"escaped exception: {info['error']}")
-    n_planned = len(case.scene["stages"]["pH"])
-    if not info.get("error") and len(info["stages"]) != n_planned:
-        info["problems"].append(f"{len(info['stages'])} of {n_planned} stages in results.json without an error")
-    if info["problems"]:
-        info["outcome"] = "FAIL"
-    elif info.get("error"):
-        info["outcome"] = "error (clear)"
-    elif any(st.get("valve_closed") for st in info["stages"]):
-        info["outcome"] = "ok (valve closed)"
-    else:
-        info["outcome"] = "ok"
+    info["outcome"] = "FAIL" if info["problems"] else "ok"
     (out / "info.json").write_text(json.dumps(info, indent=2))
     return info
-
-
-def _with_stopped_stage(info: dict) -> list[dict]:
-    """The stages in results.json, plus the stage a clear error stopped (pH only) so it shows in the table."""
-    stages = list(info["stages"])
-    case = next((c for c in CASES if c.name == info["case"]), None)
-    planned = case.scene["stages"]["pH"] if case else []
-    if info.get("error") and len(stages) < len(planned):
-        stages.append({"stage": len(stages) + 1, "pH": planned[len(stages)], "stopped": True})
-    return stages
 
 
 def _csv_rows(infos: list[dict]) -> list[dict]:
     rows = []
     for info in infos:
-        stages = _with_stopped_stage(info) or [{}]
+        stages = info["stages"] or [{}]
         for st in stages:
             rows.append({
                 "case": info["case"], "level": info["level"], "stage": st.get("stage"), "pH": st.get("pH"),
-                "outcome": info["outcome"], "radius_no_fsi_mm": st.get("radius_no_fsi_mm"),
+                "outcome": info["outcome"], "stage_outcome": st.get("outcome"),
+                "radius_no_fsi_mm": st.get("radius_no_fsi_mm"),
                 "radius_fsi_mm": st.get("radius_fsi_mm"), "far": st.get("far"), "converged": st.get("converged"),
                 "valve_closed": st.get("valve_closed"), "coupling_iterations": st.get("coupling_iterations"),
                 "fluid_iterations": st.get("fluid_iterations"), "stage_wall_time_s": st.get("wall_time_s"),
@@ -242,54 +258,73 @@ def _fmt(v, spec: str) -> str:
 
 
 def _markdown(infos: list[dict], subset: str, total_s: float) -> str:
+    """The matrix section of docs/robustness.md: the command, the requirement, one row per case."""
+    n_stages = sum(len(i["stages"]) for i in infos)
+    counts = {o: sum(s.get("outcome") == o for i in infos for s in i["stages"]) for o in (*PHYSICAL, "failed")}
     lines = [
-        "# Robustness matrix",
+        MARKERS[0],
+        "## The matrix",
         "",
-        f"`python scripts/robustness_matrix.py --subset {subset}` ({total_s / 60:.1f} min on a shared 2-core "
-        "machine, one OpenFOAM job at a time). Every case runs `cosim.runner.run_scene` in its own process with "
-        "a time limit. Requirement: each stage converged or reported as a closed valve, or the run stopped with "
-        "a clear framework error (exit 3 through the CLI); no NaN/inf in `results.json` (parsed with NaN "
-        "rejected); no hang. Residual histories: each stage's `coupling_history.json` in the run directory.",
+        f"`python scripts/robustness_matrix.py --subset {subset}`: {len(infos)} cases, {n_stages} stages, "
+        f"{total_s / 60:.1f} min on a shared 2-core machine, one case at a time; "
+        + ", ".join(f"{n} {o}" for o, n in counts.items()) + f"; {sum(i['outcome'] == 'FAIL' for i in infos)} "
+        "cases failed. Every case runs `cosim.runner.run_scene` in its own process with a time limit. "
+        "Requirement: every planned stage ends with a physical outcome (`open`, `closed` or `no_steady_state`), "
+        "none `failed`, no run error, no NaN/inf in `results.json` (parsed with NaN rejected), no hang. "
+        "Residual histories: each stage's `coupling_history.json`; the evidence of a closed-by-FSI or "
+        "no-steady-state stage: its `outcome.json` and half-states.",
         "",
-        "Gel-only cases (`effects.flow = false`) have no valve: contact keeps the radius at the pipe wall "
-        "(1.7 mm), `valve_closed` is only reported with the flow enabled. Two-way FSI cases use the paper's "
-        "valve (2000 Pa total-pressure inlet, IQN-ILS, `pressure_reference = outlet`) with one change each.",
+        "Gel-only cases (`effects.flow = false`) have no flow: their outcome is `closed` when the gel reaches "
+        "the wall (contact holds it at 1.7 mm). Two-way FSI cases use the paper's valve (2000 Pa total-pressure "
+        "inlet, IQN-ILS, the drained load) with the change named.",
         "",
-        "| case | what | mesh | stages (pH) | r no-FSI mm | r FSI mm | converged / closed | coupling it. "
-        "| fluid it. | wall s | outcome |",
+        "| case | what | mesh | stages (pH) | r no-FSI mm | r FSI mm | outcome per stage | coupling it. "
+        "| fluid it. | wall s | case |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for info in infos:
-        st = _with_stopped_stage(info)
+        st = info["stages"]
         ph = ", ".join(f"{s['pH']:g}" for s in st) or "-"
         r0 = ", ".join(_fmt(s.get("radius_no_fsi_mm"), ".4f") for s in st) or "-"
         r1 = ", ".join(_fmt(s.get("radius_fsi_mm"), ".4f") for s in st) or "-"
-        cc = ", ".join("stopped" if s.get("stopped") else ("C" if s.get("valve_closed") else "")
-                       + ("ok" if s.get("converged") else "NC") for s in st)
+        oc = ", ".join(str(s.get("outcome")) for s in st) or "-"
         it = sum(int(s.get("coupling_iterations") or 0) for s in st)
         fi = sum(int(s.get("fluid_iterations") or 0) for s in st)
-        outcome = info["outcome"]
-        if info.get("error"):
-            outcome += f": {info['error']}"
-        if info["problems"]:
-            outcome += " (" + "; ".join(info["problems"]) + ")"
-        lines.append(f"| {info['case']} | {info['what']} | {info['level']} | {ph} | {r0} | {r1} | {cc or '-'} "
-                     f"| {it} | {fi} | {info['wall_time_s']:.1f} | {outcome} |")
+        verdict = info["outcome"] + (" (" + "; ".join(info["problems"]) + ")" if info["problems"] else "")
+        lines.append(f"| {info['case']} | {info['what']} | {info['level']} | {ph} | {r0} | {r1} | {oc} "
+                     f"| {it} | {fi} | {info['wall_time_s']:.1f} | {verdict} |")
+    details = [(i["case"], s) for i in infos for s in i["stages"] if s.get("outcome_detail") and (
+        s.get("outcome") in ("no_steady_state", "failed") or (s.get("outcome") == "closed" and s.get("fsi") != "none"))]
     lines += [
         "",
-        "converged / closed per stage: `ok` converged, `Cok` converged and the valve is closed (contact with the "
-        "wall, blocked flow), `NC` not converged, `stopped` the stage a clear error ended. Coupling and fluid "
-        "iterations are summed over the stages "
-        "(fluid iterations: SIMPLE iterations over all attempts). Wall time includes the process start, the "
-        "closure-pH search after the stages and the figures. Numbers per stage: `benchmarks/robustness.csv`.",
+        "Coupling and fluid iterations are summed over the stages (fluid iterations: SIMPLE iterations over all "
+        "attempts). Wall time includes the process start, the closure-pH search after the stages and the "
+        "figures. Numbers per stage: `benchmarks/robustness.csv`.",
         "",
         "![robustness](robustness.png)",
         "",
     ]
+    if details:
+        lines += ["What ended each stage that is not simply open (the stage's `outcome_detail`):", ""]
+        lines += [f"- {case}, stage {s['stage']} (pH {s['pH']:g}), {s['outcome']}: {s['outcome_detail']}"
+                  for case, s in details] + [""]
     notes = [text for name, text in NOTES.items() if any(i["case"] == name for i in infos)]
     if notes:
-        lines += ["## What the cases show", ""] + [f"- {n}" for n in notes] + [""]
+        lines += ["What the cases show:", ""] + [f"- {n}" for n in notes] + [""]
+    lines.append(MARKERS[1])
     return "\n".join(lines)
+
+
+def write_section(doc: Path, section: str) -> None:
+    """Put ``section`` between the matrix markers of ``doc`` (appended when the markers are missing)."""
+    text = doc.read_text() if doc.is_file() else "# Robustness\n\n"
+    if MARKERS[0] in text and MARKERS[1] in text:
+        head, rest = text.split(MARKERS[0], 1)
+        tail = rest.split(MARKERS[1], 1)[1]
+        text = head + section + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    doc.write_text(text)
 
 
 def _figure(infos: list[dict], path: Path) -> None:
@@ -317,12 +352,13 @@ def _figure(infos: list[dict], path: Path) -> None:
     ax.set_ylabel("gel radius, mm (solid: no FSI, dashed: FSI, x: valve closed)")
     ax.set_title("radius per stage")
     ax.legend(fontsize=7, ncol=2, loc="center right")
-    colors = {"ok": "tab:green", "ok (valve closed)": "tab:blue", "error (clear)": "tab:orange", "FAIL": "tab:red"}
+    colors = {"ok": "tab:green", "FAIL": "tab:red"}
     names = [i["case"] for i in infos]
     bx.barh(names, [i["wall_time_s"] for i in infos], color=[colors[i["outcome"]] for i in infos])
     for y, i in enumerate(infos):
         it = sum(int(s.get("coupling_iterations") or 0) for s in i["stages"])
-        bx.text(i["wall_time_s"], y, f" {i['outcome']}, {it} it.", va="center", fontsize=7)
+        ends = ", ".join(str(s.get("outcome")) for s in i["stages"])
+        bx.text(i["wall_time_s"], y, f" {ends}; {it} it.", va="center", fontsize=7)
     bx.set_xscale("log")
     bx.invert_yaxis()
     bx.set_xlabel("wall time, s (label: outcome, coupling iterations)")
@@ -335,7 +371,7 @@ def _figure(infos: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--subset", choices=("ci", "full"), default="ci")
+    ap.add_argument("--subset", choices=("ci", "full", "live"), default="ci")
     ap.add_argument("--only", nargs="*", help="rerun only these cases; the others are taken from --work if there")
     ap.add_argument("--work", help="directory for the runs (default: a temporary one)")
     ap.add_argument("--csv", default=str(ROOT / "benchmarks" / "robustness.csv"))
@@ -369,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
             w.writerow({k: ("" if v is None else v) for k, v in row.items()})
     docs = Path(args.docs)
     _figure(infos, docs / "robustness.png")
-    (docs / "robustness.md").write_text(_markdown(infos, args.subset, total))
+    write_section(docs / "robustness.md", _markdown(infos, args.subset, total))
     print(f"wrote {csv_path}, {docs / 'robustness.png'}, {docs / 'robustness.md'}; runs in {work}")
     return 1 if any(i["outcome"] == "FAIL" for i in infos) else 0
 

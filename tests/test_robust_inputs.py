@@ -401,22 +401,6 @@ def test_valve_closed_without_fsi_but_reopened_by_the_load_is_reported_open(tmp_
     assert st["far"] is None
 
 
-def test_committed_robustness_matrix_has_no_failures():
-    """benchmarks/robustness.csv (scripts/robustness_matrix.py --subset full): every case passed its requirement."""
-    import csv
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "robustness.csv"
-    assert path.is_file(), "benchmarks/robustness.csv is committed; regenerate it with scripts/robustness_matrix.py"
-    rows = list(csv.DictReader(path.open()))
-    assert rows
-    for row in rows:
-        assert row["outcome"] != "FAIL", row
-        for key in ("radius_no_fsi_mm", "radius_fsi_mm", "far", "stage_wall_time_s"):
-            assert row[key] == "" or math.isfinite(float(row[key])), (key, row)
-        if row["outcome"].startswith("ok"):
-            assert row["converged"] == "True" or row["valve_closed"] == "True", row
-
-
 def test_vtu_of_a_state_with_nodal_J_below_one_is_written_and_finite(tmp_path):
     """Nodal J < 1 (possible at corners of strongly deformed elements) must not stop a run at its VTU output."""
     import meshio
