@@ -1,17 +1,29 @@
-"""The pH at which the valve closes: without FSI by bisection on the gel alone, with FSI by extrapolation."""
+"""The pH at which the valve closes: without FSI by bisection on the gel alone; with FSI by stepping and
+bisecting in pH with the coupled solver (``closure_fsi``, when the scene's ``[closure] fsi`` asks), and by
+the paper's kind of extrapolation (always, as an estimate beside it)."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from .bridge import gel_solver, mm
+import numpy as np
+
+from . import casedir
+from .bridge import FluidFactory, gel_solver, mm
+from .coupling import make_accelerator
 from .errors import CosimError
+from .plan import make_plan
 from .progress import Reporter
 from .scene import Scene
-from .stage import StageResult
+from .stage import CLOSURE_GAP_FRACTION, StageResult, StageRun, run_stage
 
-__all__ = ["closure_estimate", "closure_no_fsi", "closure_summary"]
+__all__ = ["closure_estimate", "closure_no_fsi", "closure_summary", "closure_fsi", "ClosureSearchResult"]
 
 
 def closure_estimate(pH: Sequence[float], radius_mm: Sequence[float | None], pipe_radius_mm: float) -> float | None:
@@ -35,11 +47,13 @@ def closure_estimate(pH: Sequence[float], radius_mm: Sequence[float | None], pip
     return float(p2 + g2 * (p2 - p1) / (g1 - g2))
 
 
-def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3) -> float | None:
-    """The pH (to ``tol``) where the unloaded gel's effective radius reaches the pipe, searching upwards from
-    ``start_pH`` in steps of 0.25 and bisecting; ``state``: a gel state to continue from (None: the reference).
-    None when the gel stays clear of the wall up to pH 14."""
-    pipe = mm(scene.geometry.pipe_radius_mm)
+def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3, gap_fraction: float = 0.0
+                   ) -> float | None:
+    """The pH (to ``tol``) where the unloaded gel's effective radius reaches the pipe (less ``gap_fraction``
+    of its radius: cosim.stage.CLOSURE_GAP_FRACTION gives where a stage calls the valve closed), searching
+    upwards from ``start_pH`` in steps of 0.25 and bisecting; ``state``: a gel state to continue from (None:
+    the reference). None when the gel stays clear of the wall up to pH 14."""
+    pipe = mm(scene.geometry.pipe_radius_mm) * (1.0 - gap_fraction)
     gel = gel_solver(scene, contact=False)
     if state is not None:
         gel.set_state(state)
@@ -94,4 +108,148 @@ def closure_summary(scene: Scene, results: Sequence[StageResult], state: Any, re
     except (CosimError, GelConvergenceError) as exc:
         info["pH_no_fsi"] = None
         info["method_no_fsi"] = f"not found: {exc}"
+    try:  # where the stages call the unloaded valve closed: the gap below CLOSURE_GAP_FRACTION of the pipe
+        info["pH_no_fsi_blocked"] = closure_no_fsi(scene, state, results[-1].pH, gap_fraction=CLOSURE_GAP_FRACTION)
+    except (CosimError, GelConvergenceError):
+        info["pH_no_fsi_blocked"] = None
     return info
+
+
+@dataclass
+class ClosureSearchResult:
+    """The coupled valve's closure (and reopening) pH with its bracket and every probe."""
+
+    pH_fsi: float | None = None
+    bracket: tuple[float, float] | None = None
+    closing_outcome: str | None = None  # what the first not-open probe ended with: closed or no_steady_state
+    pH_reopen: float | None = None
+    reopen_bracket: tuple[float, float] | None = None
+    note: str = ""
+    probes: list[dict] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        hysteresis = (None if self.pH_fsi is None or self.pH_reopen is None
+                      else round(self.pH_fsi - self.pH_reopen, 6))
+        return {"pH_fsi": self.pH_fsi, "pH_fsi_bracket": self.bracket, "fsi_closing_outcome": self.closing_outcome,
+                "pH_fsi_reopen": self.pH_reopen, "pH_fsi_reopen_bracket": self.reopen_bracket,
+                "hysteresis_pH": hysteresis, "fsi_search_note": self.note, "probes_fsi": self.probes}
+
+
+class _Prober:
+    """Runs one coupled stage at a pH (a probe) in ``out/closure-fsi``; keeps the gel's unloaded state of
+    the last open probe (the next one continues from it) and the coupled state of the last closed one."""
+
+    def __init__(self, scene: Scene, out: Path, gel: Any, prev_fluid_case: Path | None, reporter: Reporter,
+                 fluid_factory: FluidFactory):
+        self.scene, self.dir, self.gel, self.reporter, self.fluid_factory = scene, out / "closure-fsi", gel, \
+            reporter, fluid_factory
+        self.prev_fluid_case = prev_fluid_case
+        c = scene.coupling
+        self.accelerator = make_accelerator(c.acceleration, c.relaxation, reuse=c.reuse_stages,
+                                            first_step=c.first_step)
+        self.probes: list[dict] = []
+        self.closed_state: Any = None
+
+    def __call__(self, pH: float, *, start: Any = None, direction: str = "closing") -> StageResult:
+        k = len(self.probes) + 1
+        stage = dataclasses.replace(make_plan(self.scene.replace("stages", pH=[pH])).stages[0], index=k)
+        sdir = self.dir / f"probe-{k:02d}-{direction}-pH{pH:.3f}"
+        sdir.mkdir(parents=True, exist_ok=True)
+        kept: dict[str, Any] = {}
+        before = self.gel.get_state()
+
+        def keep(state: Any, profile: np.ndarray) -> None:
+            kept["state"] = state
+
+        self.reporter.line(f"closure with FSI, probe {k} ({direction}): pH {pH:.4f}")
+        t0 = time.monotonic()
+        res = run_stage(StageRun(scene=self.scene, stage=stage, sdir=sdir, gel=self.gel,
+                                 prev_fluid_case=self.prev_fluid_case, accelerator=self.accelerator,
+                                 reporter=self.reporter, fluid_factory=self.fluid_factory, start=start,
+                                 on_coupled=keep))
+        if (sdir / "fluid").is_dir():
+            self.prev_fluid_case = sdir / "fluid"
+        if res.outcome == "closed":
+            self.closed_state = kept.get("state")
+        elif res.outcome != "open":
+            self.gel.set_state(before)  # no steady state here: continue the search from the last open gel
+        self.probes.append({"pH": pH, "direction": direction, "outcome": res.outcome,
+                            "radius_no_fsi_mm": res.radius_no_fsi_mm, "radius_fsi_mm": res.radius_fsi_mm,
+                            "coupling_iterations": res.coupling_iterations,
+                            "wall_time_s": round(time.monotonic() - t0, 2), "directory": sdir.name,
+                            "detail": res.outcome_detail})
+        casedir.atomic_write_text(self.dir / "probes.json", json.dumps(self.probes, indent=2))
+        self.reporter.line(f"closure with FSI, probe {k}: pH {pH:.4f} {res.outcome}")
+        return res
+
+
+def closure_fsi(scene: Scene, out: Path, gel: Any, start_pH: float, *, reporter: Reporter,
+                fluid_factory: FluidFactory, prev_fluid_case: Path | None = None) -> ClosureSearchResult:
+    """The pH where the coupled valve stops being open: probes (coupled stages) from ``start_pH`` upwards in
+    steps of ``scene.closure.step_pH`` up to ``max_pH``, then bisection of the bracket [last open, first
+    not open] to ``tolerance_pH``; ``gel`` continues from its unloaded state at ``start_pH``.
+
+    With ``scene.closure.reopen`` the search then steps down from the closed coupled state (each probe
+    starts from the previous probe's closed gel, not from the unloaded one) until the valve opens, and
+    bisects that bracket too: a closing pH above the reopening one is a hysteresis. Each probe is a stage
+    directory under ``out/closure-fsi`` (probes.json lists them).
+    """
+    cfg = scene.closure
+    probe = _Prober(scene, out, gel, prev_fluid_case, reporter, fluid_factory)
+    result = ClosureSearchResult(probes=probe.probes)
+    lo, lo_state, hi = start_pH, gel.get_state(), None
+    p = start_pH
+    while p < cfg.max_pH - 1e-12:
+        p = min(p + cfg.step_pH, cfg.max_pH)
+        res = probe(p)
+        if res.outcome != "open":
+            hi, result.closing_outcome = p, res.outcome
+            break
+        lo, lo_state = p, gel.get_state()
+    if hi is None:
+        result.note = f"the coupled valve stays open up to pH {cfg.max_pH:g} (closure.max_pH)"
+        return result
+    closed_state = probe.closed_state
+    while hi - lo > cfg.tolerance_pH:
+        mid = 0.5 * (lo + hi)
+        gel.set_state(lo_state)
+        res = probe(mid)
+        if res.outcome == "open":
+            lo, lo_state = mid, gel.get_state()
+        else:
+            hi, result.closing_outcome = mid, res.outcome
+            closed_state = probe.closed_state if res.outcome == "closed" else closed_state
+    result.pH_fsi, result.bracket = 0.5 * (lo + hi), (lo, hi)
+    if cfg.reopen:
+        _reopen(scene, probe, result, hi, closed_state, start_pH)
+    return result
+
+
+def _reopen(scene: Scene, probe: _Prober, result: ClosureSearchResult, closed_pH: float, closed_state: Any,
+            floor_pH: float) -> None:
+    """Step down from the closed coupled valve at ``closed_pH`` until it opens; bisect that bracket."""
+    cfg = scene.closure
+    if result.closing_outcome != "closed" or closed_state is None:
+        result.note = (f"no reopening search: the valve stops being open at pH {closed_pH:.4f} with outcome "
+                       f"{result.closing_outcome}, not a closed coupled state to start from")
+        return
+    hi, hi_state, lo = closed_pH, closed_state, None
+    p = closed_pH
+    while p > floor_pH + 1e-12:
+        p = max(p - cfg.step_pH, floor_pH)
+        res = probe(p, start=hi_state, direction="reopening")
+        if res.outcome != "closed":
+            lo = p
+            break
+        hi, hi_state = p, probe.closed_state
+    if lo is None:
+        result.note = f"the closed valve stays closed down to pH {floor_pH:g} (the last stage's)"
+        return
+    while hi - lo > cfg.tolerance_pH:
+        mid = 0.5 * (lo + hi)
+        res = probe(mid, start=hi_state, direction="reopening")
+        if res.outcome == "closed":
+            hi, hi_state = mid, probe.closed_state
+        else:
+            lo = mid
+    result.pH_reopen, result.reopen_bracket = 0.5 * (lo + hi), (lo, hi)

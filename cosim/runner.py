@@ -76,6 +76,7 @@ def _stage_inputs(scene: Scene, stage: StagePlan) -> dict:
     d = scene.to_dict()
     d.pop("name")
     d["stages"] = None  # a stage depends on its own pH and its predecessors, not on later stages
+    d.pop("closure", None)  # the closure search runs after the stages and changes none of them
     # the levels' cell counts, not only their names: a redefined level must not reuse old results
     levels = {"fluid": dataclasses.asdict(FLUID_LEVELS[scene.mesh.fluid]), "gel": GEL_LEVELS[scene.mesh.solid]}
     return {"scene": d, "pH": stage.pH, "plan": stage.fsi, "model": stage.flow_model, "levels": levels,
@@ -210,7 +211,7 @@ def run_scene(
                                               first_step=c.first_step))
         error = _run_stages(scene, plan, out, progress, resume=resume, reporter=reporter,
                             fluid_factory=fluid_factory)
-        return _finish(scene, plan, out, progress, error, reporter)
+        return _finish(scene, plan, out, progress, error, reporter, fluid_factory)
     finally:
         lock.release()
 
@@ -306,7 +307,7 @@ def _reuse(sdir: Path, key: str, stage: StagePlan, check: casedir.StageCheck, pr
 
 
 def _finish(scene: Scene, plan: Plan, out: Path, progress: _Progress, error: CosimError | None,
-            reporter: Reporter) -> RunOutcome:
+            reporter: Reporter, fluid_factory: FluidFactory = fluid_solver) -> RunOutcome:
     """The closure estimates, results.json / results.csv and the figures of a run that ended with ``error``."""
     extra: dict[str, Any] = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm,
                              "pressure_drop_pa": scene.fluid.inlet_pressure_pa - scene.fluid.outlet_pressure_pa,
@@ -316,6 +317,8 @@ def _finish(scene: Scene, plan: Plan, out: Path, progress: _Progress, error: Cos
     if error is None and progress.results and scene.effects.swelling and scene.effects.flow:
         state = progress.gel.get_state() if progress.gel is not None else None
         extra["closure"] = closure_summary(scene, progress.results, state, reporter)
+        if scene.closure.fsi:
+            error = _closure_with_fsi(scene, out, progress, state, extra["closure"], reporter, fluid_factory)
     try:
         results = _write_results(out, scene, plan, progress.results, extra)
     except OutputWriteError as exc:  # the disk is still full: keep what is on disk, report the first error
@@ -329,6 +332,41 @@ def _finish(scene: Scene, plan: Plan, out: Path, progress: _Progress, error: Cos
         except Exception as exc:  # figures are a convenience; never lose results over them
             reporter.line(f"figures not written: {exc}")
     return RunOutcome(out=out, results=results, reused_stages=progress.reused, error=error)
+
+
+def _closure_with_fsi(scene: Scene, out: Path, progress: _Progress, state: Any, closure: dict, reporter: Reporter,
+                      fluid_factory: FluidFactory) -> CosimError | None:
+    """The coupled closure search (cosim.closure.closure_fsi) after the stages, into ``closure``; its
+    error (a solver failure in a probe) is the run's, with every stage kept."""
+    from .closure import closure_fsi
+    from .ownership import remove_entry
+
+    last = progress.results[-1]
+    if last.outcome != "open":
+        closure["fsi_search_note"] = (f"no search: the last stage (pH {last.pH:g}) is already {last.outcome}; "
+                                      "the closure lies at or below it")
+        return None
+    search_dir = out / "closure-fsi"
+    if search_dir.exists() or search_dir.is_symlink():
+        remove_entry(search_dir)  # an earlier search's probes (inside the run directory cosim owns)
+    progress.gel.set_state(state)
+    try:
+        found = closure_fsi(scene, out, progress.gel, last.pH, reporter=reporter, fluid_factory=fluid_factory,
+                            prev_fluid_case=progress.prev_fluid_case)
+    except CosimError as exc:
+        return exc
+    except OSError as exc:
+        return _os_error(exc)
+    except _gel_failure() as exc:
+        return ConvergenceError(f"closure search with FSI: {exc}", reached={"pH": exc.reached_pH})
+    closure.update(found.to_dict())
+    closure["method_fsi_search"] = (f"coupled stages stepping up from pH {last.pH:g} by {scene.closure.step_pH:g}, "
+                                    f"then bisection to {scene.closure.tolerance_pH:g} (probes in closure-fsi/)")
+    if found.pH_fsi is not None:
+        reporter.line(f"valve closes with FSI at pH {found.pH_fsi:.3f} ({found.closing_outcome})")
+    if found.pH_reopen is not None:
+        reporter.line(f"the closed valve reopens at pH {found.pH_reopen:.3f}")
+    return None
 
 
 def _gel_failure() -> type[Exception]:

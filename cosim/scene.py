@@ -48,6 +48,7 @@ __all__ = [
     "Effects",
     "Coupling",
     "MeshSettings",
+    "ClosureSearch",
     "MESH_LEVELS",
     "load_scene",
     "parse_scene",
@@ -151,6 +152,23 @@ class Coupling:
 
 
 @dataclass(frozen=True)
+class ClosureSearch:
+    """The pH at which the valve closes, searched after the stages (cosim.closure).
+
+    Without FSI the gel alone is bisected (always: it costs a second). With FSI (``fsi = true``) the
+    coupled solver steps up in pH from the last stage by ``step_pH`` until the valve is no longer open,
+    then bisects to ``tolerance_pH``: a flow solve and a coupling loop per probe, so only when asked.
+    ``reopen = true`` then steps down from the closed state until the valve opens again (the hysteresis).
+    """
+
+    fsi: bool = False
+    step_pH: float = 0.25
+    tolerance_pH: float = 0.01
+    max_pH: float = 9.0
+    reopen: bool = False
+
+
+@dataclass(frozen=True)
 class MeshSettings:
     """Mesh refinement level, shared by the gel and the fluid unless overridden."""
 
@@ -179,6 +197,7 @@ class Scene:
     effects: Effects = field(default_factory=Effects)
     coupling: Coupling = field(default_factory=Coupling)
     mesh: MeshSettings = field(default_factory=MeshSettings)
+    closure: ClosureSearch = field(default_factory=ClosureSearch)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scene as plain data (tuples become lists)."""
@@ -203,6 +222,7 @@ _SECTIONS: dict[str, type] = {
     "effects": Effects,
     "coupling": Coupling,
     "mesh": MeshSettings,
+    "closure": ClosureSearch,
 }
 
 _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
@@ -238,6 +258,9 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
     ("coupling", "reuse_stages"): (0, 100, True, True),
+    ("closure", "step_pH"): (0.0, 7.0, False, True),
+    ("closure", "tolerance_pH"): (0.0, 1.0, False, True),
+    ("closure", "max_pH"): (0.0, 14.0, True, True),
     # the gel's parameters: the material's own table (one source for the scene check and the solver)
     **{("gel", name): bounds for name, bounds in MATERIAL_RANGES.items()},
 }
@@ -364,6 +387,12 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs flow = true")
     if not scene.effects.swelling and scene.effects.fsi != "none":
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs swelling = true (a gel to deform)")
+    if scene.closure.fsi and scene.effects.fsi != "two-way":
+        raise SceneError("closure.fsi", f"the closure search with FSI needs effects.fsi = 'two-way', got "
+                                        f"'{scene.effects.fsi}'")
+    if scene.closure.reopen and not scene.closure.fsi:
+        raise SceneError("closure.reopen", "the reopening search starts from the closed coupled valve: it needs "
+                                           "closure.fsi = true")
 
 
 def _check_flow_scales(scene: Scene) -> None:

@@ -20,7 +20,7 @@ import io
 import json
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -136,6 +136,12 @@ class StageRun:
     accelerator: Accelerator
     reporter: Reporter
     fluid_factory: FluidFactory
+    #: A loaded gel state (solid.SolidState) to start the coupling from instead of the unloaded gel, e.g. a
+    #: closed valve's (the reopening search of cosim.closure); its outer profile is the first iterate.
+    start: Any = None
+    #: Called with the coupled gel state and profile of a converged two-way stage, before the gel goes back
+    #: to its unloaded state (the next stage continues from that one).
+    on_coupled: Callable[[Any, np.ndarray], None] | None = None
 
 
 def flow_area_reduction(pipe_radius: float, r_no_fsi: float, r_fsi: float) -> float:
@@ -248,6 +254,9 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
             and not first_load.closed):
         initial = _predicted_profile(run.prev_fluid_case.parent, profile, res.drag_no_fsi_n, pipe)
     res.predicted_start = initial is not None
+    if run.start is not None:  # from a given loaded state (a closed valve): its profile is the first iterate
+        run.gel.set_state(run.start)
+        initial = np.asarray(run.gel.surface_points(), dtype=float)
     log = _IterationLog(run, fluid)
     try:
         if stage.fsi == "one-way":
@@ -269,6 +278,8 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
     res.fluid_iterations = fluid.iterations + res.fluid_iterations
     res.fluid_time_s = fluid.wall_time_s + (res.fluid_time_s or 0.0)
     res.solid_time_s = solid.wall_time_s + (res.solid_time_s or 0.0)
+    if run.on_coupled is not None and res.converged and final_profile is not None:
+        run.on_coupled(run.gel.get_state(), np.asarray(final_profile, dtype=float))
     _write_coupled_files(run, res, profile, None if final_profile is None else np.asarray(final_profile, dtype=float))
 
 

@@ -111,3 +111,44 @@ def test_a_gel_without_equilibrium_under_the_flow_is_no_steady_state_not_an_erro
     half = evidence["open_half"]
     assert 0.0 < half["limit_load_factor"] < 1.0
     assert any(lp["kind"] == "maximum" for lp in half["limit_points"])
+
+
+# ------------------------------------------------------------------------------------------------------
+# the closure pH with FSI: coupled stages stepping and bisecting in pH (cosim.closure.closure_fsi)
+def _closure_run(tmp_path, name, cls, first_pH=6.0, **effects):
+    out = tmp_path / name
+    scene = _scene(name, [first_pH], effects=effects, closure={"fsi": True, "step_pH": 0.25, "tolerance_pH": 0.01,
+                                                          "reopen": True})
+    outcome = run_scene(parse_scene(scene), out, fluid_factory=_factory(cls))
+    assert outcome.error is None, outcome.error
+    closure = json.loads((out / "results.json").read_text())["closure"]
+    probes = json.loads((out / "closure-fsi" / "probes.json").read_text())
+    return closure, probes
+
+
+def test_with_a_load_free_flow_the_coupled_closure_is_the_gel_alones(tmp_path):
+    """A flow that puts no load on the gel: the coupled valve closes where the unloaded gel's gap falls below
+    the stages' closure gap, so the coupled search must bracket the gel-alone bisection for that gap
+    (closure_no_fsi, to 1e-3), below the pH where it touches the wall."""
+    closure, probes = _closure_run(tmp_path, "null", _UniformFluid, pressure_reference="drained")
+    lo, hi = closure["pH_fsi_bracket"]
+    assert hi - lo <= 0.01 + 1e-9
+    assert lo - 1e-3 <= closure["pH_no_fsi_blocked"] <= hi + 1e-3
+    assert closure["pH_no_fsi_blocked"] < closure["pH_no_fsi"]
+    assert closure["fsi_closing_outcome"] in ("closed", "no_steady_state")
+    assert all(p["outcome"] == "open" for p in probes if p["direction"] == "closing" and p["pH"] <= lo)
+    # every probe is a stage directory with its own results
+    assert all((tmp_path / "null" / "closure-fsi" / p["directory"] / "profile_no_fsi.csv").is_file() for p in probes)
+
+
+def test_suction_closes_the_coupled_valve_at_a_lower_pH_than_the_gel_alone(tmp_path):
+    """300 Pa of suction on the open valve's gel (the paper's transfer, a traction) inflates it towards the
+    wall: the coupled valve stops being open at a lower pH than the unloaded gel's gap closes."""
+
+    class _Suction(_UniformFluid):
+        p = -300.0
+
+    closure, probes = _closure_run(tmp_path, "suction", _Suction, first_pH=5.6, pressure_reference="outlet")
+    assert closure["pH_fsi"] is not None and closure["pH_no_fsi"] is not None
+    assert closure["pH_fsi"] < closure["pH_no_fsi_blocked"] - 0.02, closure
+    assert closure["hysteresis_pH"] is None or closure["hysteresis_pH"] >= -0.01
