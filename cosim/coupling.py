@@ -529,7 +529,10 @@ def couple(
     shape its mesher cannot take, extrapolated from secant columns of another stage), the accelerator
     forgets its columns and the loop takes the gel's own answer x~ (an equilibrium shape) instead; the
     history entry says so (``restarted``). Each entry records whether the fluid's load was a closed
-    (blocked) valve (``closed``), for the stage's classification of a chattering valve. ``on_iteration``
+    (blocked) valve (``closed``, a load attribute), for the stage's classification of a chattering valve;
+    after a closed valve's load the next iterate is the gel's answer itself (the load is piecewise
+    constant in the iterate, so substitution is exact there) and the accelerator forgets its columns, which
+    describe the open valve's map. ``on_iteration``
     may return a reason to stop (a non-empty string): the loop then ends unconverged with that message.
     """
     checkpoint = (copy.deepcopy(solid.get_state()), copy.deepcopy(fluid.get_state()))
@@ -576,6 +579,12 @@ def couple(
             if res < tolerance and dforce < tolerance and settled:
                 return CouplingResult(True, k, x_tilde.reshape(shape), load, history, "converged")
             force_prev, res_prev = force, res
+            if entry["closed"]:  # a blocked valve's load barely depends on the iterate: substitution is exact
+                accelerator.forget()  # and the secant columns describe the open valve's map, not this one
+                x = x_tilde.reshape(shape).copy()
+                continue
+            if len(history) > 1 and history[-2]["closed"]:  # back to an open valve: learn its map afresh
+                accelerator.forget()
             x = _admissible_next(fluid, accelerator, x.ravel(), x_tilde, entry, shape).reshape(shape)
     except Exception:
         solid.set_state(checkpoint[0])

@@ -31,7 +31,7 @@ from . import casedir
 from .bridge import FluidFactory, fluid_tolerance, mm
 from .choices import StageOutcome
 from .coupling import Accelerator, InexactFluid, couple
-from .errors import ConvergenceError
+from .errors import ConvergenceError, MeshError
 from .export import export_fluid_vtu, write_pvd
 from .participants import (
     FlowDriver,
@@ -267,6 +267,17 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
         if solid.no_equilibrium is None or solid.no_equilibrium[0] is not exc:
             raise  # a Newton failure: the stage failed
         final_profile = _without_equilibrium(run, res, solid, len(log.logged) + 1)
+    except MeshError as exc:  # the fluid mesh cannot follow an iterate: physics only if the shape runs away
+        drift = _drift(log.logged)
+        if drift is None:
+            raise
+        final_profile = None
+        res.coupling_iterations, res.converged, res.valve_closed = len(log.logged), False, False
+        res.outcome, res.outcome_detail = "no_steady_state", f"{drift}, until the fluid mesh cannot follow it ({exc})"
+        run.reporter.line(f"stage {stage.index}: no steady state: {res.outcome_detail}")
+        _write_evidence(run, {"outcome": "no_steady_state", "reason": res.outcome_detail,
+                              "history": "coupling_history.json",
+                              "last_gel": f"iterations/gel_{len(log.logged):02d}.vtu"})
     else:
         _record_coupled(run, res, np.asarray(final_profile, dtype=float), load, iterations, converged)
         res.outcome, res.outcome_detail = _outcome(run, res, log)
@@ -306,10 +317,32 @@ def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[Stage
                               "closed_half": f"iterations/gel_{opened[-1]:02d}.vtu",
                               "history": "coupling_history.json"})
         return "no_steady_state", detail
+    drift = _drift(log.logged)
+    if drift is not None:
+        _write_evidence(run, {"outcome": "no_steady_state", "reason": drift, "history": "coupling_history.json"})
+        return "no_steady_state", drift
     last = log.logged[-1] if log.logged else {}
     return "failed", (f"the coupling loop did not converge in {res.coupling_iterations} iterations (residual "
                       f"{last.get('residual', float('nan')):.3g}, tolerance {run.scene.coupling.tolerance:g}); "
                       f"history: {run.sdir / 'coupling_history.json'}")
+
+
+def _drift(history: list[dict], window: int = 8) -> str | None:
+    """The evidence that a coupling loop has no fixed point to find, or None: over its last ``window``
+    iterations the residual did not halve while the gel's displacement kept growing (at least 5 of 7
+    increments up, by more than 5% in all): the flow pushes the gel on, iteration after iteration."""
+    if len(history) < window:
+        return None
+    last = history[-window:]
+    res = [e["residual"] for e in last]
+    disp = np.array([e["max_displacement"] for e in last])
+    steps = np.diff(disp)
+    if res[-1] < 0.5 * res[0] or np.sum(steps > 0) < window - 3 or disp[-1] < 1.05 * disp[0]:
+        return None
+    return (f"the coupled iteration finds no fixed point: over iterations {last[0]['iteration']}-"
+            f"{last[-1]['iteration']} the residual stays at {res[-1]:.2g} (from {res[0]:.2g}) while the gel moves on "
+            f"by {(disp[-1] - disp[0]) / (window - 1) * 1e6:.0f} um per iteration (peak displacement "
+            f"{disp[-1] * 1e3:.3f} mm): the flow keeps pushing the gel further")
 
 
 def _without_equilibrium(run: StageRun, res: StageResult, solid: GelSolid, iteration: int) -> np.ndarray | None:

@@ -3,7 +3,8 @@
 The loads are the first coupling loads of coarse runs at pH 4.15 (tests/data/gel_loads/README.md): the soft
 gel (Nv = 2.5e-4) at the paper's 2000 Pa and at 20 kPa, the paper's gel (Nv = 1e-3) at 20 kPa, each with the
 paper's transfer (gauge pressure to the outlet) and, at 20 kPa, with pressure_reference = mean (the uniform
-part removed); the paper's gel at 2000 Pa is the stable reference, and the soft gel at 2000 Pa without the
+part removed) and drained (the default transfer, the solvent's potential v p on the surface); the paper's
+gel at 2000 Pa is the stable reference, and the soft gel at 2000 Pa without the
 wall shows what a stage without contact (cosim.plan turns the wall off when the unloaded gel stays below 0.9
 of the pipe radius) computes. Each case runs ``GelShellSolver.solve``
 with its default continuation (load steps, arc-length where they fail) on the coarse gel mesh with the wall
@@ -41,7 +42,7 @@ class Case:
     label: str
     Nv: float
     load_file: str
-    reference: str  # "outlet" or "mean"
+    reference: str  # "outlet", "mean" or "drained" (the default transfer)
     wall: bool = True  # False: no pipe wall (how cosim.plan runs a stage whose unloaded gel is far from it)
 
 
@@ -52,6 +53,8 @@ CASES = (
     Case("paper-20kPa", "paper gel, 20 kPa, outlet", 1e-3, "paper20k", "outlet"),
     Case("paper-2000Pa", "paper gel, 2000 Pa, outlet", 1e-3, "paper2000", "outlet"),
     Case("soft-2000Pa-nowall", "soft gel, 2000 Pa, outlet, no wall", 2.5e-4, "soft2000", "outlet", wall=False),
+    Case("soft-2000Pa-drained", "soft gel, 2000 Pa, drained", 2.5e-4, "soft2000", "drained"),
+    Case("soft-20kPa-drained", "soft gel, 20 kPa, drained", 2.5e-4, "soft20k", "drained"),
 )
 
 
@@ -60,6 +63,8 @@ def surface_load(case: Case) -> SurfaceLoad:
     d = np.genfromtxt(LOADS / f"{case.load_file}-pH4.15.csv", delimiter=",", names=True)
     order = np.argsort(d["theta"])
     p, area = d["pressure_pa"][order], d["area_m2"][order]
+    if case.reference == "drained":  # the gauge pressure as the solvent's potential v p (cosim.participants)
+        return SurfaceLoad(d["theta"][order], p, drained=True)
     p_ref = 0.0 if case.reference == "outlet" else float(np.sum(p * area) / np.sum(area))
     return SurfaceLoad(d["theta"][order], p - p_ref)
 

@@ -205,7 +205,8 @@ def test_full_disk_outside_casedir_exits_4_with_one_clear_line(tmp_path, monkeyp
     first = err.strip().splitlines()[0]
     assert first.startswith("cosim: output not written: cannot write output")
     assert "No space left on device" in first and "gel_no_fsi.vtu" in first
-    assert [s["stage"] for s in _read_results(out)["stages"]] == [1]
+    stages = _read_results(out)["stages"]
+    assert [s["stage"] for s in stages if s["outcome"] != "failed"] == [1]
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -223,7 +224,9 @@ def test_gel_newton_failure_is_a_clear_error_not_a_traceback(tmp_path, monkeypat
     outcome = run_scene(parse_scene(SWELL3), tmp_path / "api")
     assert isinstance(outcome.error, ConvergenceError)
     assert outcome.error.reached["target_pH"] == 5.0
-    assert [s["stage"] for s in _read_results(tmp_path / "api")["stages"]] == [1]
+    stages = _read_results(tmp_path / "api")["stages"]
+    assert [(s["stage"], s["outcome"]) for s in stages] == [(1, "open"), (2, "failed")]
+    assert "Newton failed" in stages[1]["outcome_detail"]
 
     scene = tmp_path / "s.toml"
     scene.write_text(scene_to_toml(parse_scene(SWELL3)))
@@ -259,7 +262,8 @@ def test_non_finite_fluid_load_stops_the_stage_clearly(tmp_path):
     assert isinstance(outcome.error, ConvergenceError)
     assert "finite" in str(outcome.error)
     res = _read_results(tmp_path)
-    assert res["complete"] is False and res["stages"] == []
+    assert res["complete"] is False and [s["outcome"] for s in res["stages"]] == ["failed"]
+    assert res["stages"][0]["radius_fsi_mm"] is None
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -345,7 +349,8 @@ def test_a_non_finite_result_fails_its_stage_naming_the_quantity(tmp_path):
     assert isinstance(outcome.error, ConvergenceError)
     assert "non-finite max_velocity_no_fsi_ms" in str(outcome.error)
     res = _read_results(tmp_path)
-    assert res["complete"] is False and res["stages"] == []
+    assert res["complete"] is False and [s["outcome"] for s in res["stages"]] == ["failed"]
+    assert res["stages"][0]["radius_fsi_mm"] is None
     status = json.loads(next(tmp_path.glob("stage-01-*")).joinpath("status.json").read_text())
     assert status["status"] == "failed" and "max_velocity_no_fsi_ms" in status["error"]
 

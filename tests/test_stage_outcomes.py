@@ -152,3 +152,20 @@ def test_suction_closes_the_coupled_valve_at_a_lower_pH_than_the_gel_alone(tmp_p
     assert closure["pH_fsi"] is not None and closure["pH_no_fsi"] is not None
     assert closure["pH_fsi"] < closure["pH_no_fsi_blocked"] - 0.02, closure
     assert closure["hysteresis_pH"] is None or closure["hysteresis_pH"] >= -0.01
+
+
+def test_drift_is_told_from_slow_convergence():
+    """The evidence of a coupling loop without a fixed point: the residual does not halve over 8 iterations
+    while the displacement keeps growing; a loop converging (residual falling) is never called that."""
+    from cosim.stage import _drift
+
+    def history(res, disp):
+        return [{"iteration": i + 1, "residual": r, "max_displacement": d} for i, (r, d) in enumerate(zip(res, disp))]
+
+    creeping = history([5e-2 * 0.95**k for k in range(10)], [1.2e-3 + 4e-5 * k for k in range(10)])
+    assert _drift(creeping) is not None and "no fixed point" in _drift(creeping)
+    converging = history([5e-2 * 0.7**k for k in range(10)], [1.2e-3 + 4e-5 * (1 - 0.7**k) for k in range(10)])
+    assert _drift(converging) is None
+    oscillating = history([3e-2] * 10, [1.2e-3 + (4e-5 if k % 2 else 0.0) for k in range(10)])
+    assert _drift(oscillating) is None
+    assert _drift(creeping[:5]) is None  # too few iterations to tell
