@@ -262,11 +262,13 @@ class FoamFluid:
             return "non-finite coordinates"
         if gap_of(profile, self.pipe_radius) <= self.closure_gap:
             return None
+        resampled = resample_profile(profile)
         try:
-            normalise_profile(resample_profile(profile), self.pipe_radius)
+            normalise_profile(resampled, self.pipe_radius)
         except MeshError as exc:
             return str(exc)
-        return None
+        driver_check = getattr(self._driver, "admissible", None)  # the mesher's own layout check, if it has one
+        return None if driver_check is None else driver_check(resampled)
 
     @property
     def last_flow(self) -> Any:

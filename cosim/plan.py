@@ -138,6 +138,9 @@ def make_plan(scene: Scene) -> Plan:
                 reasons.append(f"fsi {fsi} (set by the scene)")
             if fsi != "none":
                 reasons.append(_TRANSFER_REASON[eff.pressure_reference])
+                if scene.gel.core == "none":
+                    reasons.append("core none: a free gel sphere has nothing to hold it against the flow's drag, so "
+                                   "an open valve has no steady state with FSI (the stage says so, no coupling runs)")
             if may_close:
                 reasons.append(
                     f"estimated radius {radius:.3f} mm near the pipe ({geo.pipe_radius_mm:g} mm): the valve may "

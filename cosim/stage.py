@@ -239,6 +239,17 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
              driver: FlowDriver | None) -> None:
     """Step 4: gel and flow to a steady fixed point (one pass for one-way FSI); fills the FSI columns."""
     scene, stage, fl, pipe = run.scene, run.stage, run.scene.fluid, _pipe(run)
+    if scene.gel.core == "none" and not first_load.closed and abs(first_load.force) > 0.0:
+        # a free gel sphere has nothing to react the flow's net axial force: no static equilibrium exists
+        # (the solver would hold it at its centre node, a point load that grows with the mesh)
+        res.coupling_iterations, res.converged, res.valve_closed = 0, False, False
+        res.outcome = "no_steady_state"
+        res.outcome_detail = (f"a free gel sphere (core = 'none') carries nothing against the flow's net axial force "
+                              f"of {first_load.force:.3g} N: the flow sweeps it downstream")
+        run.reporter.line(f"stage {stage.index}: no steady state: {res.outcome_detail}")
+        _write_evidence(run, {"outcome": "no_steady_state", "reason": res.outcome_detail,
+                              "axial_force_n": first_load.force})
+        return
     pressure_reference = scene.effects.pressure_reference
     build = None if driver is not None else (
         lambda: run.fluid_factory(scene, run.sdir / "fluid", model=stage.flow_model, progress=run.reporter))

@@ -116,7 +116,7 @@ CASES: tuple[Case, ...] = (
     Case("fsi-geometry", "core 0.4 mm, gel 1.2 mm, pipe 2.2 mm, pH 4.15 and 5.6",
          _scene("fsi-geometry", [4.15, 5.6], geometry={"core_radius_mm": 0.4, "gel_radius_mm": 1.2,
                                                       "pipe_radius_mm": 2.2}), subsets=("full",)),
-    Case("fsi-core-none", 'core = "none" (a free gel sphere, held at its centre), pH 4.15 and 5.6',
+    Case("fsi-core-none", 'core = "none" (a free gel sphere: nothing holds it against the drag), pH 4.15 and 5.6',
          _scene("fsi-core-none", [4.15, 5.6], gel={"core": "none"}), subsets=("full",)),
     Case("fsi-laminar", 'model = "laminar", pH 4.15', _scene("fsi-laminar", [4.15], fluid={"model": "laminar"}),
          subsets=("full", "live")),

@@ -185,7 +185,37 @@ def _two_sided(g: float) -> list[list[float]]:
 def block_layout(
     profile: np.ndarray | None, *, pipe_radius: float, upstream: float, downstream: float, level: MeshLevel
 ) -> BlockLayout:
-    """The block structure for a gel ``profile`` (or the empty pipe for ``None``); lengths in m."""
+    """The block structure for a gel ``profile`` (or the empty pipe for ``None``); lengths in m.
+
+    The blocks are laid out about the core centre (the origin). A gel carried so far along the axis that
+    this layout folds (a core-less gel pushed downstream by the flow) is laid out about the midpoint of
+    its poles instead: the same blocks and cell counts (a warm start still maps cell by cell), so every
+    shape the origin's layout takes keeps exactly its mesh.
+    """
+    try:
+        return _block_layout(profile, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream,
+                             level=level)
+    except MeshError as first:
+        if profile is None:
+            raise
+        p = np.asarray(profile, dtype=float)
+        xc = 0.5 * (float(p[0, 0]) + float(p[-1, 0]))
+        if not abs(xc) > 1e-3 * float(np.abs(p).max()):
+            raise
+        shifted = p - np.array([xc, 0.0])
+        try:
+            layout = _block_layout(shifted, pipe_radius=pipe_radius, upstream=upstream + xc,
+                                   downstream=downstream - xc, level=level)
+        except MeshError:
+            raise first from None
+    layout.vertices = layout.vertices + np.array([xc, 0.0])
+    layout.edges = [(a, b, inner + np.array([xc, 0.0])) for a, b, inner in layout.edges]
+    return layout
+
+
+def _block_layout(
+    profile: np.ndarray | None, *, pipe_radius: float, upstream: float, downstream: float, level: MeshLevel
+) -> BlockLayout:
     R, U, D = float(pipe_radius), float(upstream), float(downstream)
     if profile is None:
         v = np.array([[-U, 0.0], [D, 0.0], [D, R], [-U, R]])
@@ -242,9 +272,28 @@ def block_layout(
             [(ix["X0"], ix["A1"]), (ix["A1"], ix["P1"]), (ix["P2"], ix["A2"]), (ix["A2"], ix["X3"])],
         ),
     }
+    _check_blocks(v, blocks, names)
     # smallest distance from the gel points to the wall
     gap_min = float(R - p[:, 1].max())
     return BlockLayout(v, blocks, edges, patches, gap_min=gap_min, names=ix)
+
+
+def _check_blocks(v: np.ndarray, blocks: list, names: list[str]) -> None:
+    """MeshError for a block blockMesh would refuse with inward-pointing faces: its corner quadrilateral has
+    a non-positive area, or one of its side faces points towards the block centre (the pyramid on that face
+    has a negative volume). A gel shape the layout cannot follow, e.g. one displaced so far along the axis
+    that a shoulder passes its wall corner; found here, before any OpenFOAM run."""
+    for (a, b, c, d), _, _ in blocks:
+        quad = v[[a, b, c, d]]
+        nxt = np.roll(quad, -1, axis=0)
+        area = 0.5 * float(np.sum(quad[:, 0] * nxt[:, 1] - nxt[:, 0] * quad[:, 1]))
+        edge = nxt - quad
+        outward = np.column_stack([edge[:, 1], -edge[:, 0]])  # for a counter-clockwise quad
+        pyramids = np.sum(outward * (0.5 * (quad + nxt) - quad.mean(axis=0)), axis=1)
+        if area <= 0.0 or np.any(pyramids <= 0.0):
+            corners = "-".join(names[i] for i in (a, b, c, d))
+            raise MeshError(f"the gel shape folds the mesh block {corners} (a face points inwards): the block "
+                            f"layout around the core centre cannot follow this shape")
 
 
 def write_block_geometry(layout: BlockLayout, path: str | Path, *, thickness: float) -> Path:

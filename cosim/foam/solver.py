@@ -176,6 +176,16 @@ class FluidSolver:
 
     # ----------------------------------------------------------------------------------------- API
 
+    def admissible(self, profile: np.ndarray) -> str | None:
+        """Why this solver cannot mesh ``profile`` (the block layout's objection, found without running
+        OpenFOAM), None when it can."""
+        try:
+            block_layout(normalise_profile(profile, self.pipe_radius), pipe_radius=self.pipe_radius,
+                         upstream=self.upstream, downstream=self.downstream, level=MESH_LEVELS[self.level])
+        except MeshError as exc:
+            return str(exc)
+        return None
+
     def solve(self, profile: np.ndarray | None, warm_start: bool = True, *, tolerance: float | None = None
               ) -> FlowResult:
         """Mesh around ``profile`` ((n, 2) x, r in m; None = empty pipe), run simpleFoam, read the loads.
