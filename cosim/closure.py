@@ -222,6 +222,11 @@ def closure_fsi(scene: Scene, out: Path, gel: Any, start_pH: float, *, reporter:
     result.pH_fsi, result.bracket = 0.5 * (lo + hi), (lo, hi)
     if cfg.reopen:
         _reopen(scene, probe, result, hi, closed_state, start_pH)
+    failed = [f"{p['pH']:.4f}" for p in probe.probes if p["outcome"] == "failed"]
+    if failed:  # a probe that failed is no evidence either way: the bracket counted it as not open / not closed
+        result.note = (result.note + "; " if result.note else "") + (
+            f"probe(s) at pH {', '.join(failed)} failed (see probes_fsi) and were counted as not open (closing) or "
+            "not closed (reopening)")
     return result
 
 

@@ -119,7 +119,7 @@ CASES: tuple[Case, ...] = (
     Case("fsi-core-none", 'core = "none" (a free gel sphere: nothing holds it against the drag), pH 4.15 and 5.6',
          _scene("fsi-core-none", [4.15, 5.6], gel={"core": "none"}), subsets=("full",)),
     Case("fsi-laminar", 'model = "laminar", pH 4.15', _scene("fsi-laminar", [4.15], fluid={"model": "laminar"}),
-         subsets=("full", "live")),
+         subsets=("full",)),
     Case("fsi-kOmegaSST", 'model = "kOmegaSST", pH 4.15',
          _scene("fsi-kOmegaSST", [4.15], fluid={"model": "kOmegaSST"}), subsets=("full",)),
     Case("fsi-static-inlet", 'inlet = "static" (2000 Pa static, not total), pH 4.15 and 5.6',

@@ -2,7 +2,7 @@
 
 Each case runs ``cosim.runner.run_scene`` in its own process with the matrix's time limit: the soft gel
 (Nv = 2.5e-4) at 2000 Pa over two stages (the second one closed by swelling) and at 20 kPa (a load the gel
-cannot carry), the laminar model, and a gel-only case past closure. Each must end every stage with a
+cannot carry), and a gel-only case past closure. Each must end every stage with a
 physical outcome (open, closed or no_steady_state), none failed, no run error, no NaN, no hang; the
 soft-gel cases must show the hard outcomes, not only open stages.
 """
