@@ -23,7 +23,7 @@ import numpy as np
 import scipy.linalg
 
 from .choices import Acceleration
-from .errors import ConvergenceError
+from .errors import ConvergenceError, MeshError
 
 __all__ = [
     "Solid",
@@ -548,9 +548,21 @@ def couple(
     res_prev: float | None = None
     load = None
     try:
+        answer: np.ndarray | None = None  # the gel's last answer x~ (an equilibrium shape)
         for k in range(1, max_iterations + 1):
-            load = fluid.solve(x.reshape(shape), tolerance=None if inexact is None else inexact.tolerance(res_prev))
+            tol_k = None if inexact is None else inexact.tolerance(res_prev)
+            restarted = None
+            try:
+                load = fluid.solve(x.reshape(shape), tolerance=tol_k)
+            except MeshError as exc:  # an extrapolated iterate the fluid cannot mesh: take the gel's own answer
+                if answer is None or np.array_equal(x.ravel(), answer):
+                    raise
+                accelerator.forget()
+                restarted = f"accelerated iterate not meshable ({exc}); took the gel's answer, columns dropped"
+                x = answer.reshape(shape).copy()
+                load = fluid.solve(x.reshape(shape), tolerance=tol_k)
             x_tilde = np.asarray(solid.solve(load), dtype=float).ravel()
+            answer = x_tilde.copy()
             if not np.all(np.isfinite(x_tilde)):
                 raise ConvergenceError(f"coupling iteration {k}: the gel returned a non-finite interface")
             force = float(load.force)
@@ -569,6 +581,8 @@ def couple(
             if inexact is not None:
                 entry["fluid_tolerance"] = load.tolerance
             entry["closed"] = bool(getattr(load, "closed", False))
+            if restarted:
+                entry["restarted"] = restarted
             history.append(entry)
             stop = on_iteration(entry) if on_iteration is not None else None
             if stop:  # the caller has seen enough (e.g. a valve that chatters): not converged, its reason

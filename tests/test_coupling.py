@@ -363,3 +363,44 @@ def test_a_loose_load_never_counts_as_converged():
                  inexact=InexactFluid(final=1e-6, loosest=1e-3))
     assert not res.converged
     assert all(h["fluid_tolerance"] >= 1e-4 for h in res.history)
+
+
+class _Extrapolating(IQNILS):
+    """IQN-ILS whose first secant step overshoots far (as with columns from another problem), once."""
+
+    overshot = False
+
+    def next(self, x, x_tilde):
+        out = super().next(x, x_tilde)
+        if self.columns_used and not self.overshot:
+            self.overshot = True
+            return x_tilde + 1e-3
+        return out
+
+
+class _PickyFluid(LinearFluid):
+    """Refuses (MeshError) any interface farther than 1e-4 m from the reference: a shape it cannot mesh."""
+
+    def __init__(self, *args, reference):
+        super().__init__(*args)
+        self.reference, self.refused = reference, 0
+
+    def solve(self, profile, *, tolerance=None):
+        from cosim.errors import MeshError
+
+        if np.abs(profile.ravel() - self.reference).max() > 1e-4:
+            self.refused += 1
+            raise MeshError("test: a shape the mesher cannot take")
+        return super().solve(profile, tolerance=tolerance)
+
+
+def test_an_unmeshable_accelerated_iterate_falls_back_to_the_gels_answer():
+    """The loop must not die on an extrapolated iterate the fluid cannot mesh: it takes the gel's own answer
+    (which it can), drops the columns, and still reaches the fixed point; a refused gel answer is an error."""
+    fluid0, solid, exact = _problem([0.5, 0.3])
+    fluid = _PickyFluid(fluid0.A, fluid0.b, fluid0.x0, reference=fluid0.x0)
+    out = couple(solid, fluid, _Extrapolating(0.5), tolerance=1e-8, max_iterations=200,
+                 length_scale=1e-3)
+    assert out.converged and fluid.refused > 0
+    assert any("not meshable" in e.get("restarted", "") for e in out.history)
+    np.testing.assert_allclose(out.profile.ravel(), exact, rtol=0, atol=1e-9)
