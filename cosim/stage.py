@@ -279,7 +279,7 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
             raise  # a Newton failure: the stage failed
         final_profile = _without_equilibrium(run, res, solid, len(log.logged) + 1)
     except MeshError as exc:  # the fluid mesh cannot follow an iterate: physics only if the shape runs away
-        drift = _drift(log.logged)
+        drift = (_runaway(run, log.logged[-1]) if log.logged else None) or _drift(log.logged)
         if drift is None:
             raise
         final_profile = None
@@ -328,7 +328,7 @@ def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[Stage
                               "closed_half": f"iterations/gel_{opened[-1]:02d}.vtu",
                               "history": "coupling_history.json"})
         return "no_steady_state", detail
-    drift = _drift(log.logged)
+    drift = (_runaway(run, log.logged[-1]) if log.logged else None) or _drift(log.logged)
     if drift is not None:
         _write_evidence(run, {"outcome": "no_steady_state", "reason": drift, "history": "coupling_history.json"})
         return "no_steady_state", drift
@@ -336,6 +336,20 @@ def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[Stage
     return "failed", (f"the coupling loop did not converge in {res.coupling_iterations} iterations (residual "
                       f"{last.get('residual', float('nan')):.3g}, tolerance {run.scene.coupling.tolerance:g}); "
                       f"history: {run.sdir / 'coupling_history.json'}")
+
+
+def _runaway(run: StageRun, entry: dict) -> str | None:
+    """The evidence of a gel pushed away without bound, or None: a coupling iterate's peak displacement
+    beyond the gel solver's runaway bound (solid.fem.RUNAWAY_RADII gel radii, where its own equilibrium
+    paths stop)."""
+    from solid.fem import RUNAWAY_RADII
+
+    radius = mm(run.scene.geometry.gel_radius_mm)
+    if entry["max_displacement"] <= RUNAWAY_RADII * radius:
+        return None
+    return (f"the flow pushes the gel away: coupling iteration {entry['iteration']} moved it by "
+            f"{entry['max_displacement'] * 1e3:.2f} mm, beyond {RUNAWAY_RADII:g} gel radii (the gel solver's "
+            "runaway bound)")
 
 
 def _drift(history: list[dict], window: int = 8) -> str | None:
@@ -552,7 +566,10 @@ class _IterationLog:
             CLOSURE_GAP_FRACTION * pipe)
         self.logged.append(entry)
         stop = None
-        if min(len(self.closed_to_open()), len(self.open_to_closed())) >= CHATTER_CYCLES:
+        runaway = _runaway(self.run, entry)
+        if runaway:
+            stop = runaway
+        elif min(len(self.closed_to_open()), len(self.open_to_closed())) >= CHATTER_CYCLES:
             stop = (f"the valve chatters: {CHATTER_CYCLES} times each, an open iterate's flow load closed it and a "
                     "closed iterate's load opened it")
         casedir.atomic_write_text(self.run.sdir / "coupling_history.json",

@@ -521,7 +521,8 @@ def p2_peak(r: NDArray) -> float:
 _ARC_SWITCH = 1.0 / 64.0  # "auto": a load step this small failing hands the path to arc-length
 _DS_MAX = 0.25  # largest arc-length step, scaled norm (RMS displacement in gel radii, load factor)
 _ARC_NEWTON = 8  # corrector iterations per arc-length step before the step is halved
-_RUNAWAY = 2.0  # an arc-length path stops when a surface node has moved this many gel radii
+RUNAWAY_RADII = 2.0  # an arc-length path stops when a surface node has moved this many gel radii
+_RUNAWAY = RUNAWAY_RADII
 _T_MAX = 2.0  # ... or when it passes this load factor (the target, 1, crossed only on unstable branches)
 _EIGS = 6  # eigenvalues nearest zero computed per path point
 _STALL_STEPS, _STALL_LENGTH = 8, 1e-4  # ... or when this many accepted steps advanced less than this in all

@@ -169,3 +169,14 @@ def test_drift_is_told_from_slow_convergence():
     oscillating = history([3e-2] * 10, [1.2e-3 + (4e-5 if k % 2 else 0.0) for k in range(10)])
     assert _drift(oscillating) is None
     assert _drift(creeping[:5]) is None  # too few iterations to tell
+
+
+def test_a_gel_pushed_beyond_two_radii_is_a_runaway():
+    """The coupled iterate's bound is the gel solver's own (solid.fem.RUNAWAY_RADII gel radii)."""
+    from cosim.stage import _runaway
+    from solid.fem import RUNAWAY_RADII
+
+    run = SimpleNamespace(scene=parse_scene({"geometry": {"gel_radius_mm": 1.2}}))
+    bound = RUNAWAY_RADII * 1.2e-3
+    assert _runaway(run, {"iteration": 3, "max_displacement": 0.99 * bound}) is None
+    assert "2 gel radii" in _runaway(run, {"iteration": 3, "max_displacement": 1.01 * bound})
