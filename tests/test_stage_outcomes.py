@@ -160,7 +160,8 @@ def test_drift_is_told_from_slow_convergence():
     from cosim.stage import _drift
 
     def history(res, disp):
-        return [{"iteration": i + 1, "residual": r, "max_displacement": d} for i, (r, d) in enumerate(zip(res, disp))]
+        pairs = enumerate(zip(res, disp, strict=True))
+        return [{"iteration": i + 1, "residual": r, "max_displacement": d} for i, (r, d) in pairs]
 
     creeping = history([5e-2 * 0.95**k for k in range(10)], [1.2e-3 + 4e-5 * k for k in range(10)])
     assert _drift(creeping) is not None and "no fixed point" in _drift(creeping)
