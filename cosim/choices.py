@@ -19,6 +19,7 @@ __all__ = [
     "FsiMode",
     "PressureReference",
     "Acceleration",
+    "SurrogateName",
     "CoreKind",
     "options",
     "check_levels",
@@ -31,6 +32,9 @@ MeshMotion = Literal["regenerate", "moveMesh"]
 FsiMode = Literal["none", "one-way", "two-way", "auto"]
 PressureReference = Literal["outlet", "mean", "drained"]
 Acceleration = Literal["constant", "aitken", "iqn-ils", "iqn-imvj"]
+#: The coupling surrogate under IQN-ILS: none, or the flow's surface pressure carried with the gel's shape,
+#: composed with the gel's own response (cosim.surrogate)
+SurrogateName = Literal["none", "shape-pressure"]
 CoreKind = Literal["bonded", "none"]
 
 

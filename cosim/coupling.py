@@ -8,7 +8,9 @@ profile (an (n, 2) array of (x, r) points, m). One coupling iteration, in the ca
     new profile (displacement) -> convergence test -> accelerate and iterate, or commit / roll back.
 
 Accelerators: constant under-relaxation, Aitken's dynamic relaxation, and IQN-ILS (interface
-quasi-Newton with an inverse Jacobian from least squares, QR1 filtering; Degroote et al. 2009).
+quasi-Newton with an inverse Jacobian from least squares, QR1 filtering; Degroote et al. 2009), alone,
+with the previous problems' inverse Jacobian as a prior (IQN-IMVJ), or on top of the Jacobian of a cheap
+surrogate model of the coupling (``IQNSurrogate``; CoCoNuT's ``iqnism``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 import scipy.linalg
 
-from .choices import Acceleration
+from .choices import Acceleration, SurrogateName
 from .errors import ConvergenceError
 
 __all__ = [
@@ -34,6 +36,8 @@ __all__ = [
     "Aitken",
     "IQNIMVJ",
     "IQNILS",
+    "IQNSurrogate",
+    "Surrogate",
     "InexactFluid",
     "make_accelerator",
     "CouplingResult",
@@ -70,6 +74,16 @@ class Fluid(Protocol):
     def set_state(self, state: Any) -> None: ...
 
 
+class Surrogate(Protocol):
+    """A cheap model of the coupling operator H(x) = S(F(x)) (gel answer to the flow of an interface x).
+
+    ``jacobian(x, x_tilde)`` is the model's dH/dx at the iterate x, whose real answer is x~ (both flat,
+    m): an (n, n) matrix, dimensionless. It may solve the gel, but leaves both participants as it found them.
+    """
+
+    def jacobian(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray: ...
+
+
 class Accelerator:
     """Turns the last iterate x and the solid's answer x~ = S(F(x)) into the next iterate.
 
@@ -91,6 +105,12 @@ class Accelerator:
 
     def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         raise NotImplementedError
+
+    def attach(self, surrogate: Surrogate | None) -> None:
+        """Use ``surrogate`` for the coupled problem that starts now (None: none). Only ``IQNSurrogate``
+        takes one; the others refuse it, so a surrogate is never ignored silently."""
+        if surrogate is not None:
+            raise ValueError(f"the {self.name!r} accelerator takes no surrogate (use acceleration 'iqn-ils')")
 
     @property
     def parameters(self) -> dict[str, float | int]:
@@ -414,16 +434,100 @@ class IQNIMVJ(IQNILS):
         return x_tilde + step
 
 
-_KINDS: dict[str, type[Accelerator]] = {c.name: c for c in (ConstantRelaxation, Aitken, IQNILS, IQNIMVJ)}
+class IQNSurrogate(IQNILS):
+    """IQN-ILS on top of a surrogate's Jacobian: the secant data correct the cheap model's inverse Jacobian.
+
+    At the first step of a problem the attached ``Surrogate`` gives J_H = dH/dx; its inverse Jacobian of
+    x~ against the residual r = H(x) - x is J0 = J_H (J_H - I)^-1, and the estimate is
+    J = J0 + (W - J0 V) V^+ with the columns V, W of this problem and of ``reuse`` earlier ones (QR1
+    filtered): the columns decide in their span, the surrogate in its complement. Step: x~ - J r. With an
+    exact J_H of a linear problem the first step lands on the fixed point; without a surrogate (or one
+    that returns zeros) the steps are IQN-ILS's. J0 is the problem's own (the surrogate is evaluated
+    again at the next problem); it is kept in the state so that a resumed problem goes on exactly.
+    """
+
+    name = "iqn-ils-surrogate"
+
+    def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50, reuse: int = 0):
+        self._J: np.ndarray | None = None
+        self._surrogate: Surrogate | None = None
+        super().__init__(omega0, eps, max_columns, reuse)
+
+    def attach(self, surrogate: Surrogate | None) -> None:
+        self._surrogate = surrogate
+
+    def reset(self) -> None:
+        super().reset()
+        self._J = None
+
+    @property
+    def prior_jacobian(self) -> np.ndarray | None:
+        """The surrogate's inverse Jacobian J0 of the current problem (None: not evaluated yet)."""
+        return None if self._J is None else self._J.copy()
+
+    def _history(self) -> dict[str, np.ndarray]:
+        state = super()._history()
+        if self._J is not None:
+            state["J"] = self._J.copy()
+        return state
+
+    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
+        J = _floats(arrays, "J", 2)
+        if J is not None and J.shape[0] != J.shape[1]:
+            raise ValueError(f"has a surrogate inverse Jacobian J of shape {J.shape}, expected a square one")
+        super()._restore(arrays)
+        self._J = J
+
+    def _prior(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray | None:
+        """J0 of this problem: evaluated once, at its first step (None: no surrogate attached)."""
+        n = x.size
+        if self._J is None and self._surrogate is not None:
+            jh = np.asarray(self._surrogate.jacobian(x.copy(), x_tilde.copy()), dtype=float)
+            if jh.shape != (n, n) or not np.all(np.isfinite(jh)):
+                raise ValueError(f"the surrogate returned a Jacobian of shape {jh.shape} (finite: "
+                                 f"{bool(np.all(np.isfinite(jh)))}), expected a finite ({n}, {n}) one")
+            self._J = np.linalg.solve((jh - np.eye(n)).T, jh.T).T  # J_H (J_H - I)^-1
+        return self._J if self._J is not None and self._J.shape == (n, n) else None
+
+    def next(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
+        J0 = self._prior(x, x_tilde)
+        if J0 is None:
+            return super().next(x, x_tilde)
+        r = self._record(x, x_tilde)
+        cols_v, cols_w = list(self._V), list(self._W)
+        for v_old, w_old in self._old:
+            cols_v += [v for v in v_old if v.shape == r.shape]
+            cols_w += [w for w in w_old if w.shape == r.shape]
+        cols_v, cols_w = cols_v[: self.max_columns], cols_w[: self.max_columns]
+        step = -(J0 @ r)
+        self.columns_used = 0
+        if cols_v:
+            V, W = np.column_stack(cols_v), np.column_stack(cols_w)
+            Q, R, keep = self._qr1(V)
+            if np.abs(np.diag(R)).min() > 0.0:
+                self.columns_used = len(keep)
+                alpha = scipy.linalg.solve_triangular(R, -Q.T @ r)
+                step = step + (W[:, keep] - J0 @ V[:, keep]) @ alpha
+        return x_tilde + step
 
 
-def make_accelerator(name: Acceleration, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None
-                     ) -> Accelerator:
+_KINDS: dict[str, type[Accelerator]] = {c.name: c for c in (ConstantRelaxation, Aitken, IQNILS, IQNIMVJ,
+                                                            IQNSurrogate)}
+
+
+def make_accelerator(name: Acceleration, relaxation: float = 0.5, *, reuse: int = 0, first_step: float | None = None,
+                     surrogate: SurrogateName = "none") -> Accelerator:
     """Accelerator by scene name: "constant", "aitken", "iqn-ils" or "iqn-imvj".
 
     ``relaxation`` is the constant factor and Aitken's first one; IQN-ILS takes ``first_step`` (default
     ``relaxation``) as its first step without columns and keeps the columns of ``reuse`` earlier problems.
+    A ``surrogate`` other than "none" makes IQN-ILS an ``IQNSurrogate`` (the surrogate itself is attached
+    per coupled problem by whoever builds the participants).
     """
+    if surrogate != "none":
+        if name != "iqn-ils":
+            raise ValueError(f"surrogate {surrogate!r} needs acceleration 'iqn-ils', got {name!r}")
+        return IQNSurrogate(relaxation if first_step is None else first_step, reuse=reuse)
     if name == "constant":
         return ConstantRelaxation(relaxation)
     if name == "aitken":
@@ -491,6 +595,7 @@ def couple(
     length_scale: float = 1e-3,
     on_iteration: Callable[[dict], None] | None = None,
     inexact: InexactFluid | None = None,
+    surrogate: Surrogate | None = None,
 ) -> CouplingResult:
     """Iterate fluid -> solid to a steady fixed point of the interface profile.
 
@@ -501,10 +606,12 @@ def couple(
     solid's interface at entry), for instance a prediction from the previous pH stage. On failure both
     participants are rolled back to the checkpoint taken at entry, so nothing half-done is committed.
     ``inexact`` solves the early iterations' flow loosely (the ``tolerance`` of ``fluid.solve``); an
-    iterate then counts as converged only if its flow was settled to ``inexact.final``.
+    iterate then counts as converged only if its flow was settled to ``inexact.final``. ``surrogate`` (a
+    cheap model of the coupling, for an ``IQNSurrogate``) is attached to the accelerator for this problem.
     """
     checkpoint = (copy.deepcopy(solid.get_state()), copy.deepcopy(fluid.get_state()))
     accelerator.reset()
+    accelerator.attach(surrogate)
     x = np.asarray(solid.interface(), dtype=float).copy()
     shape = x.shape
     ref = (x if reference is None else np.asarray(reference, dtype=float)).ravel().copy()

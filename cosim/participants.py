@@ -242,6 +242,11 @@ class FoamFluid:
         return load
 
     @property
+    def last_load(self) -> FlowLoad | None:
+        """The load of the last solve (None before any)."""
+        return None if self._last is None else self._last[1]
+
+    @property
     def last_flow(self) -> Any:
         """The flow result of the last solve (None before any, or for a blocked valve)."""
         return None if self._last is None else self._last[1].flow
@@ -279,8 +284,11 @@ class GelSolid:
         return np.asarray(self.solver.surface_points(), dtype=float)
 
     def solve(self, load: FlowLoad) -> np.ndarray:
+        return self.respond(self.load_for(load, self.interface()))
+
+    def respond(self, surface_load: Any) -> np.ndarray:
+        """The interface (m) of the gel under a ``solid.SurfaceLoad`` (a coupling surrogate probes with it)."""
         t0 = time.perf_counter()
-        surface_load = self.load_for(load, self.interface())
         info = self.solver.solve(self.pH, load=surface_load)
         self.wall_time_s += time.perf_counter() - t0
         self.newton_iterations += int(info.newton_iterations)

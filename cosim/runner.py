@@ -207,7 +207,7 @@ def run_scene(
         casedir.atomic_write_text(out / "plan.json", json.dumps(plan.to_dict(), indent=2))
         c = scene.coupling
         progress = _Progress(make_accelerator(c.acceleration, c.relaxation, reuse=c.reuse_stages,
-                                              first_step=c.first_step))
+                                              first_step=c.first_step, surrogate=c.surrogate))
         error = _run_stages(scene, plan, out, progress, resume=resume, reporter=reporter,
                             fluid_factory=fluid_factory)
         return _finish(scene, plan, out, progress, error, reporter)

@@ -35,6 +35,7 @@ from .choices import (
     InletKind,
     MeshMotion,
     PressureReference,
+    SurrogateName,
     options,
 )
 from .errors import SceneError, show
@@ -148,6 +149,10 @@ class Coupling:
     #: times the previous interface residual, between 1e-4 and the final fluid tolerance (1e-2 times the
     #: coupling tolerance, at least 1e-6). A converged iterate always has a flow settled to the final one.
     inexact_fluid: bool = True
+    #: A cheap model of the coupling under IQN-ILS (coupling.IQNSurrogate): "none", or "shape-pressure" (a
+    #: quasi-1D Bernoulli model of the gap pressure composed with the gel's response, cosim.surrogate;
+    #: docs/coupling.md). Needs acceleration = "iqn-ils".
+    surrogate: str = "none"
 
 
 @dataclass(frozen=True)
@@ -213,6 +218,7 @@ _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("effects", "fsi"): options(FsiMode),
     ("effects", "pressure_reference"): options(PressureReference),
     ("coupling", "acceleration"): options(Acceleration),
+    ("coupling", "surrogate"): options(SurrogateName),
     ("mesh", "level"): MESH_LEVELS,
     ("mesh", "fluid_level"): ("",) + MESH_LEVELS,
     ("mesh", "solid_level"): ("",) + MESH_LEVELS,
@@ -362,6 +368,9 @@ def _check_consistency(scene: Scene) -> None:
         _check_flow_scales(scene)
     if scene.effects.fsi != "none" and not scene.effects.flow:
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs flow = true")
+    if scene.coupling.surrogate != "none" and scene.coupling.acceleration != "iqn-ils":
+        raise SceneError("coupling.surrogate", f"surrogate = '{scene.coupling.surrogate}' needs acceleration = "
+                                               f"'iqn-ils', got '{scene.coupling.acceleration}'")
     if not scene.effects.swelling and scene.effects.fsi != "none":
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs swelling = true (a gel to deform)")
 

@@ -41,6 +41,7 @@ from .participants import (
 from .plan import StagePlan
 from .progress import Reporter
 from .scene import Scene
+from .surrogate import ShapePressureSurrogate
 
 if TYPE_CHECKING:
     from solid import GelShellSolver
@@ -254,12 +255,19 @@ def _two_way(run: StageRun, solid: GelSolid, fluid: FoamFluid, profile: np.ndarr
     log = _IterationLog(run, fluid)
     final = fluid_tolerance(scene.coupling.tolerance)
     inexact = InexactFluid(final=final, loosest=max(final, 1e-4)) if scene.coupling.inexact_fluid else None
+    surrogate = None
+    if scene.coupling.surrogate == "shape-pressure":
+        surrogate = ShapePressureSurrogate(solid, fluid)
     try:
         out = couple(solid, fluid, run.accelerator, tolerance=scene.coupling.tolerance,
                      max_iterations=scene.coupling.max_iterations, reference=profile, initial=initial,
-                     length_scale=mm(scene.geometry.gel_radius_mm), on_iteration=log, inexact=inexact)
+                     length_scale=mm(scene.geometry.gel_radius_mm), on_iteration=log, inexact=inexact,
+                     surrogate=surrogate)
     except ValueError as exc:  # e.g. a non-finite fluid load rejected by solid.SurfaceLoad
         raise ConvergenceError(f"stage {stage.index}: invalid data in the coupling loop: {exc}") from exc
+    if surrogate is not None and surrogate.gel_solves:
+        run.reporter.line(f"stage {stage.index}: shape-pressure surrogate: {surrogate.gel_solves} gel solves, "
+                          f"{surrogate.wall_time_s:.2f} s")
     if not out.converged:
         run.reporter.line(f"stage {stage.index}: {out.message}")
         run.accelerator.forget()  # do not carry a failed stage's Jacobian into the next one

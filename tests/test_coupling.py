@@ -6,7 +6,17 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from cosim.coupling import IQNILS, IQNIMVJ, Aitken, ConstantRelaxation, InexactFluid, couple, make_accelerator
+from cosim.coupling import (
+    IQNILS,
+    IQNIMVJ,
+    Accelerator,
+    Aitken,
+    ConstantRelaxation,
+    InexactFluid,
+    IQNSurrogate,
+    couple,
+    make_accelerator,
+)
 
 
 class FakeLoad:
@@ -363,3 +373,93 @@ def test_a_loose_load_never_counts_as_converged():
                  inexact=InexactFluid(final=1e-6, loosest=1e-3))
     assert not res.converged
     assert all(h["fluid_tolerance"] >= 1e-4 for h in res.history)
+
+
+class MatrixSurrogate:
+    """A surrogate that knows the coupling Jacobian up to a relative error: M (1 + error) in the fake problem."""
+
+    def __init__(self, M, error=0.0, seed=1):
+        rng = np.random.default_rng(seed)
+        self.J = M + error * np.linalg.norm(M, 2) * rng.normal(size=M.shape) / np.sqrt(M.shape[0])
+        self.calls = 0
+
+    def jacobian(self, x, x_tilde):
+        self.calls += 1
+        return self.J.copy()
+
+
+@pytest.mark.parametrize("error, at_most", [(0.0, 3), (0.1, 5)])
+def test_surrogate_jacobian_saves_iterations_and_keeps_the_fixed_point(error, at_most):
+    """Weakly coupled linear problem like the valve's (eigenvalues 0.18 down to 0.01): IQN-ILS needs one
+    fluid solve per direction (6 iterations here); on an exact surrogate Jacobian the first step is a
+    Newton step and the loop stops at 3 (half), on one 10% off (random, in norm) the secant columns correct
+    the rest in fewer iterations than without. Same fixed point to 1e-6 of the displacement."""
+    eigs = [0.18, 0.12, 0.077, 0.05, -0.03, 0.036, 0.016, 0.01]
+    fluid, solid, exact = _problem(eigs, n=8)
+    plain = couple(solid, fluid, IQNILS(1.0), tolerance=1e-6, max_iterations=40, reference=solid.x0)
+    fluid2, solid2, _ = _problem(eigs, n=8)
+    sur = MatrixSurrogate(fluid2.A, error)
+    acc = make_accelerator("iqn-ils", 0.5, first_step=1.0, surrogate="shape-pressure")
+    assert isinstance(acc, IQNSurrogate)
+    with_sur = couple(solid2, fluid2, acc, tolerance=1e-6, max_iterations=40, reference=solid2.x0, surrogate=sur)
+    assert plain.converged and with_sur.converged
+    assert sur.calls == 1  # evaluated once per problem
+    assert plain.iterations == 6
+    assert with_sur.iterations <= at_most < plain.iterations
+    span = np.linalg.norm(exact - solid.x0)
+    for out in (plain, with_sur):
+        assert np.linalg.norm(out.profile.ravel() - exact) < 1e-6 * span
+
+
+def test_surrogate_of_zeros_takes_iqn_ils_steps_and_a_wrong_one_still_converges():
+    """A zero Jacobian is no information: the iterates are IQN-ILS's. A surrogate of the wrong sign costs
+    iterations, not the answer: the secant columns override it in their span."""
+    eigs = [0.3, 0.15, -0.1]
+    runs = []
+    for acc, sur in ((IQNILS(1.0), None), (IQNSurrogate(1.0), MatrixSurrogate(np.zeros((16, 16))))):
+        fluid, solid, exact = _problem(eigs)
+        runs.append(couple(solid, fluid, acc, tolerance=1e-8, max_iterations=30, reference=solid.x0, surrogate=sur))
+    a, b = runs
+    assert a.converged and b.converged and a.iterations == b.iterations
+    np.testing.assert_allclose([h["residual"] for h in b.history], [h["residual"] for h in a.history], rtol=1e-6)
+    fluid, solid, exact = _problem(eigs)
+    wrong = couple(solid, fluid, IQNSurrogate(1.0), tolerance=1e-8, max_iterations=30, reference=solid.x0,
+                   surrogate=MatrixSurrogate(-fluid.A))
+    assert wrong.converged
+    assert np.linalg.norm(wrong.profile.ravel() - exact) < 1e-7 * np.linalg.norm(exact - solid.x0)
+
+
+def test_surrogate_accelerator_state_round_trips_and_others_refuse_a_surrogate():
+    fluid, solid, _ = _problem([0.3, 0.15, -0.1])
+    acc = IQNSurrogate(1.0, reuse=1)
+    couple(solid, fluid, acc, tolerance=1e-3, max_iterations=3, reference=solid.x0,
+           surrogate=MatrixSurrogate(fluid.A, 0.2))
+    state = acc.to_state()
+    assert "J" in state and state["kind"] == "iqn-ils-surrogate"
+    back = Accelerator.from_state(state)
+    assert isinstance(back, IQNSurrogate) and back.parameters == acc.parameters
+    x, xt = np.ones(16) * 1e-3, np.ones(16) * 1.1e-3
+    np.testing.assert_array_equal(back.next(x.copy(), xt.copy()), acc.next(x.copy(), xt.copy()))
+    with pytest.raises(ValueError, match="square"):
+        Accelerator.from_state({**state, "J": np.zeros((2, 3))})
+    for other in (IQNILS(0.5), IQNIMVJ(0.5), Aitken(0.5), ConstantRelaxation(0.5)):
+        with pytest.raises(ValueError, match="takes no surrogate"):
+            other.attach(MatrixSurrogate(fluid.A))
+    with pytest.raises(ValueError, match="needs acceleration 'iqn-ils'"):
+        make_accelerator("aitken", 0.5, surrogate="shape-pressure")
+
+
+def test_scene_surrogate_is_validated_at_the_edge():
+    from cosim.errors import SceneError
+    from cosim.scene import default_scene, parse_scene
+
+    d = default_scene().to_dict()
+    assert parse_scene(d).coupling.surrogate == "none"
+    d["coupling"]["surrogate"] = "shape-pressure"
+    assert parse_scene(d).coupling.surrogate == "shape-pressure"
+    d["coupling"]["surrogate"] = "gap"
+    with pytest.raises(SceneError, match="coupling.surrogate"):
+        parse_scene(d)
+    d["coupling"].update(surrogate="shape-pressure", acceleration="iqn-imvj")
+    with pytest.raises(SceneError, match="coupling.surrogate.*needs acceleration = 'iqn-ils'"):
+        parse_scene(d)
