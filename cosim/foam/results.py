@@ -99,7 +99,7 @@ class Monitors:
     gel_force: np.ndarray  # (n, 3) pressure+viscous force on the gel, N (wedge)
     gel_pressure_force: np.ndarray  # (n, 3)
     gel_viscous_force: np.ndarray  # (n, 3)
-    pipe_force: np.ndarray  # (n, 3) on the pipe wall, N (wedge)
+    pipe_force: np.ndarray  # (m, 3) on the pipe wall at the run's write times (its last iteration), N (wedge)
     inlet_p_area: np.ndarray  # integral of p dA over the inlet (a plane x = const), m^4/s^2 (kinematic)
     outlet_p_area: np.ndarray
     u_max: np.ndarray  # max |U| in the domain, m/s
@@ -120,7 +120,7 @@ class Monitors:
         pout = dat("pressureOutlet")
         um = dat("UMax", "fieldMinMax.dat")
         res = read_solver_info(pp / "residuals" / "0" / "solverInfo.dat")
-        n = min(len(a) for a in (q, qin, fg, fp, pin, pout, um))
+        n = min(len(a) for a in (q, qin, fg, pin, pout, um))
         if n == 0:
             raise SolverError(f"no iterations recorded in {pp}")
         return cls(
@@ -130,7 +130,7 @@ class Monitors:
             gel_force=fg[:n, 1:4],
             gel_pressure_force=fg[:n, 4:7],
             gel_viscous_force=fg[:n, 7:10],
-            pipe_force=fp[:n, 1:4],
+            pipe_force=fp[:, 1:4] if fp.size else np.empty((0, 3)),
             inlet_p_area=pin[:n, 1],
             outlet_p_area=pout[:n, 1],
             u_max=um[:n, 2],

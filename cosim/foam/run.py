@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -190,21 +191,47 @@ def run_app(
 
 
 def _wait(proc: subprocess.Popen, timeout_s: float, log: Path, watch, every: float) -> int:
-    """``proc.wait(timeout_s)``, calling ``watch(log)`` every ``every`` seconds meanwhile."""
-    if watch is None:
-        return proc.wait(timeout=timeout_s)
+    """The exit status of ``proc``, calling ``watch(log)`` every ``every`` seconds meanwhile;
+    TimeoutExpired (the group signalled already) after ``timeout_s``.
+
+    The calling thread blocks in waitpid, so the status is seen the moment the application exits
+    (``Popen.wait(timeout)`` polls with sleeps of up to 50 ms: about 25 ms lost per application, four
+    applications per coupling iteration). A guard thread enforces the timeout (SIGTERM to the group,
+    SIGKILL 5 s later) and calls ``watch``.
+    """
+    done, expired = threading.Event(), threading.Event()
     deadline = time.monotonic() + timeout_s
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            raise subprocess.TimeoutExpired(proc.args, timeout_s)
-        try:
-            return proc.wait(timeout=min(every, left))
-        except subprocess.TimeoutExpired:
+
+    def guard() -> None:
+        while True:
+            left = deadline - time.monotonic()
+            if done.wait(max(0.0, min(every, left) if watch is not None else left)):
+                return
+            if time.monotonic() >= deadline:
+                expired.set()
+                for sig in (signal.SIGTERM, signal.SIGKILL):
+                    try:
+                        os.killpg(proc.pid, sig)
+                    except ProcessLookupError:
+                        return
+                    if done.wait(5.0):
+                        return
+                return
             try:
                 watch(log)
             except Exception:  # progress display never costs the run
                 pass
+
+    thread = threading.Thread(target=guard, name=f"cosim-guard-{proc.pid}", daemon=True)
+    thread.start()
+    try:
+        rc = proc.wait()
+    finally:
+        done.set()
+        thread.join()
+    if expired.is_set():
+        raise subprocess.TimeoutExpired(proc.args, timeout_s)
+    return rc
 
 
 def _kill_group(proc: subprocess.Popen) -> None:

@@ -552,7 +552,8 @@ def _verdict_line(v: Verdict) -> str:
 
 def flow_result(mon: Monitors, *, cycle_mean: bool, wedge_angle_deg: float, density: float) -> dict[str, float]:
     """The integral loads of an accepted run for the full pipe: the last iteration's values, or for a run
-    accepted in a limit cycle the means over the loads' window (what the gel is loaded with)."""
+    accepted in a limit cycle the means over the loads' window (what the gel is loaded with); the pipe
+    wall's force is the last iteration's in both cases."""
     scale = full_pipe_factor(wedge_angle_deg)
     w = SETTLE_WINDOW if cycle_mean else 1
 
@@ -564,7 +565,8 @@ def flow_result(mon: Monitors, *, cycle_mean: bool, wedge_angle_deg: float, dens
         "drag_n": last(mon.gel_force[:, 0]) * scale,
         "drag_pressure_n": last(mon.gel_pressure_force[:, 0]) * scale,
         "drag_viscous_n": last(mon.gel_viscous_force[:, 0]) * scale,
-        "pipe_force_n": last(mon.pipe_force[:, 0]) * scale,
+        # evaluated at the run's final iteration only (the template's forcesPipe runs at write times)
+        "pipe_force_n": (float(mon.pipe_force[-1, 0]) if len(mon.pipe_force) else math.nan) * scale,
         "inlet_pressure_force_n": -last(mon.inlet_p_area) * density * scale,
         "outlet_pressure_force_n": last(mon.outlet_p_area) * density * scale,
         "max_velocity_ms": last(mon.u_max),
