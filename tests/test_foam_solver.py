@@ -107,6 +107,11 @@ def test_stage1_auto_regime_momentum_balance_and_warm_start(tmp_path):
     momentum_out = flux["inlet"]["momentum_n"] + flux["outlet"]["momentum_n"]
     scale = abs(res.inlet_pressure_force_n)
     assert abs(forces_on_fluid - momentum_out) < 1e-2 * scale
+    # the gel force of every iteration comes from the drag coefficient, its split from forcesGel at the final
+    # iteration: the two agree there to rounding (a run not accepted in a limit cycle reports its last values)
+    assert "cycle_mean" not in res.attempts[-1]
+    assert res.drag_pressure_n + res.drag_viscous_n == pytest.approx(res.drag_n, rel=1e-12)
+    assert res.execution_time_s > 0 and res.solver_wall_s >= 0.5 * res.execution_time_s
     # warm start after a 1% displacement of the interface
     res2 = fs.solve(prof * 1.01)
     assert res2.warm_started and res2.converged and res2.iterations < res.iterations

@@ -21,6 +21,7 @@ from .polymesh import patch_geometry
 
 __all__ = [
     "log_progress",
+    "execution_time",
     "GelSurface",
     "read_columns",
     "read_solver_info",
@@ -54,6 +55,19 @@ def log_progress(log: str | Path, tail_bytes: int = 16384) -> tuple[int, dict[st
     except ValueError:
         iteration = 0
     return iteration, residuals
+
+
+_EXECUTION = re.compile(r"^ExecutionTime = ([-+0-9.eE]+) s", re.M)
+
+
+def execution_time(log: str | Path, tail_bytes: int = 16384) -> float:
+    """simpleFoam's own last ``ExecutionTime`` (s, CPU time of the solver process) in a finished log; 0 if none."""
+    with open(log, "rb") as fh:
+        fh.seek(0, 2)
+        fh.seek(max(0, fh.tell() - tail_bytes))
+        text = fh.read().decode("utf-8", errors="replace")
+    found = _EXECUTION.findall(text)
+    return float(found[-1]) if found else 0.0
 
 
 def read_columns(path: str | Path) -> np.ndarray:
@@ -97,8 +111,8 @@ class Monitors:
     flow_rate: np.ndarray  # outlet volume flow rate on the wedge, m^3/s
     flow_rate_in: np.ndarray  # inlet (negative: inflow), m^3/s
     gel_force: np.ndarray  # (n, 3) pressure+viscous force on the gel, N (wedge)
-    gel_pressure_force: np.ndarray  # (n, 3)
-    gel_viscous_force: np.ndarray  # (n, 3)
+    gel_pressure_force: np.ndarray  # (m, 3) at the run's write times (every iteration in older cases)
+    gel_viscous_force: np.ndarray  # (m, 3)
     pipe_force: np.ndarray  # (m, 3) on the pipe wall at the run's write times (its last iteration), N (wedge)
     inlet_p_area: np.ndarray  # integral of p dA over the inlet (a plane x = const), m^4/s^2 (kinematic)
     outlet_p_area: np.ndarray
@@ -106,7 +120,11 @@ class Monitors:
     residuals: dict[str, np.ndarray]
 
     @classmethod
-    def read(cls, case: str | Path) -> Monitors:
+    def read(cls, case: str | Path, *, density: float | None = None) -> Monitors:
+        """The monitors of the case's last run. The gel force of every iteration is the dragGel
+        coefficients times rho / 2 (``density``, kg/m^3) when forcesGel wrote fewer rows (the template's
+        forcesGel and forcesPipe run at write times only); their rows are the pressure / viscous split
+        and the pipe force at those times."""
         pp = Path(case) / "postProcessing"
 
         def dat(name: str, file: str = "surfaceFieldValue.dat") -> np.ndarray:
@@ -120,16 +138,27 @@ class Monitors:
         pout = dat("pressureOutlet")
         um = dat("UMax", "fieldMinMax.dat")
         res = read_solver_info(pp / "residuals" / "0" / "solverInfo.dat")
-        n = min(len(a) for a in (q, qin, fg, pin, pout, um))
+        n = min(len(a) for a in (q, qin, pin, pout, um))
+        if len(fg) >= n > 0:  # forcesGel every iteration (older cases)
+            gel = fg[:n, 1:4]
+        else:
+            if density is None:
+                raise SolverError(f"forcesGel in {pp} has {len(fg)} of {n} rows and no density was given "
+                                  "to read the gel force from the dragGel coefficients")
+            c = dat("dragGel", "coefficient.dat")
+            n = min(n, len(c))
+            # dragDir x, liftDir y, sideDir -z; pDyn Aref = rho / 2 (magUInf = Aref = 1)
+            gel = np.column_stack([c[:n, 1], c[:n, 3], -c[:n, 2]]) * (0.5 * density)
         if n == 0:
             raise SolverError(f"no iterations recorded in {pp}")
+        split = fg[:n] if len(fg) >= n else fg
         return cls(
             iteration=q[:n, 0],
             flow_rate=q[:n, 1],
             flow_rate_in=qin[:n, 1],
-            gel_force=fg[:n, 1:4],
-            gel_pressure_force=fg[:n, 4:7],
-            gel_viscous_force=fg[:n, 7:10],
+            gel_force=gel,
+            gel_pressure_force=split[:, 4:7] if split.size else np.empty((0, 3)),
+            gel_viscous_force=split[:, 7:10] if split.size else np.empty((0, 3)),
             pipe_force=fp[:, 1:4] if fp.size else np.empty((0, 3)),
             inlet_p_area=pin[:n, 1],
             outlet_p_area=pout[:n, 1],

@@ -25,7 +25,7 @@ from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_dro
 from .case import TEMPLATE, FoamCase, own_case
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
 from .motion import move_mesh
-from .results import GelSurface, Monitors, log_progress, read_gel_surface
+from .results import GelSurface, Monitors, execution_time, log_progress, read_gel_surface
 from .run import run_app
 from .settling import (
     CHUNK_ITERATIONS,
@@ -80,6 +80,8 @@ class FlowResult:
     attempts: list[dict] = field(default_factory=list)
     mesh: str = "blockMesh"  # how this solve's mesh was made: blockMesh, moveMesh, or blockMesh after a rejected move
     mesh_time_s: float = 0.0
+    execution_time_s: float = 0.0  # simpleFoam's own ExecutionTime (CPU time) summed over this solve's runs, s
+    solver_wall_s: float = 0.0  # wall time of the simpleFoam processes of this solve, s
 
     def summary(self) -> dict[str, Any]:
         """Scalars as plain data (for JSON/CSV)."""
@@ -164,6 +166,7 @@ class FluidSolver:
         self._last: dict[str, Any] | None = None  # signature and time of the previous converged solve
         self._seed: Path | None = None  # fields of another case with the same block topology (warm start)
         self._numerics = 0  # rung of LADDER the last converged solve used
+        self._solver_wall_s = 0.0  # wall time of the last simpleFoam run, s
         self._case = FoamCase(self.case_dir)
         #: live progress of a running simpleFoam (iteration, residuals, the settling window), about every second
         self.status = status
@@ -302,7 +305,8 @@ class FluidSolver:
         while True:
             self._say(f"simpleFoam ({model}, {progress.label}{', warm start' if fields_warm else ''})")
             verdict, log = self._run_once(progress, earlier)
-            attempts.append(verdict.record())
+            attempts.append({**verdict.record(), "execution_time_s": execution_time(log) if log else 0.0,
+                             "solver_wall_s": self._solver_wall_s if log else 0.0})
             if self.detail is not None:
                 self.detail(_verdict_line(verdict))
             if verdict.outcome == "accept":
@@ -325,12 +329,15 @@ class FluidSolver:
     def _run_once(self, progress: Progress, earlier) -> tuple[Verdict, Path | None]:
         """One simpleFoam run and the verdict on it."""
         try:
+            t0 = time.perf_counter()
             log = self._run_simplefoam()
+            self._solver_wall_s = time.perf_counter() - t0
         except SolverError as exc:
             if exc.signal is None:
                 raise  # a fatal error or a timeout, not a divergence
             return crashed(exc.signal, str(exc).splitlines()[0], progress, self._reached()), None
-        window = measure(Monitors.read(self.case_dir), earlier=earlier, dp=self._dp(), density=self.density,
+        window = measure(Monitors.read(self.case_dir, density=self.density), earlier=earlier, dp=self._dp(),
+                         density=self.density,
                          pipe_radius=self.pipe_radius, wedge_angle_deg=self.wedge_angle_deg,
                          tolerance=self.tolerance, residual_tolerance=self.residual_tolerance,
                          end_time=progress.end_time)
@@ -355,7 +362,7 @@ class FluidSolver:
     def _reached(self) -> dict[str, Any]:
         """What a crashed run reached (iterations), for the error report."""
         try:
-            mon = Monitors.read(self.case_dir)
+            mon = Monitors.read(self.case_dir, density=self.density)
             return {"iterations": int(mon.iteration[-1]), "u_max": float(mon.u_max[-1])}
         except (SolverError, OSError, ValueError, IndexError):
             return {"iterations": 0}
@@ -448,7 +455,7 @@ class FluidSolver:
         shown = ", ".join(f"{k} {res[k]:.1e}" for k in ("p", "Ux", "Uy", "k", "omega") if k in res)
         text = f"simpleFoam iteration {it}: residuals {shown}"
         try:
-            q = Monitors.read(self.case_dir).flow_rate[-SETTLE_WINDOW:]
+            q = Monitors.read(self.case_dir, density=self.density).flow_rate[-SETTLE_WINDOW:]
             if len(q) >= 2 and q.mean() != 0:
                 spread = float((q.max() - q.min()) / abs(q.mean()))
                 text += (f"; flow rate spread {spread:.1e} over the last {len(q)} "
@@ -537,6 +544,8 @@ class FluidSolver:
             tolerance=self.tolerance,
             warm_started=warm,
             attempts=attempts,
+            execution_time_s=sum(float(a.get("execution_time_s", 0.0)) for a in attempts),
+            solver_wall_s=sum(float(a.get("solver_wall_s", 0.0)) for a in attempts),
         )
 
 
@@ -552,21 +561,24 @@ def _verdict_line(v: Verdict) -> str:
 
 def flow_result(mon: Monitors, *, cycle_mean: bool, wedge_angle_deg: float, density: float) -> dict[str, float]:
     """The integral loads of an accepted run for the full pipe: the last iteration's values, or for a run
-    accepted in a limit cycle the means over the loads' window (what the gel is loaded with); the pipe
-    wall's force is the last iteration's in both cases."""
+    accepted in a limit cycle the means over the loads' window (what the gel is loaded with); the gel
+    force's pressure / viscous split and the pipe wall's force are the last iteration's in both cases."""
     scale = full_pipe_factor(wedge_angle_deg)
     w = SETTLE_WINDOW if cycle_mean else 1
 
     def last(a: np.ndarray) -> float:
         return float(np.mean(a[-w:], axis=0))
 
+    def final(a: np.ndarray) -> float:
+        return float(a[-1, 0]) if len(a) else math.nan
+
     return {
         "flow_rate_m3s": last(mon.flow_rate) * scale,
         "drag_n": last(mon.gel_force[:, 0]) * scale,
-        "drag_pressure_n": last(mon.gel_pressure_force[:, 0]) * scale,
-        "drag_viscous_n": last(mon.gel_viscous_force[:, 0]) * scale,
-        # evaluated at the run's final iteration only (the template's forcesPipe runs at write times)
-        "pipe_force_n": (float(mon.pipe_force[-1, 0]) if len(mon.pipe_force) else math.nan) * scale,
+        # the split and the pipe force: the run's final iteration (the template evaluates them at write times)
+        "drag_pressure_n": final(mon.gel_pressure_force) * scale,
+        "drag_viscous_n": final(mon.gel_viscous_force) * scale,
+        "pipe_force_n": final(mon.pipe_force) * scale,
         "inlet_pressure_force_n": -last(mon.inlet_p_area) * density * scale,
         "outlet_pressure_force_n": last(mon.outlet_p_area) * density * scale,
         "max_velocity_ms": last(mon.u_max),
