@@ -284,11 +284,8 @@ class GelSolid:
         return np.asarray(self.solver.surface_points(), dtype=float)
 
     def solve(self, load: FlowLoad) -> np.ndarray:
-        return self.respond(self.load_for(load, self.interface()))
-
-    def respond(self, surface_load: Any) -> np.ndarray:
-        """The interface (m) of the gel under a ``solid.SurfaceLoad`` (a coupling surrogate probes with it)."""
         t0 = time.perf_counter()
+        surface_load = self.load_for(load, self.interface())
         info = self.solver.solve(self.pH, load=surface_load)
         self.wall_time_s += time.perf_counter() - t0
         self.newton_iterations += int(info.newton_iterations)
@@ -297,6 +294,14 @@ class GelSolid:
                 f"gel solver did not converge at pH {self.pH:g} under the fluid load (residual {info.residual:.3g})"
             )
         return self.interface()
+
+    def load_response(self, changes: list[Any]) -> np.ndarray:
+        """The linear change of the interface (m, (len(changes), n, 2)) per ``solid.SurfaceLoad`` change added
+        to the current load, at the current equilibrium (a coupling surrogate probes the gel with it)."""
+        t0 = time.perf_counter()
+        out = self.solver.load_response(changes)
+        self.wall_time_s += time.perf_counter() - t0
+        return out
 
     def get_state(self) -> Any:
         return self.solver.get_state()

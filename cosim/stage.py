@@ -265,9 +265,9 @@ def _two_way(run: StageRun, solid: GelSolid, fluid: FoamFluid, profile: np.ndarr
                      surrogate=surrogate)
     except ValueError as exc:  # e.g. a non-finite fluid load rejected by solid.SurfaceLoad
         raise ConvergenceError(f"stage {stage.index}: invalid data in the coupling loop: {exc}") from exc
-    if surrogate is not None and surrogate.gel_solves:
-        run.reporter.line(f"stage {stage.index}: shape-pressure surrogate: {surrogate.gel_solves} gel solves, "
-                          f"{surrogate.wall_time_s:.2f} s")
+    if surrogate is not None and surrogate.shapes:
+        run.reporter.line(f"stage {stage.index}: shape-pressure surrogate: the gel's response to {surrogate.shapes} "
+                          f"pressure shapes, {surrogate.wall_time_s:.2f} s")
     if not out.converged:
         run.reporter.line(f"stage {stage.index}: {out.message}")
         run.accelerator.forget()  # do not carry a failed stage's Jacobian into the next one

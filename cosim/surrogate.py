@@ -16,16 +16,15 @@ flow solve. ``ShapePressureSurrogate`` estimates it before the loop's first flow
   the FSI flow to 27-54% (root mean square over the surface); adding the level changes of a quasi-1D
   gap flow (Bernoulli upstream, a Borda-Carnot base pressure behind, the flow rate from the throat area)
   made it worse (47-69%), so they are not part of the model (docs/coupling.md).
-- S' from the gel solver itself: its answers to the current load plus each of the few pressure shapes
-  F' can produce (the leading left singular vectors of F'), by finite differences.
+- S' from the gel solver itself: its linear response at the current equilibrium to each pressure shape
+  F' can produce (the left singular vectors of F'), from one factorisation of its tangent.
 
-The gel is left in the state it was found in. No OpenFOAM file is read: the flow enters through the
+The gel's state is not changed. No OpenFOAM file is read: the flow enters through the
 fluid participant's last load (its surface arrays).
 """
 
 from __future__ import annotations
 
-import copy
 import time
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -106,10 +105,7 @@ class _Gel(Protocol):
     pressure_reference: str
 
     def load_for(self, load: Any, profile: np.ndarray) -> Any: ...
-    def respond(self, surface_load: Any) -> np.ndarray: ...
-    def interface(self) -> np.ndarray: ...
-    def get_state(self) -> Any: ...
-    def set_state(self, state: Any) -> None: ...
+    def load_response(self, changes: list[Any]) -> np.ndarray: ...
 
 
 class _Flow(Protocol):
@@ -122,24 +118,22 @@ class _Flow(Protocol):
 class ShapePressureSurrogate:
     """The coupling Jacobian S'F' from the carried-pressure model's F' and the gel's own S' (``coupling.Surrogate``).
 
-    ``modes`` bounds the pressure shapes the gel is solved for (one gel solve each); shapes whose
-    singular value is below ``cutoff`` times the largest are dropped. ``pressure_step_pa`` is the
-    finite-difference amplitude of a shape's largest entry (Pa). ``wall_time_s`` and ``gel_solves`` count
-    what the surrogate cost.
+    S' is the gel's linear response at its current equilibrium (``GelSolid.load_response``: one
+    factorisation of its tangent for all pressure shapes), on the left singular vectors of F' whose
+    singular value is at least ``cutoff`` times the largest, at most ``modes`` of them. ``wall_time_s``
+    and ``shapes`` count what the surrogate cost.
     """
 
-    def __init__(self, solid: _Gel, fluid: _Flow, *, modes: int = 8, cutoff: float = 1e-3,
-                 pressure_step_pa: float = 2.0):
+    def __init__(self, solid: _Gel, fluid: _Flow, *, modes: int = 64, cutoff: float = 1e-6):
         self.solid = solid
         self.fluid = fluid
         self.modes = modes
         self.cutoff = cutoff
-        self.pressure_step_pa = pressure_step_pa
         self.wall_time_s = 0.0
-        self.gel_solves = 0
+        self.shapes = 0
 
     def jacobian(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
-        """dH/dx (n, n) at the iterate x whose gel answer x~ the gel holds now; zeros for a closed valve."""
+        """dH/dx (n, n) at the iterate x, whose gel answer x~ the gel holds now; zeros for a closed valve."""
         t0 = time.perf_counter()
         n = x.size
         load = self.fluid.last_load
@@ -155,20 +149,10 @@ class ShapePressureSurrogate:
         U, s, Vt = np.linalg.svd(D, full_matrices=False)
         keep = [k for k in range(min(self.modes, s.size)) if s[k] > self.cutoff * s[0]] if s.size and s[0] > 0 else []
         J = np.zeros((n, n))
-        if not keep:
-            return J
-        state = copy.deepcopy(self.solid.get_state())
-        x_base = np.asarray(x_tilde, dtype=float).ravel()
-        try:
-            for k in keep:
-                amp = self.pressure_step_pa / float(np.abs(U[:, k]).max())
-                shifted = type(base)(theta=theta, pressure_pa=np.asarray(base.pressure_pa) + amp * U[:, k],
-                                     shear_pa=base.shear_pa, drained=base.drained)
-                self.solid.set_state(copy.deepcopy(state))
-                response = (np.asarray(self.solid.respond(shifted), dtype=float).ravel() - x_base) / amp
-                self.gel_solves += 1
-                J += np.outer(response, s[k] * Vt[k])
-        finally:
-            self.solid.set_state(state)
-            self.wall_time_s += time.perf_counter() - t0
+        if keep:
+            shapes = [type(base)(theta=theta, pressure_pa=U[:, k], shear_pa=None, drained=base.drained) for k in keep]
+            response = np.asarray(self.solid.load_response(shapes), dtype=float).reshape(len(keep), n)
+            J = response.T @ (s[keep, None] * Vt[keep])
+            self.shapes += len(keep)
+        self.wall_time_s += time.perf_counter() - t0
         return J

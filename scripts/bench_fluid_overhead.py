@@ -6,9 +6,9 @@ geometry of the default scene at the given mesh level:
 - ``function objects``: the same SIMPLE iterations (``--iterations``, from the template's initial fields,
   settling disabled) with the template's controlDict and with its earlier form, where forcesGel and
   forcesPipe ran at every iteration; ``-noFunctionObjects`` for the floor.
-- ``wait``: a warm fluid solve (blockMesh, extrudeMesh, checkMesh, simpleFoam of a few iterations on an
-  unchanged profile) with cosim's blocking wait for the applications and with ``Popen.wait(timeout)``,
-  which polls with sleeps of up to 50 ms.
+- ``wait``: the applications of one coupling iteration (blockMesh, extrudeMesh, checkMesh and a simpleFoam
+  of ``--short`` iterations) with cosim's blocking wait and with ``Popen.wait(timeout)``, which polls with
+  sleeps of up to 50 ms.
 
 Writes one row per repetition and variant (wall and simpleFoam ExecutionTime, s) to --out.
 
@@ -61,6 +61,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mesh", default="medium")
     ap.add_argument("--iterations", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--short", type=int, default=5, help="SIMPLE iterations of the wait measurement's simpleFoam")
     ap.add_argument("--work", default="/tmp/bench-fluid-overhead")
     ap.add_argument("--out", default="benchmarks/fluid_overhead.csv")
     args = ap.parse_args(argv)
@@ -98,22 +99,26 @@ def main(argv=None) -> int:
             print(f"{label:48s} {wall:7.2f} s wall, {cpu:7.2f} s ExecutionTime", flush=True)
     ctrl.write_text(now)
 
-    # the wait: warm solves on an unchanged profile (meshing, a short simpleFoam, reading the loads)
-    fs = fluid_solver(scene, work / "wait", model="kOmegaSST")
-    fs.solve(profile, warm_start=False)
+    # the wait: the applications of one coupling iteration on the prepared case (blockMesh, extrudeMesh,
+    # checkMesh and a simpleFoam of --short iterations), each waited for both ways
+    ctrl.write_text(now)
+    params.write_text(re.sub(r"endTime\s+[^;]+;", f"endTime {args.short};", params.read_text()))
     blocking = foam_run._wait
     try:
         for rep in range(args.repeats):
             for label, wait in (("wait: Popen.wait polling (before)", _polling_wait),
                                 ("wait: blocking waitpid (after)", blocking)):
                 foam_run._wait = wait
+                _clean(case)
                 t0 = time.perf_counter()
-                res = fs.solve(profile, warm_start=True)
+                for app in ("blockMesh", "extrudeMesh", "checkMesh", "simpleFoam"):
+                    log = foam_run.run_app(app, case=case, timeout_s=300)
                 wall = time.perf_counter() - t0
-                rows.append({"mesh": args.mesh, "variant": label, "repeat": rep, "iterations": res.iterations,
-                             "wall_s": wall, "execution_s": res.execution_time_s, "mesh_s": res.mesh_time_s})
-                print(f"{label:48s} {wall:7.3f} s wall, {res.execution_time_s:6.2f} s ExecutionTime, "
-                      f"meshing {res.mesh_time_s:.3f} s, {res.iterations} iterations", flush=True)
+                cpu = execution_time(log)
+                rows.append({"mesh": args.mesh, "variant": label, "repeat": rep, "iterations": args.short,
+                             "wall_s": wall, "execution_s": cpu})
+                print(f"{label:48s} {wall:7.3f} s wall for the four applications, {cpu:6.2f} s ExecutionTime",
+                      flush=True)
     finally:
         foam_run._wait = blocking
 

@@ -181,6 +181,13 @@ class SurfaceLoad:
 _ZERO_LOAD = SurfaceLoad(np.array([0.0, np.pi]), np.zeros(2))
 
 
+def _sum_loads(a: SurfaceLoad, b: SurfaceLoad) -> SurfaceLoad:
+    """a + b on the union of their samples (both piecewise linear), drained as ``a``."""
+    theta = np.union1d(a.theta, b.theta)
+    pa, pb = a.evaluate(theta), b.evaluate(theta)
+    return SurfaceLoad(theta, pa[0] + pb[0], pa[2] + pb[2], drained=a.drained)
+
+
 @dataclass(frozen=True)
 class ContactInfo:
     """Contact with the pipe wall: truthy when in contact; extent along x in m."""
@@ -1401,6 +1408,32 @@ class GelShellSolver:
             raise ValueError(f"core_axial_force needs a bonded core, this solver has core={self.core!r}")
         f = internal_force.assemble(self.basis, **self.material_fields(self._u, self._pH, self._mu))
         return float(-2.0 * np.pi * self._kv * self._L**2 * f[self._core_axial_dofs].sum())
+
+    def load_response(self, changes: list[SurfaceLoad]) -> NDArray:
+        """The linear change of the deformed surface points (m, shape (len(changes), n, 2)) when each of
+        ``changes`` is added to the current load, at the current equilibrium (its pH, load and contact).
+
+        One factorisation of the tangent serves every change: dx = -K^-1 (R(x, load + change) - R(x, load))
+        on the free unknowns (u, or (u, m) on a drained path). The residual is linear in the load, so this
+        is the exact first-order response; it costs far less than a gel solve per change (a coupling
+        surrogate probes the gel with it).
+        """
+        load = self._load
+        drained = bool(load.drained) if load is not None else bool(changes and changes[0].drained)
+        system = self.drained_system if drained else self.system
+        free = self._drained_free if drained else self.free_dofs
+        x = np.concatenate([self._u, self._mu]) if drained else self._u.copy()
+        res0, K = system(x, self._pH, load, True)
+        lu = spla.splu(K[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A")
+        out = []
+        for change in changes:
+            total = change if load is None else _sum_loads(load, change)
+            res1, _ = system(x, self._pH, total, False)
+            dx = np.zeros_like(x)
+            dx[free] = -lu.solve(res1[free] - res0[free])
+            du = dx[: self.basis.N][self.node_dofs]
+            out.append((du[:, self.surface_nodes] * self._L).T)
+        return np.stack(out) if out else np.zeros((0, len(self.surface_nodes), 2))
 
     def load_axial_force(self) -> float:
         """Axial force (N, +x, whole circumference) of the applied surface load on the deformed surface."""

@@ -16,7 +16,7 @@ import pytest
 import cosim
 import cosim.foam
 from cosim import casedir
-from cosim.coupling import IQNILS, IQNIMVJ, Accelerator, Aitken, ConstantRelaxation, make_accelerator
+from cosim.coupling import IQNILS, IQNIMVJ, Accelerator, Aitken, ConstantRelaxation, IQNSurrogate, make_accelerator
 from cosim.foam import FoamInstall
 from cosim.plan import make_plan
 from cosim.progress import Reporter
@@ -330,6 +330,18 @@ def _drive(acc: Accelerator, problems: int = 3, steps: int = 5) -> None:
             x = acc.next(x, np.tanh(M @ x) + 0.1 * (p + 1))
 
 
+class _FixedSurrogate:
+    """A coupling surrogate with a fixed Jacobian (the real one is rebuilt per stage, never saved)."""
+
+    def jacobian(self, x, x_tilde):
+        return 0.3 * np.eye(x.size) + 0.05 * np.ones((x.size, x.size)) / x.size
+
+
+def _with_surrogate(acc: Accelerator) -> Accelerator:
+    acc.attach(_FixedSurrogate())
+    return acc
+
+
 def _assert_same_state(a: dict, b: dict) -> None:
     assert set(a) == set(b)
     for name in a:
@@ -343,8 +355,9 @@ def _assert_same_state(a: dict, b: dict) -> None:
 @pytest.mark.parametrize(
     "make",
     [lambda: ConstantRelaxation(0.3), lambda: Aitken(0.4), lambda: make_accelerator("iqn-ils", 0.5, reuse=2),
-     lambda: IQNIMVJ(0.25)],
-    ids=["constant", "aitken", "iqn-ils", "iqn-imvj"],
+     lambda: IQNIMVJ(0.25),
+     lambda: _with_surrogate(make_accelerator("iqn-ils", 0.5, reuse=2, surrogate="shape-pressure"))],
+    ids=["constant", "aitken", "iqn-ils", "iqn-imvj", "iqn-ils-surrogate"],
 )
 def test_accelerator_round_trip_gives_the_same_next_steps(tmp_path, make):
     acc = make()
@@ -356,7 +369,9 @@ def test_accelerator_round_trip_gives_the_same_next_steps(tmp_path, make):
     if isinstance(acc, IQNILS):
         state = acc.to_state()
         assert state["V"].shape[0] > 0 and (isinstance(acc, IQNIMVJ) or "old_V_1" in state)
-        assert not isinstance(acc, IQNIMVJ) or "J" in state
+        assert not isinstance(acc, IQNIMVJ | IQNSurrogate) or "J" in state
+    if isinstance(acc, IQNSurrogate):
+        _with_surrogate(back)  # the loop attaches the stage's surrogate to a resumed accelerator
     rng = np.random.default_rng(3)
     x, xt = rng.normal(size=8), rng.normal(size=8)
     np.testing.assert_allclose(back.next(x, xt), acc.next(x, xt), rtol=0, atol=1e-15)  # same data, same step

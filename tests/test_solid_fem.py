@@ -297,3 +297,34 @@ def test_effective_radius_of_a_loaded_gel_converges_faster_than_the_nodal_maximu
     peak_err, nodal_err = abs(radii["coarse"][0] - fine), abs(radii["coarse"][1] - fine)
     assert radii["coarse"][0] >= radii["coarse"][1]
     assert peak_err < 0.2 * nodal_err, (peak_err, nodal_err)
+
+
+@pytest.mark.parametrize("drained", [False, True], ids=["traction", "drained"])
+def test_load_response_is_the_derivative_of_the_loaded_equilibrium(swollen_coarse, drained):
+    """load_response against central differences of full gel solves (+-eps of each load change): the
+    linear response from one factorisation agrees to 1e-4 of the response (3e-5 measured); a uniform pressure moves a
+    drained gel by nothing (the solvent's chemical potential cancels it); the state is not changed."""
+    solver = GelShellSolver(MAT, level="coarse")
+    solver.set_state(swollen_coarse.get_state())
+    theta = np.linspace(0.0, np.pi, 37)
+    load = SurfaceLoad(theta, 1000.0 + 900.0 * np.cos(theta), drained=drained)
+    solver.solve(5.0, load)
+    state = solver.get_state()
+    changes = [SurfaceLoad(theta, np.cos(k * theta), drained=drained) for k in (1, 2, 3)]
+    response = solver.load_response(changes)
+    assert response.shape == (3, len(solver.surface_points()), 2)
+    np.testing.assert_array_equal(solver.get_state().u, state.u)
+    eps = 5.0  # Pa
+    for change, lin in zip(changes, response, strict=True):
+        ends = []
+        for sign in (1.0, -1.0):
+            solver.set_state(state)
+            solver.solve(5.0, SurfaceLoad(theta, load.pressure_pa + sign * eps * change.pressure_pa, drained=drained))
+            ends.append(solver.surface_points())
+        fd = (ends[0] - ends[1]) / (2 * eps)
+        assert np.linalg.norm(fd) > 1e-12  # m/Pa: the change does move the surface
+        assert np.linalg.norm(lin - fd) < 1e-4 * np.linalg.norm(fd)  # the differences carry the solves' Newton error
+    if drained:
+        solver.set_state(state)
+        uniform = solver.load_response([SurfaceLoad(theta, np.ones_like(theta), drained=True)])
+        assert np.abs(uniform).max() < 1e-6 * np.abs(response).max()

@@ -70,65 +70,54 @@ class _FlowLoad:
 
 
 class LinearGel:
-    """x~ = x_ref + C p: a gel whose answer is linear in the surface pressure; state is the answer."""
+    """x~ = x_ref + C p: a gel whose answer is linear in the surface pressure."""
 
     pressure_reference = "drained"
 
-    def __init__(self, C, x_ref, p):
-        self.C, self.x_ref, self.p = C, x_ref, p
+    def __init__(self, C, x_ref, p, theta):
+        self.C, self.x_ref, self.p, self.theta = C, x_ref, p, theta
         self.x = x_ref + C @ p
-        self.solves = 0
+        self.calls = 0
 
     def load_for(self, load, profile):
         return _Load(self.theta, self.p)
 
-    def respond(self, surface_load):
-        self.solves += 1
-        self.x = self.x_ref + self.C @ np.asarray(surface_load.pressure_pa)
-        return self.x.reshape(-1, 2)
-
-    def interface(self):
-        return self.x.reshape(-1, 2)
-
-    def get_state(self):
-        return self.x.copy()
-
-    def set_state(self, state):
-        self.x = state.copy()
+    def load_response(self, changes):
+        self.calls += 1
+        return np.stack([(self.C @ np.asarray(c.pressure_pa)).reshape(-1, 2) for c in changes])
 
 
 class _Fluid:
     last_load = _FlowLoad(_Flow())
 
 
-def test_surrogate_jacobian_is_the_gel_compliance_times_the_model_and_leaves_the_gel_alone():
-    """With a linear gel and enough modes for the model's rank, S'F' is C D exactly (to the finite
-    differences, 1e-6); with fewer modes it is the best rank-k part. The gel ends in the state it had."""
+def test_surrogate_jacobian_is_the_gel_compliance_times_the_model():
+    """With a linear gel, S'F' is C D (C the compliance, D the model's d p / d x) to rounding when every
+    mode is kept, and the best rank-k part of it with k modes; one response call per Jacobian."""
     th = _theta(40)
     prof = _sphere()
     p = 2000.0 * np.cos(th / 2) ** 2 - 900.0
     rng = np.random.default_rng(0)
     C = 1e-9 * rng.normal(size=(prof.size, th.size))
-    gel = LinearGel(C, prof.ravel(), p)
-    gel.theta = th
-    before = gel.get_state()
+    gel = LinearGel(C, prof.ravel(), p, th)
     D = CarriedPressureModel(th, prof, p).jacobian()
-    full = ShapePressureSurrogate(gel, _Fluid(), modes=prof.size, cutoff=0.0)
+    exact = C @ D
+    full = ShapePressureSurrogate(gel, _Fluid(), cutoff=0.0)
     J = full.jacobian(prof.ravel(), gel.x.copy())
-    np.testing.assert_allclose(J, C @ D, rtol=0, atol=1e-6 * np.abs(C @ D).max())
-    np.testing.assert_array_equal(gel.get_state(), before)
-    assert full.gel_solves == gel.solves >= np.linalg.matrix_rank(D)
+    np.testing.assert_allclose(J, exact, rtol=0, atol=1e-9 * np.abs(exact).max())
+    assert gel.calls == 1 and full.shapes == prof.size
     few = ShapePressureSurrogate(gel, _Fluid(), modes=3)
-    J3 = few.jacobian(prof.ravel(), gel.x.copy())
     U, s, Vt = np.linalg.svd(D, full_matrices=False)
-    np.testing.assert_allclose(J3, C @ (U[:, :3] * s[:3]) @ Vt[:3], rtol=0, atol=1e-6 * np.abs(C @ D).max())
-    assert few.gel_solves == 3
+    np.testing.assert_allclose(few.jacobian(prof.ravel(), gel.x.copy()), C @ (U[:, :3] * s[:3]) @ Vt[:3], rtol=0,
+                               atol=1e-9 * np.abs(exact).max())
+    assert few.shapes == 3
 
 
 def test_a_closed_valve_gives_no_surrogate_information():
     class Closed:
         last_load = _FlowLoad(None, closed=True)
 
-    gel = LinearGel(np.zeros((34, 2)), np.zeros(34), np.zeros(2))
+    gel = LinearGel(np.zeros((34, 2)), np.zeros(34), np.zeros(2), np.array([0.0, np.pi]))
     np.testing.assert_array_equal(ShapePressureSurrogate(gel, Closed()).jacobian(np.zeros(34), np.zeros(34)),
                                   np.zeros((34, 34)))
+    assert gel.calls == 0
