@@ -17,7 +17,7 @@ solve of the same (no-FSI) geometry for comparison; and the stage against its ow
 (meshing, process starts, Python, files: ``outside_execution_fraction``; ExecutionTime is CPU time, so on
 a shared machine this share also holds the time simpleFoam waited for a core) and outside the simpleFoam
 processes' wall time (``outside_simplefoam_fraction``). With ``--append`` the rows of
-the file that this run does not recompute (same mesh, accelerator, stage) are kept.
+the file that this run does not recompute (same mesh, load transfer, accelerator, stage) are kept.
 
     python scripts/bench_coupling.py --mesh coarse [--stages 1 6] [--out benchmarks/coupling.csv] [--append]
 """
@@ -86,7 +86,8 @@ def main(argv=None) -> int:
                     "tolerance (coupling.inexact_fluid = false); iqn-ils-movemesh: fluid.mesh_motion = 'moveMesh'")
     ap.add_argument("--work", default=None, help="directory for the runs (default: a temporary one)")
     ap.add_argument("--append", action="store_true",
-                    help="keep the rows of --out that this run does not recompute (same mesh, accelerator and stage)")
+                    help="keep the rows of --out that this run does not recompute (same mesh, load transfer, "
+                    "accelerator and stage)")
     args = ap.parse_args(argv)
 
     base = default_scene().replace("mesh", level=args.mesh)
@@ -177,14 +178,20 @@ def main(argv=None) -> int:
     return 0
 
 
+def _row_key(r: dict) -> tuple[str, str, str, int]:
+    """Mesh, load transfer, accelerator and stage of a row (the rows written before those columns existed
+    were coarse, with the outlet transfer)."""
+    return (r.get("mesh") or "coarse", r.get("pressure_reference") or "outlet", r["accelerator"], int(r["stage"]))
+
+
 def _kept_rows(path: Path, new: list[dict]) -> list[dict]:
-    """The rows of an earlier CSV that ``new`` does not replace (rows without a mesh were coarse)."""
+    """The rows of an earlier CSV that ``new`` does not replace."""
     if not path.exists():
         return []
-    done = {(r["mesh"], r["accelerator"], int(r["stage"])) for r in new}
+    done = {_row_key(r) for r in new}
     with open(path, newline="") as fh:
         old = list(csv.DictReader(fh))
-    return [r for r in old if ((r.get("mesh") or "coarse"), r["accelerator"], int(r["stage"])) not in done]
+    return [r for r in old if _row_key(r) not in done]
 
 
 def parse_named(scene, name):
