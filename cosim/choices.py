@@ -19,6 +19,7 @@ __all__ = [
     "FsiMode",
     "PressureReference",
     "Acceleration",
+    "SurrogateName",
     "CoreKind",
     "StageOutcome",
     "options",
@@ -32,6 +33,9 @@ MeshMotion = Literal["regenerate", "moveMesh"]
 FsiMode = Literal["none", "one-way", "two-way", "auto"]
 PressureReference = Literal["outlet", "mean", "drained"]
 Acceleration = Literal["constant", "aitken", "iqn-ils", "iqn-imvj"]
+#: The coupling surrogate under IQN-ILS: none, or the flow's surface pressure carried with the gel's shape,
+#: composed with the gel's own response (cosim.surrogate)
+SurrogateName = Literal["none", "shape-pressure"]
 CoreKind = Literal["bonded", "none"]
 #: How a stage ended (cosim.stage): a converged open valve, a consistent closed one, no steady state (the
 #: open state's load closes the valve and the closed state's load opens it, or the gel has no equilibrium

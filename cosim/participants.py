@@ -271,6 +271,11 @@ class FoamFluid:
         return None if driver_check is None else driver_check(resampled)
 
     @property
+    def last_load(self) -> FlowLoad | None:
+        """The load of the last solve (None before any)."""
+        return None if self._last is None else self._last[1]
+
+    @property
     def last_flow(self) -> Any:
         """The flow result of the last solve (None before any, or for a blocked valve)."""
         return None if self._last is None else self._last[1].flow
@@ -338,6 +343,14 @@ class GelSolid:
                 f"gel solver did not converge at pH {self.pH:g} under the fluid load (residual {info.residual:.3g})"
             )
         return self.interface()
+
+    def load_response(self, changes: list[Any]) -> np.ndarray:
+        """The linear change of the interface (m, (len(changes), n, 2)) per ``solid.SurfaceLoad`` change added
+        to the current load, at the current equilibrium (a coupling surrogate probes the gel with it)."""
+        t0 = time.perf_counter()
+        out = self.solver.load_response(changes)
+        self.wall_time_s += time.perf_counter() - t0
+        return out
 
     def get_state(self) -> Any:
         return self.solver.get_state()
