@@ -86,6 +86,12 @@ def _cmd_plan(args) -> int:
         print(json.dumps(plan.to_dict(), indent=2))
         return EXIT_OK
     print(f"scene '{plan.scene_name}': OpenFOAM {'needed' if plan.needs_openfoam else 'not needed'}")
+    if plan.transient is not None:
+        tp = plan.transient
+        print(f"pH programme  solvers: {', '.join(tp.solvers)}  flow: {'on' if tp.flow else 'off'}  "
+              f"flow load on the gel: {'yes' if tp.loaded else 'no'}")
+        for r in tp.reasons:
+            print(f"    - {r}")
     for s in plan.stages:
         print(f"stage {s.index}  pH {s.pH:g}  solvers: {', '.join(s.solvers) or 'none'}  fsi: {s.fsi}")
         for r in s.reasons:

@@ -14,7 +14,7 @@ from .choices import FlowModel, FsiMode
 from .hydraulics import choose_model, pressure_drop
 from .scene import Scene
 
-__all__ = ["Plan", "StagePlan", "make_plan", "FSI_STRAIN_LEVELS"]
+__all__ = ["Plan", "StagePlan", "TransientPlan", "make_plan", "FSI_STRAIN_LEVELS"]
 # Load-to-stiffness ratio dp / G below which the gel's response to the flow is neglected ("none"),
 # below which one pass fluid -> gel suffices ("one-way"), and above which the loop iterates ("two-way").
 FSI_STRAIN_LEVELS = (1e-3, 1e-2)
@@ -41,22 +41,47 @@ class StagePlan:
 
 
 @dataclass(frozen=True)
+class TransientPlan:
+    """What a scene's pH programme will compute (cosim.transient): the gel's kinetics, and whether the
+    quasi-steady flow is solved (``flow``) and loads the gel (``loaded``). Times in s, radii in mm."""
+
+    initial_pH: float
+    steps: tuple[tuple[float, float], ...]  # (time_s, pH) of each step of the bath pH
+    until_s: float
+    flow: bool
+    loaded: bool
+    without_fsi: bool
+    flow_model: FlowModel | None
+    solvers: tuple[str, ...]
+    estimated_radius_mm: tuple[float, ...]  # free-swelling estimate at initial_pH and after each step
+    reynolds_estimate: float | None
+    reasons: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Plan:
-    """The resolved plan of a scene: one StagePlan per pH stage."""
+    """The resolved plan of a scene: one StagePlan per pH stage, or the pH programme (``transient``),
+    which replaces the stages."""
 
     scene_name: str
     stages: tuple[StagePlan, ...]
+    transient: TransientPlan | None = None
 
     @property
     def needs_openfoam(self) -> bool:
+        if self.transient is not None and "openfoam" in self.transient.solvers:
+            return True
         return any("openfoam" in s.solvers for s in self.stages)
 
     def to_dict(self) -> dict:
-        return {
+        data = {
             "scene": self.scene_name,
             "needs_openfoam": self.needs_openfoam,
             "stages": [asdict(s) for s in self.stages],
         }
+        if self.transient is not None:  # absent, not null, without a programme: plan.json as before
+            data["transient"] = asdict(self.transient)
+        return data
 
 
 def _free_stretches(scene: Scene) -> tuple[float, list[float]]:
@@ -94,8 +119,54 @@ def _contact(scene: Scene, fsi: str, radius_mm: float, reasons: list[str]) -> bo
     return contact
 
 
+def _transient_plan(scene: Scene) -> TransientPlan:
+    """The plan of the scene's pH programme: one flow model for the whole run (chosen at the narrowest
+    estimated gap, so the model does not switch mid-transient), OpenFOAM only with flow."""
+    from solid import free_swelling_stretch
+
+    pr, eff, fl, geo = scene.transient, scene.effects, scene.fluid, scene.geometry
+    pHs = [pr.initial_pH, *pr.step_pH]
+    lam = free_swelling_stretch(gel_material(scene), [scene.gel.reference_pH, *pHs])
+    radii = tuple(float(geo.gel_radius_mm * v / lam[0]) for v in lam[1:])
+    steps = tuple(zip(pr.step_times_s, pr.step_pH, strict=True))
+    reasons = [f"pH programme: the gel's swelling kinetics (solid.kinetics), from the equilibrium at pH "
+               f"{pr.initial_pH:g}, " + ", ".join(f"pH {p:g} from t = {t:g} s" for t, p in steps)
+               + f", until {pr.until_s:g} s; the scene's [stages] are not run",
+               f"gel diffusivity D = {scene.gel.diffusivity:.3g} m^2/s (every time scales as 1/D without load)"]
+    model, re = None, None
+    solvers = ["gel"]
+    loaded = eff.flow and eff.fsi != "none"
+    if eff.flow:
+        solvers.append("openfoam")
+        gap_m = max(geo.pipe_radius_mm - max(radii), 0.02 * geo.pipe_radius_mm) * 1e-3
+        model, why, re = choose_model(fl.model, gap_m=gap_m, pressure_drop_pa=pressure_drop(
+            fl.inlet_pressure_pa, fl.outlet_pressure_pa), density=fl.density, viscosity=fl.viscosity_pa_s)
+        reasons.append(f"flow model {model} for the whole programme (narrowest estimated gap): {why}")
+        reasons.append(f"flow quasi-steady: solved again when a gel surface node has moved more than "
+                       f"{pr.resolve_um:g} um since the last flow solve (warm-started), held in between")
+        if loaded:
+            reasons.append("flow load on the gel (fsi " + eff.fsi + "): " + _TRANSFER_REASON["drained"]
+                           + "; lagged explicitly (the flow relaxes in ms, the gel in minutes)")
+        else:
+            reasons.append("fsi none: the flow is computed past the gel but does not load it")
+        if pr.without_fsi:
+            reasons.append("without_fsi: the gel also evolves without the flow's load, with flow solves past "
+                           "its shapes (the 'without FSI' curve)")
+        if max(radii) >= 0.98 * geo.pipe_radius_mm:
+            reasons.append(f"estimated radius {max(radii):.3f} mm near the pipe: below a gap of 1% of the pipe "
+                           "radius the valve counts as closed (blocked-valve load, no CFD); the kinetics has no "
+                           "wall contact, so the run stops if the gel passes the wall")
+    else:
+        reasons.append("flow off: no OpenFOAM case is written and no OpenFOAM process starts")
+    return TransientPlan(initial_pH=pr.initial_pH, steps=steps, until_s=pr.until_s, flow=eff.flow, loaded=loaded,
+                         without_fsi=pr.without_fsi, flow_model=model, solvers=tuple(solvers),
+                         estimated_radius_mm=radii, reynolds_estimate=re, reasons=tuple(reasons))
+
+
 def make_plan(scene: Scene) -> Plan:
-    """Resolve every effect of every stage of ``scene``."""
+    """Resolve every effect of every stage of ``scene`` (or of its pH programme, which replaces them)."""
+    if scene.transient is not None:
+        return Plan(scene_name=scene.name, stages=(), transient=_transient_plan(scene))
     eff, fl, geo = scene.effects, scene.fluid, scene.geometry
     dp = pressure_drop(fl.inlet_pressure_pa, fl.outlet_pressure_pa)
     lambda0, stage_stretches = _free_stretches(scene) if eff.swelling else (1.0, [])

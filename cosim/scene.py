@@ -48,6 +48,7 @@ __all__ = [
     "Effects",
     "Coupling",
     "MeshSettings",
+    "Programme",
     "MESH_LEVELS",
     "load_scene",
     "parse_scene",
@@ -168,8 +169,33 @@ class MeshSettings:
 
 
 @dataclass(frozen=True)
+class Programme:
+    """A pH programme in time (the ``[transient]`` table): the gel's swelling kinetics with the flow
+    (cosim.transient, docs/kinetics.md). Times in s.
+
+    Before t = 0 the bath is at ``initial_pH`` and the gel at its equilibrium there (with the flow's load
+    when the scene couples it); from ``step_times_s[i]`` on the bath is at ``step_pH[i]`` (the first step at
+    t = 0). The run ends at ``until_s``; ``outputs`` evenly spaced times in (0, until_s] save a resumable
+    state and a gel VTU. The flow is solved again when a gel surface node has moved more than
+    ``resolve_um`` (um) since the last flow solve.
+    """
+
+    initial_pH: float = 4.15
+    step_pH: tuple[float, ...] = (5.6,)
+    step_times_s: tuple[float, ...] = (0.0,)
+    until_s: float = 64800.0
+    outputs: int = 24
+    resolve_um: float = 20.0
+    #: The gel time step's relative error tolerance (solid.kinetics: on the radius and the solvent content).
+    rtol: float = 1e-4
+    #: Also run the gel without the flow's load, with flow solves past its shapes (the "without FSI" curve;
+    #: about doubles the flow solves). Needs flow and fsi other than "none".
+    without_fsi: bool = False
+
+
+@dataclass(frozen=True)
 class Scene:
-    """A validated, resolved study."""
+    """A validated, resolved study. ``transient`` (None: absent) replaces the pH stages by a programme."""
 
     name: str = "paper-valve"
     geometry: Geometry = field(default_factory=Geometry)
@@ -179,10 +205,15 @@ class Scene:
     effects: Effects = field(default_factory=Effects)
     coupling: Coupling = field(default_factory=Coupling)
     mesh: MeshSettings = field(default_factory=MeshSettings)
+    transient: Programme | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved scene as plain data (tuples become lists)."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """The resolved scene as plain data (tuples become lists); no ``transient`` key without a programme,
+        so a scene without one has the same data (digest, stage keys) as before the table existed."""
+        data = json.loads(json.dumps(dataclasses.asdict(self)))
+        if data["transient"] is None:
+            del data["transient"]
+        return data
 
     def digest(self) -> str:
         """A stable hash of the resolved scene."""
@@ -191,7 +222,7 @@ class Scene:
     def replace(self, section: str, **changes: Any) -> Scene:
         """A copy with some fields of one section changed, validated again."""
         data = self.to_dict()
-        data[section].update(changes)
+        data.setdefault(section, {}).update(changes)
         return parse_scene(data)
 
 
@@ -203,7 +234,11 @@ _SECTIONS: dict[str, type] = {
     "effects": Effects,
     "coupling": Coupling,
     "mesh": MeshSettings,
+    "transient": Programme,
 }
+
+# list fields whose items are pH values (checked in [0, 14]); other lists are checked against _RANGES
+_PH_LISTS = {("stages", "pH"), ("transient", "step_pH")}
 
 _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("gel", "core"): options(CoreKind),
@@ -238,6 +273,12 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
     ("coupling", "reuse_stages"): (0, 100, True, True),
+    ("transient", "initial_pH"): (0.0, 14.0, True, True),
+    ("transient", "step_times_s"): (0.0, 1e9, True, False),
+    ("transient", "until_s"): (0.0, 1e9, False, True),
+    ("transient", "outputs"): (1, 10000, True, True),
+    ("transient", "resolve_um"): (0.0, 1e4, False, True),
+    ("transient", "rtol"): (1e-8, 0.1, True, True),
     # the gel's parameters: the material's own table (one source for the scene check and the solver)
     **{("gel", name): bounds for name, bounds in MATERIAL_RANGES.items()},
 }
@@ -266,7 +307,7 @@ def _check_number(where: str, value: Any, want_int: bool) -> float | int:
     return value if want_int else float(value)
 
 
-def _check_range(section: str, key: str, value: float) -> None:
+def _check_range(section: str, key: str, value: float, index: int | None = None) -> None:
     bounds = _RANGES.get((section, key))
     if bounds is None:
         return
@@ -276,7 +317,8 @@ def _check_range(section: str, key: str, value: float) -> None:
     if not (ok_lo and ok_hi):
         left = "[" if lo_inc else "("
         right = "]" if hi_inc else ")"
-        raise SceneError(f"{section}.{key}", f"{show(value)} is outside {left}{lo:g}, {hi:g}{right}")
+        where = f"{section}.{key}" + ("" if index is None else f"[{index}]")
+        raise SceneError(where, f"{show(value)} is outside {left}{lo:g}, {hi:g}{right}")
 
 
 def _parse_section(section: str, cls: type, raw: Any) -> Any:
@@ -304,8 +346,11 @@ def _parse_section(section: str, cls: type, raw: Any) -> Any:
                 raise SceneError(where, f"expected a non-empty list of numbers, got {show(value)}")
             items = [_check_number(f"{where}[{i}]", v, False) for i, v in enumerate(value)]
             for i, v in enumerate(items):
-                if not 0.0 <= v <= 14.0:
-                    raise SceneError(f"{where}[{i}]", f"pH {show(v)} is outside [0, 14]")
+                if (section, key) in _PH_LISTS:
+                    if not 0.0 <= v <= 14.0:
+                        raise SceneError(f"{where}[{i}]", f"pH {show(v)} is outside [0, 14]")
+                else:
+                    _check_range(section, key, v, index=i)
             value = tuple(items)
         elif isinstance(default, int | float):
             value = _check_number(where, value, isinstance(default, int))
@@ -364,6 +409,41 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs flow = true")
     if not scene.effects.swelling and scene.effects.fsi != "none":
         raise SceneError("effects.fsi", f"fsi = '{scene.effects.fsi}' needs swelling = true (a gel to deform)")
+    if scene.transient is not None:
+        _check_programme(scene)
+
+
+def _check_programme(scene: Scene) -> None:
+    """The [transient] table's fields against each other and against the effects it needs."""
+    pr, eff = scene.transient, scene.effects
+    if not eff.swelling:
+        raise SceneError("transient", "a pH programme needs effects.swelling = true (the gel's kinetics)")
+    if len(pr.step_pH) != len(pr.step_times_s):
+        raise SceneError("transient.step_times_s", f"{len(pr.step_times_s)} times for {len(pr.step_pH)} "
+                                                   "step_pH values; give one time per step")
+    if pr.step_times_s[0] != 0.0:
+        raise SceneError("transient.step_times_s[0]", f"the first step is at t = 0 (the gel starts at the "
+                                                      f"equilibrium at initial_pH), got {show(pr.step_times_s[0])}")
+    for i in range(1, len(pr.step_times_s)):
+        if not pr.step_times_s[i] > pr.step_times_s[i - 1]:
+            raise SceneError(f"transient.step_times_s[{i}]", f"{show(pr.step_times_s[i])} s must come after "
+                                                             f"{show(pr.step_times_s[i - 1])} s (increasing times)")
+    if not pr.step_times_s[-1] < pr.until_s:
+        raise SceneError("transient.until_s", f"{show(pr.until_s)} s must come after the last step time "
+                                              f"{show(pr.step_times_s[-1])} s")
+    previous = pr.initial_pH
+    for i, pH in enumerate(pr.step_pH):
+        if pH == previous:
+            raise SceneError(f"transient.step_pH[{i}]", f"pH {show(pH)} is the bath's pH before this step; "
+                                                        "a step changes the pH")
+        previous = pH
+    if eff.flow and eff.fsi != "none" and eff.pressure_reference != "drained":
+        raise SceneError("effects.pressure_reference",
+                         f"'{eff.pressure_reference}' with a [transient] programme: the kinetics' surface "
+                         "condition is mu = v p (the 'drained' transfer); 'outlet' and 'mean' are steady tractions")
+    if pr.without_fsi and not (eff.flow and eff.fsi != "none"):
+        raise SceneError("transient.without_fsi", "needs effects.flow = true and fsi other than 'none' (without "
+                                                  "a coupled load the run is already the one without FSI)")
 
 
 def _check_flow_scales(scene: Scene) -> None:

@@ -55,6 +55,7 @@ __all__ = [
     "SwellingKinetics",
     "Transient",
     "cooperative_diffusivity",
+    "crossing_time",
     "diffusivity_for_cooperative",
     "drained_moduli",
     "swelling_transient",
@@ -208,11 +209,14 @@ class Transient:
 
     def time_to_fraction(self, fraction: float) -> float:
         """First time (s) the radius covers ``fraction`` of its equilibrium change; nan if never."""
-        return _crossing(self.times_s, self.outer_radius_m, self.radius_from_m, self.radius_to_m, fraction)
+        return crossing_time(self.times_s, self.outer_radius_m, self.radius_from_m, self.radius_to_m, fraction)
 
 
-def _crossing(t: NDArray, r: NDArray, r0: float, r1: float, fraction: float) -> float:
-    if r1 == r0:
+def crossing_time(t: NDArray, r: NDArray, r0: float, r1: float, fraction: float) -> float:
+    """First time at which the series r(t) covers ``fraction`` of the change r0 -> r1, interpolated linearly
+    between levels (t[0] if it starts beyond it); nan if never or if r1 == r0."""
+    t, r = np.asarray(t, dtype=float), np.asarray(r, dtype=float)
+    if r1 == r0 or t.size == 0:
         return float("nan")
     s = (r - r0) / (r1 - r0)
     above = np.nonzero(s >= fraction)[0]
@@ -296,6 +300,12 @@ class SwellingKinetics:
         """Effective radius (m) of the displacement u (the solver's definition)."""
         self.solver.set_state(SolidState(u=u, pH=pH))
         return self.solver.effective_radius()
+
+    def surface_points(self, u: NDArray, pH: float) -> NDArray:
+        """(n, 2) deformed outer-surface nodes (x, r) in m of the displacement u, upstream pole first (the
+        solver's ``surface_points``: what the fluid mesher is given)."""
+        self.solver.set_state(SolidState(u=u, pH=pH))
+        return self.solver.surface_points()
 
     # -- the discrete system ------------------------------------------------------------------------
     def _wetted(self, u: NDArray, load: SurfaceLoad | None) -> tuple[NDArray, NDArray]:
@@ -411,17 +421,28 @@ class SwellingKinetics:
     def initial_state(self, pH_from: float, pH_to: float) -> KineticState:
         """The equilibrium at pH_from at t = 0, in a bath at pH_to from then on."""
         u = self.equilibrium(pH_from)
-        tau_ref = self._tau_scale(pH_to)
-        return KineticState(time_s=0.0, pH=float(pH_to), u=u, m=np.zeros(self._nm), u_prev=u.copy(),
-                            dt_prev_s=0.0, next_step_s=1e-7 * tau_ref * self._time_unit)
+        start = KineticState(time_s=0.0, pH=float(pH_from), u=u, m=np.zeros(self._nm), u_prev=u.copy(),
+                             dt_prev_s=0.0, next_step_s=0.0)
+        return self.step_pH(start, pH_to)
+
+    def step_pH(self, state: KineticState, pH: float) -> KineticState:
+        """``state`` in a bath at ``pH`` from its time on: u and m carry over (the solvent has not moved yet;
+        the ions re-equilibrate at once), the BDF history is dropped (the next step is backward Euler) and
+        the first step is 1e-7 of the consolidation time of a unit radius at ``pH``, as at t = 0."""
+        _check_pH(pH)
+        return KineticState(time_s=state.time_s, pH=float(pH), u=state.u.copy(), m=state.m.copy(),
+                            u_prev=state.u.copy(), dt_prev_s=0.0,
+                            next_step_s=1e-7 * self._tau_scale(pH) * self._time_unit)
 
     def _tau_scale(self, pH: float) -> float:
         """1 / (D_c / D) at the free-swollen state at pH: the consolidation time of a unit radius in tau."""
         return 1.0 / cooperative_diffusivity(self.material, pH, 1.0)
 
-    def run(self, state: KineticState, until_s: float, *, pH_from: float, on_step=None) -> Transient:
+    def run(self, state: KineticState, until_s: float, *, pH_from: float, on_step=None,
+            on_state: Callable[[KineticState], None] | None = None) -> Transient:
         """March from ``state`` to ``until_s`` (s). pH_from only fixes the equilibrium the change is
-        measured from (t50, t90). ``on_step(t_s, u, m)`` is called after each accepted step."""
+        measured from (t50, t90). ``on_step(t_s, u, m)`` is called after each accepted step, ``on_state``
+        then with the resumable state there (a checkpoint; it does not change the march)."""
         if not until_s > state.time_s:
             raise ValueError(f"until_s must exceed the state's time {state.time_s} s, got {until_s!r}")
         pH = state.pH
@@ -494,6 +515,9 @@ class SwellingKinetics:
                 on_step(tau * T, z[: self._nu], z[self._nu:])
             grow = 2.0 if err == 0.0 else min(2.0, max(0.2, 0.9 * err ** (-1.0 / (order + 1))))
             h *= grow
+            if on_state is not None:
+                on_state(KineticState(time_s=tau * T, pH=pH, u=z[: self._nu].copy(), m=z[self._nu:].copy(),
+                                      u_prev=u_prev.copy(), dt_prev_s=h_prev * T, next_step_s=h * T))
         final = KineticState(time_s=tau * T, pH=pH, u=z[: self._nu].copy(), m=z[self._nu:].copy(),
                              u_prev=u_prev, dt_prev_s=h_prev * T, next_step_s=h * T)
         return self._transient(times, radii, contents, inflows, pH_from, pH, (r_from, r_to), (s_from, s_to),
@@ -509,7 +533,8 @@ class SwellingKinetics:
             times_s=t_arr, outer_radius_m=r_arr, solvent_volume_m3=np.array([V(x) for x in contents]),
             inflow_m3=np.array([V(x) for x in inflows]), pH_from=float(pH_from), pH_to=float(pH),
             radius_from_m=r_from, radius_to_m=r_to, solvent_from_m3=V(s_from), solvent_to_m3=V(s_to),
-            t50_s=_crossing(t_arr, r_arr, r_from, r_to, 0.5), t90_s=_crossing(t_arr, r_arr, r_from, r_to, 0.9),
+            t50_s=crossing_time(t_arr, r_arr, r_from, r_to, 0.5),
+            t90_s=crossing_time(t_arr, r_arr, r_from, r_to, 0.9),
             diffusivity=self.diffusivity, scheme=self.scheme, steps=steps, rejected=rejected,
             newton_iterations=newton, state=final,
         )
