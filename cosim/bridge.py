@@ -17,12 +17,13 @@ from .scene import Scene
 
 if TYPE_CHECKING:
     from solid import GelMaterial, GelShellSolver
+    from solid.kinetics import SurfaceLoadHistory, SwellingKinetics
 
     from .foam import FluidSolver
     from .participants import FlowDriver
     from .progress import Reporter
 
-__all__ = ["FluidFactory", "gel_material", "gel_solver", "fluid_solver", "fluid_tolerance", "mm"]
+__all__ = ["FluidFactory", "gel_material", "gel_solver", "gel_kinetics", "fluid_solver", "fluid_tolerance", "mm"]
 
 
 def mm(value_mm: float) -> float:
@@ -61,6 +62,20 @@ def gel_solver(scene: Scene, *, contact: bool, level: str | None = None) -> GelS
         level=level or scene.mesh.solid,
         pipe_radius=mm(geo.pipe_radius_mm) if contact else None,
     )
+
+
+def gel_kinetics(scene: Scene, *, load: SurfaceLoadHistory | None = None) -> SwellingKinetics:
+    """The gel's swelling-kinetics stepper of the scene (its gel level, diffusivity and, with a [transient]
+    programme, its step tolerance); ``load(t)``: the surface load at t s (None: none)."""
+    from solid.kinetics import SwellingKinetics
+
+    _check_gel_levels()
+    geo = scene.geometry
+    rtol = scene.transient.rtol if scene.transient is not None else 1e-4
+    return SwellingKinetics(gel_material(scene), core=scene.gel.core, level=scene.mesh.solid,
+                            core_radius=mm(geo.core_radius_mm), gel_radius=mm(geo.gel_radius_mm),
+                            reference_pH=scene.gel.reference_pH, diffusivity=scene.gel.diffusivity, load=load,
+                            rtol=rtol)
 
 
 @functools.cache

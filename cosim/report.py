@@ -160,7 +160,10 @@ def figure_caption(res: dict) -> str:
         mesh_text = f"mesh: fluid {fluid or '?'}, gel {solid or '?'}"
     ref = res.get("pressure_reference")
     stages = res.get("stages") or []
-    if stages and all(s.get("fsi") == "none" for s in stages):
+    transient = res.get("transient")
+    if transient and not transient.get("flow_load_on_gel"):
+        load = "no fluid load on the gel"
+    elif stages and all(s.get("fsi") == "none" for s in stages):
         load = "no fluid load on the gel (no FSI stage)"
     elif ref:
         load = _LOAD_TRANSFER.get(ref, f"pressure_reference = {ref}")
@@ -229,6 +232,9 @@ def build_figures(out: str | Path, *, free_swelling=None) -> dict[str, Any]:
 
     out = Path(out)
     f = _Figures(plt, _load(out))
+    if f.res.get("transient"):
+        _transient_figures(f, out)
+        return f.figs
     if free_swelling is not None:
         _free_swelling_figure(f, free_swelling)
     _radius_figure(f)
@@ -383,6 +389,66 @@ def _outline_figure(f: _Figures, pairs: list[tuple[dict, Path]]) -> None:
         fig.supxlabel("x (mm, flow \u2192)", fontsize=9)
         fig.supylabel("r (mm)", fontsize=9)
         f.figs["gel_outlines"] = fig
+
+
+def _read_series(path: Path) -> dict[str, np.ndarray] | None:
+    """A transient CSV (cosim.transient.SERIES_FIELDS) as float columns (nan for empty cells); None if absent."""
+    if not path.exists():
+        return None
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return None
+    return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+
+
+def _transient_figures(f: _Figures, out: Path) -> None:
+    """A pH programme's figures: flow rate and radius against time with and without FSI, gel outlines."""
+    c, tr = COLOURS, f.res["transient"]
+    loaded = tr.get("flow_load_on_gel")
+    main = _read_series(out / "transient.csv")
+    other = _read_series(out / "transient_no_fsi.csv")
+    if main is None:
+        return
+    tracks = [(main, "with FSI" if loaded else "without FSI", c["fsi"] if loaded else c["no_fsi"], "-")]
+    if other is not None:
+        tracks.append((other, "without FSI", c["no_fsi"], "--"))
+    steps = [r["at_s"] for r in tr.get("responses", [])[1:]]
+    if tr.get("flow"):
+        fig, ax = f.single("Flow rate through the valve after the pH step(s)")
+        for series, label, colour, ls in tracks:
+            solved = series["flow_solved"] > 0
+            ax.plot(series["time_s"][solved] / 3600.0, series["flow_rate_m3s"][solved] * 6e7, ls, marker=".",
+                    color=colour, label=f"{label} (at the flow solves)")
+        for t in steps:
+            ax.axvline(t / 3600.0, color=c["wall"], lw=0.8, ls=":")
+        ax.set(xlabel="time (h)", ylabel="flow rate (ml/min)")
+        ax.legend(fontsize=8)
+        f.figs["transient_flow_rate"] = fig
+    fig, ax = f.single("Gel effective radius after the pH step(s)")
+    for series, label, colour, ls in tracks:
+        ax.plot(series["time_s"] / 3600.0, series["outer_radius_mm"], ls, color=colour, label=label)
+    if f.res.get("pipe_radius_mm"):
+        ax.axhline(f.res["pipe_radius_mm"], color=c["wall"], lw=1.5, label="pipe wall")
+    for t in steps:
+        ax.axvline(t / 3600.0, color=c["wall"], lw=0.8, ls=":")
+    ax.set(xlabel="time (h)", ylabel="effective radius (mm)")
+    ax.legend(fontsize=8)
+    f.figs["transient_radius"] = fig
+    path = out / "transient" / "outlines.csv"
+    if path.exists():
+        data = np.atleast_2d(np.genfromtxt(path, delimiter=",", skip_header=1))
+        times = np.unique(data[:, 0])
+        fig, ax = f.single("Gel outlines at the output times", figsize=(7, 3.6))
+        for t, colour in zip(times, distinct_colours(len(times)), strict=True):
+            xy = data[data[:, 0] == t, 1:] * 1e3
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=colour, lw=1, label=f"{t / 3600.0:.3g} h")
+        if f.res.get("pipe_radius_mm"):
+            ax.axhline(f.res["pipe_radius_mm"], color=c["wall"], lw=1.5)
+        ax.set_aspect("equal")
+        ax.set(xlabel="x (mm, flow \u2192)", ylabel="r (mm)")
+        ax.legend(fontsize=6, ncol=4, loc="lower center")
+        f.figs["transient_outlines"] = fig
 
 
 def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swelling=None) -> list[Path]:

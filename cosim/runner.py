@@ -27,7 +27,7 @@ from .casedir import OutputWriteError
 from .closure import closure_summary
 from .coupling import Accelerator, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
-from .plan import Plan, StagePlan, make_plan
+from .plan import Plan, StagePlan, TransientPlan, make_plan
 from .progress import Reporter
 from .scene import Scene, scene_to_toml
 from .stage import RESULT_FIELDS, StageResult, StageRun, run_stage
@@ -82,7 +82,7 @@ def _stage_inputs(scene: Scene, stage: StagePlan) -> dict:
             "format": _FORMAT}
 
 
-def code_versions(stage: StagePlan) -> dict[str, str]:
+def code_versions(stage: StagePlan | TransientPlan) -> dict[str, str]:
     """The code a stage's results depend on, part of its key: this package's version and, for a stage that
     runs the flow, the OpenFOAM version and a hash of the case templates. An upgrade reruns the stage."""
     versions = {"hydrogel-cosim": _package_version()}
@@ -205,6 +205,8 @@ def run_scene(
     lock = casedir.prepare_output(out, scene.name, scene_to_toml(scene), fresh=fresh, foam=plan.needs_openfoam)
     try:
         casedir.atomic_write_text(out / "plan.json", json.dumps(plan.to_dict(), indent=2))
+        if plan.transient is not None:
+            return _run_programme(scene, plan, out, resume=resume, reporter=reporter, fluid_factory=fluid_factory)
         c = scene.coupling
         progress = _Progress(make_accelerator(c.acceleration, c.relaxation, reuse=c.reuse_stages,
                                               first_step=c.first_step))
@@ -213,6 +215,74 @@ def run_scene(
         return _finish(scene, plan, out, progress, error, reporter)
     finally:
         lock.release()
+
+
+def _programme_key(scene: Scene, plan: Plan) -> str:
+    """The hash a programme's checkpoints carry: the resolved scene (name aside), the gel mesh level's size
+    and the code versions (OpenFOAM's and the templates' too when the flow runs)."""
+    from solid.mesh import LEVELS as GEL_LEVELS
+
+    d = scene.to_dict()
+    d.pop("name")
+    inputs = {"scene": d, "levels": {"gel": GEL_LEVELS[scene.mesh.solid]}, "format": _FORMAT, "what": "transient"}
+    if plan.transient.flow:
+        from .foam.mesh import MESH_LEVELS as FLUID_LEVELS
+
+        inputs["levels"]["fluid"] = dataclasses.asdict(FLUID_LEVELS[scene.mesh.fluid])
+    return casedir.stage_key(inputs, "", code_versions(plan.transient))
+
+
+def _run_programme(scene: Scene, plan: Plan, out: Path, *, resume: bool, reporter: Reporter,
+                   fluid_factory: FluidFactory) -> RunOutcome:
+    """A scene's pH programme (cosim.transient) instead of the stages: results.json's ``transient`` entry,
+    transient.csv (and transient_no_fsi.csv), the figures. A solver failure keeps the checkpoints."""
+    from .transient import run_transient
+
+    extra: dict[str, Any] = {"complete": False, "pipe_radius_mm": scene.geometry.pipe_radius_mm,
+                             "pressure_drop_pa": scene.fluid.inlet_pressure_pa - scene.fluid.outlet_pressure_pa,
+                             "density_kg_m3": scene.fluid.density}
+    error: CosimError | None = None
+    tracks = []
+    try:
+        tracks = run_transient(scene, plan.transient, out, key=_programme_key(scene, plan), resume=resume,
+                               reporter=reporter, fluid_factory=fluid_factory)
+    except CosimError as exc:
+        error = exc
+    except OSError as exc:
+        error = _os_error(exc)
+    except _kinetics_failures() as exc:
+        error = ConvergenceError(f"gel kinetics: {exc}", reached={"time_s": getattr(exc, "time_s", None)})
+    if error is not None:
+        reporter.line(f"stopped: {error}; rerun with --resume to continue from the last checkpoint")
+        extra["error"] = str(error).splitlines()[0]
+    else:
+        extra["complete"] = True
+        by_name = {t.name: t.to_dict() for t in tracks}
+        extra["transient"] = {**by_name["fsi"], "without_fsi": by_name.get("no_fsi"),
+                              "flow": plan.transient.flow, "fsi": scene.effects.fsi if plan.transient.flow else "none",
+                              "pressure_reference": "drained" if plan.transient.loaded else None,
+                              "resolve_um": scene.transient.resolve_um, "until_s": scene.transient.until_s,
+                              "diffusivity_m2_s": scene.gel.diffusivity}
+    try:
+        results = _write_results(out, scene, plan, [], extra)
+    except OutputWriteError as exc:
+        error = error or exc
+        results = _results_dict(scene, plan, [], {**extra, "complete": False})
+    if error is None:
+        try:
+            from .report import make_figures
+
+            make_figures(out)
+        except Exception as exc:  # figures are a convenience; never lose results over them
+            reporter.line(f"figures not written: {exc}")
+    return RunOutcome(out=out, results=results, reused_stages=0, error=error)
+
+
+def _kinetics_failures() -> tuple[type[Exception], ...]:
+    from solid import GelConvergenceError
+    from solid.kinetics import KineticsConvergenceError
+
+    return (GelConvergenceError, KineticsConvergenceError)
 
 
 def _run_stages(scene: Scene, plan: Plan, out: Path, progress: _Progress, *, resume: bool, reporter: Reporter,

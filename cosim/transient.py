@@ -1,0 +1,530 @@
+"""A scene's pH programme in time: the gel's swelling kinetics with the quasi-steady flow (docs/kinetics.md).
+
+The gel evolves with ``solid.kinetics.SwellingKinetics`` through the programme's pH steps. The flow relaxes
+in milliseconds and the gel in minutes, so the flow is quasi-steady: it is solved (through the run's fluid
+factory, warm-started) past the gel's current surface when a surface node has moved more than the scene's
+``resolve_um`` since the last flow solve, and its drained load (mu = v p and the traction on the wetted
+surface) is held until the next solve: an explicit, lagged update, no iteration within an instant (the
+error it makes is the load change over one re-solve distance, docs/kinetics.md). A gap below the closure
+threshold gives the blocked-valve load instead of a flow solve; the kinetics has no wall contact, so a gel
+passing the wall stops the run.
+
+One *track* is one gel history: the scene's own (loaded by the flow when the scene couples it) and, with
+``without_fsi``, the gel without the flow's load, with flow solves past its shapes (the "without FSI"
+curve). A track checkpoints its whole state (kinetic state, held flow, time series) atomically into one
+npz file at every output time and after every flow solve; ``resume`` continues from it.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from . import casedir
+from .bridge import FluidFactory, gel_kinetics, mm
+from .errors import ConvergenceError
+from .export import export_fluid_vtu, write_pvd
+from .participants import FoamFluid, blocked_load, peak_radius, surface_load_from_flow
+from .plan import TransientPlan
+from .progress import Reporter
+from .scene import Scene
+from .stage import CLOSURE_GAP_FRACTION
+
+if TYPE_CHECKING:
+    from solid import SurfaceLoad
+    from solid.kinetics import KineticState, SwellingKinetics
+
+__all__ = ["run_transient", "TrackResult", "StepResponse", "SERIES_FIELDS", "TRACKS"]
+
+#: The columns of a track's time series (transient.csv), one row per accepted gel time step (t = 0 first).
+#: flow_rate_m3s / max_velocity_ms are those of the flow held at that time (solved at the last row with
+#: flow_solved = 1); None without flow.
+SERIES_FIELDS = ("time_s", "pH", "outer_radius_mm", "gap_mm", "flow_rate_m3s", "max_velocity_ms", "flow_solves",
+                 "flow_solved")
+#: Track name -> its directory under OUT/transient and its CSV in OUT.
+TRACKS = {"fsi": ("", "transient.csv"), "no_fsi": ("no_fsi", "transient_no_fsi.csv")}
+_CHECKPOINT = "checkpoint.npz"
+_KIND = "transient-checkpoint"
+_FORMAT = 1
+
+
+@dataclass
+class _HeldFlow:
+    """The flow held between re-solves: the surface it was solved past (m), the gel's load from it, its
+    flow rate (m^3/s) and peak speed (m/s); closed: the blocked-valve load (no CFD)."""
+
+    profile: np.ndarray
+    load: SurfaceLoad
+    flow_rate_m3s: float
+    max_velocity_ms: float
+    closed: bool
+
+
+@dataclass(frozen=True)
+class StepResponse:
+    """The response to one step of the bath pH at ``at_s``: times after the step (s) at which the effective
+    radius covers 50% / 90% of its change from the step instant (radius_from_mm; at t = 0 the equilibrium at
+    the initial pH) to the unloaded equilibrium at pH_to (radius_to_mm), and at which
+    the flow rate (at its solves) covers 50% / 90% of its change from the step instant to the last solve
+    before the next step (or the end). end_fraction: the share of the radius change reached by then.
+    "closing": the gel swells (the gap narrows); "reopening": it deswells."""
+
+    step: int
+    at_s: float
+    pH_from: float
+    pH_to: float
+    direction: str
+    radius_from_mm: float
+    radius_to_mm: float
+    radius_t50_s: float | None
+    radius_t90_s: float | None
+    radius_end_fraction: float
+    flow_rate_from_m3s: float | None
+    flow_rate_end_m3s: float | None
+    flow_t50_s: float | None
+    flow_t90_s: float | None
+
+
+@dataclass
+class TrackResult:
+    """One gel history through the programme: the time series (SERIES_FIELDS), the responses to each pH
+    step and the costs (accepted and rejected gel steps, Newton iterations, flow solves, seconds)."""
+
+    name: str
+    loaded: bool
+    series: dict[str, list]
+    responses: list[StepResponse]
+    gel_steps: int
+    rejected_steps: int
+    newton_iterations: int
+    flow_solves: int
+    fluid_iterations: int
+    fluid_time_s: float
+    wall_time_s: float
+    resumed_from_s: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (results.json's ``transient`` entry); non-finite numbers become None."""
+        steps = max(self.gel_steps, 1)
+        return {
+            "track": self.name, "flow_load_on_gel": self.loaded, "gel_steps": self.gel_steps,
+            "rejected_steps": self.rejected_steps, "newton_iterations": self.newton_iterations,
+            "flow_solves": self.flow_solves, "flow_solves_per_gel_step": self.flow_solves / steps,
+            "fluid_iterations": self.fluid_iterations, "fluid_time_s": self.fluid_time_s,
+            "wall_time_s": self.wall_time_s, "resumed_from_s": self.resumed_from_s,
+            "responses": [_clean_dict(r.__dict__) for r in self.responses],
+            "series": {k: [_clean(v) for v in col] for k, col in self.series.items()},
+        }
+
+
+@dataclass
+class _Track:
+    """The mutable state of one track while it runs (what its checkpoint holds)."""
+
+    name: str
+    loaded: bool
+    dir: Path
+    key: str
+    series: dict[str, list] = field(default_factory=lambda: {k: [] for k in SERIES_FIELDS})
+    state: KineticState | None = None
+    segment: int = 0
+    held: _HeldFlow | None = None
+    flow_solves: int = 0
+    fluid_iterations: int = 0
+    fluid_time_s: float = 0.0
+    gel_steps: int = 0
+    rejected: int = 0
+    newton: int = 0
+    outputs_done: int = 0
+    gel_vtus: list[float] = field(default_factory=list)
+    fluid_vtus: list[float] = field(default_factory=list)
+    outlines: list[np.ndarray] = field(default_factory=list)
+    resumed_from_s: float | None = None
+
+
+@dataclass
+class _Context:
+    """What every track shares: the scene, its plan and programme, the run's reporter and fluid factory."""
+
+    scene: Scene
+    plan: TransientPlan
+    reporter: Reporter
+    fluid_factory: FluidFactory
+
+    @property
+    def pipe(self) -> float:
+        return mm(self.scene.geometry.pipe_radius_mm)
+
+    @property
+    def resolve_m(self) -> float:
+        return self.scene.transient.resolve_um * 1e-6
+
+    def output_times(self) -> list[float]:
+        pr = self.scene.transient
+        return [pr.until_s * (i + 1) / pr.outputs for i in range(pr.outputs)]
+
+
+def run_transient(scene: Scene, plan: TransientPlan, out: Path, *, key: str, resume: bool, reporter: Reporter,
+                  fluid_factory: FluidFactory) -> list[TrackResult]:
+    """Run the scene's programme into ``out`` (its track directories under OUT/transient and the CSVs); the
+    scene's own track first, then the one without FSI when asked. ``key`` (the inputs' and code's hash)
+    guards the checkpoints: ``resume`` continues a track whose checkpoint carries it, anything else starts
+    over. Solver failures raise (CosimError, solid errors); the checkpoints written so far stay."""
+    ctx = _Context(scene, plan, reporter, fluid_factory)
+    names = ["fsi"] + (["no_fsi"] if plan.without_fsi else [])
+    results = []
+    for name in names:
+        loaded = plan.loaded and name == "fsi"
+        sub, csv_name = TRACKS[name]
+        track = _Track(name=name, loaded=loaded, dir=out / "transient" / sub if sub else out / "transient",
+                       key=f"{key}-{name}")
+        result = _run_track(ctx, track, resume=resume)
+        casedir.atomic_write_text(out / csv_name, _series_csv(result.series))
+        results.append(result)
+    return results
+
+
+# ------------------------------------------------------------------------------------------------------
+def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
+    """March one track through every segment of the programme (from its checkpoint with ``resume``)."""
+    t0 = time.monotonic()
+    scene, pr, rep = ctx.scene, ctx.scene.transient, ctx.reporter
+    track.dir.mkdir(parents=True, exist_ok=True)
+    kin = gel_kinetics(scene, load=lambda t: track.held.load if (track.loaded and track.held) else None)
+    fluid = _fluid(ctx, track) if ctx.plan.flow else None
+    if resume:
+        _restore(ctx, track, kin)
+    label = "with the flow's load" if track.loaded else ("without FSI" if track.name == "no_fsi" else "")
+    rep.start(pr.outputs, f"pH programme{' ' + label if label else ''}: {pr.until_s:g} s")
+    try:
+        if track.state is None:
+            _start(ctx, track, kin, fluid)
+        steps = list(zip(pr.step_times_s, pr.step_pH, strict=True))
+        for k in range(track.segment, len(steps)):
+            t_end = steps[k + 1][0] if k + 1 < len(steps) else pr.until_s
+            if track.state.pH != steps[k][1]:
+                track.state = kin.step_pH(track.state, steps[k][1])
+                rep.line(f"t = {track.state.time_s:g} s: bath pH {steps[k][1]:g}")
+            if track.state.time_s < t_end * (1.0 - 1e-14):
+                pH_from = pr.initial_pH if k == 0 else steps[k - 1][1]
+                tr = kin.run(track.state, t_end, pH_from=pH_from,
+                             on_state=lambda st: _after_step(ctx, track, kin, fluid, st))
+                track.rejected += tr.rejected
+                track.newton += tr.newton_iterations
+            track.segment = k + 1
+        _checkpoint(track)
+    finally:
+        rep.close()
+    responses = _responses(ctx, track, kin)
+    return TrackResult(name=track.name, loaded=track.loaded, series=track.series, responses=responses,
+                       gel_steps=track.gel_steps, rejected_steps=track.rejected, newton_iterations=track.newton,
+                       flow_solves=track.flow_solves, fluid_iterations=track.fluid_iterations,
+                       fluid_time_s=track.fluid_time_s, wall_time_s=time.monotonic() - t0,
+                       resumed_from_s=track.resumed_from_s)
+
+
+def _fluid(ctx: _Context, track: _Track) -> FoamFluid:
+    """The track's flow: the run's fluid factory in the track's own case directory (warm-started from solve
+    to solve), behind the coupling loop's adapter (its closure test gives the blocked-valve load)."""
+    fl = ctx.scene.fluid
+
+    def build():
+        return ctx.fluid_factory(ctx.scene, track.dir / "fluid", model=ctx.plan.flow_model, progress=ctx.reporter)
+
+    return FoamFluid(None, build=build, pipe_radius=ctx.pipe, closure_gap=CLOSURE_GAP_FRACTION * ctx.pipe,
+                     inlet_pressure_pa=fl.inlet_pressure_pa, outlet_pressure_pa=fl.outlet_pressure_pa,
+                     pressure_reference="drained")
+
+
+def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndarray, time_s: float) -> None:
+    """A flow solve past ``profile`` (m) at ``time_s``; its drained load (or the blocked valve's) is held."""
+    fl, eff = ctx.scene.fluid, ctx.scene.effects
+    before = (fluid.solves, fluid.iterations, fluid.wall_time_s)
+    load = fluid.solve(profile)
+    if load.closed:
+        surface, _ = blocked_load(profile, inlet_pressure_pa=fl.inlet_pressure_pa,
+                                  outlet_pressure_pa=fl.outlet_pressure_pa, pressure_reference="drained")
+        q = speed = 0.0
+        ctx.reporter.line(f"t = {time_s:g} s: gap below {CLOSURE_GAP_FRACTION:.0%} of the pipe radius: valve "
+                          "closed, blocked-valve load, no CFD")
+    else:
+        flow = load.flow
+        surface = surface_load_from_flow(flow, pressure_reference="drained", outlet_pressure_pa=fl.outlet_pressure_pa,
+                                         wall_shear=eff.wall_shear)
+        q, speed = float(flow.flow_rate_m3s), float(flow.max_velocity_ms)
+        if not (math.isfinite(q) and math.isfinite(speed)):
+            raise ConvergenceError(f"the flow solve at t = {time_s:g} s gave a non-finite flow rate or speed "
+                                   f"(log: {getattr(flow, 'log', '?')})")
+    track.flow_solves += fluid.solves - before[0]
+    track.fluid_iterations += fluid.iterations - before[1]
+    track.fluid_time_s += fluid.wall_time_s - before[2]
+    track.held = _HeldFlow(profile=np.array(profile, dtype=float), load=surface, flow_rate_m3s=q,
+                           max_velocity_ms=speed, closed=load.closed)
+    case = track.dir / "fluid"
+    if not load.closed and (case / "system").is_dir():
+        try:
+            export_fluid_vtu(case, track.dir / f"fluid_{len(track.fluid_vtus):04d}.vtu")
+            track.fluid_vtus.append(time_s)
+            write_pvd(track.dir / "fluid.pvd", [(t, f"fluid_{i:04d}.vtu") for i, t in enumerate(track.fluid_vtus)])
+        except Exception as exc:  # a viewer file never costs the run
+            ctx.reporter.line(f"fluid VTU at t = {time_s:g} s not written: {exc}")
+
+
+def _start(ctx: _Context, track: _Track, kin: SwellingKinetics, fluid: FoamFluid | None) -> None:
+    """The state at t = 0: the equilibrium at the initial pH, under the flow's drained load when the track
+    is loaded (a fixed point of flow solve and steady drained gel solve, to the re-solve distance), then
+    the first pH step. Its row is the first of the series."""
+    from solid import SolidState
+    from solid.kinetics import KineticState
+
+    pr = ctx.scene.transient
+    pH0 = pr.initial_pH
+    u = kin.equilibrium(pH0)
+    m = np.zeros(kin.solver.mesh.nvertices)
+    pts = kin.surface_points(u, pH0)
+    if fluid is not None:
+        _solve_flow(ctx, track, fluid, pts, 0.0)
+    if track.loaded:
+        for it in range(1, ctx.scene.coupling.max_iterations + 1):
+            kin.solver.set_state(SolidState(u=u, pH=pH0))
+            info = kin.solver.solve(pH0, load=track.held.load)
+            if not info.converged:
+                raise ConvergenceError(f"the gel's drained equilibrium at pH {pH0:g} under the flow did not "
+                                       f"converge (residual {info.residual:.3g})")
+            solved = kin.solver.get_state()
+            u, m = solved.u, solved.mu[: kin.solver.mesh.nvertices]  # P2 nodal mu/kT -> P1 vertex values
+            pts = kin.surface_points(u, pH0)
+            moved = _moved(pts, track.held.profile)
+            ctx.reporter.line(f"start under the flow, iteration {it}: surface moved {moved * 1e6:.2f} um")
+            if moved <= ctx.resolve_m:
+                break
+            _solve_flow(ctx, track, fluid, pts, 0.0)
+        else:
+            raise ConvergenceError(f"the start under the flow (pH {pH0:g}) moved more than {pr.resolve_um:g} um "
+                                   f"after {ctx.scene.coupling.max_iterations} flow solves")
+    start = KineticState(time_s=0.0, pH=pH0, u=u, m=m, u_prev=u.copy(), dt_prev_s=0.0, next_step_s=0.0)
+    _record(ctx, track, kin, start, solved=fluid is not None)
+    track.state = start
+    _output(ctx, track, kin, start, pts, advance=False)  # the starting shape (VTU, outline, checkpoint)
+
+
+def _moved(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance between corresponding surface nodes of two profiles, m."""
+    return float(np.max(np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1])))
+
+
+def _after_step(ctx: _Context, track: _Track, kin: SwellingKinetics, fluid: FoamFluid | None,
+                state: KineticState) -> None:
+    """After an accepted gel step: the re-solve test, the row, the output (VTU, checkpoint) when due."""
+    track.state = state
+    track.gel_steps += 1
+    pts = kin.surface_points(state.u, state.pH)
+    if peak_radius(pts) >= ctx.pipe:
+        raise ConvergenceError(f"the gel reaches the pipe wall at t = {state.time_s:g} s (pH {state.pH:g}); the "
+                               "kinetics has no wall contact, so the programme stops there")
+    solved = False
+    if fluid is not None and _moved(pts, track.held.profile) > ctx.resolve_m:
+        _solve_flow(ctx, track, fluid, pts, state.time_s)
+        solved = True
+    _record(ctx, track, kin, state, solved=solved)
+    outs = ctx.output_times()
+    due = track.outputs_done
+    while due < len(outs) and state.time_s >= outs[due] * (1.0 - 1e-12):
+        due += 1
+    if due > track.outputs_done:
+        track.outputs_done = due
+        _output(ctx, track, kin, state, pts)
+    elif solved:
+        _checkpoint(track)
+
+
+def _record(ctx: _Context, track: _Track, kin: SwellingKinetics, state: KineticState, *, solved: bool) -> None:
+    r = kin.outer_radius(state.u, state.pH)
+    held = track.held
+    row = {"time_s": state.time_s, "pH": state.pH, "outer_radius_mm": r * 1e3, "gap_mm": (ctx.pipe - r) * 1e3,
+           "flow_rate_m3s": None if held is None else held.flow_rate_m3s,
+           "max_velocity_ms": None if held is None else held.max_velocity_ms,
+           "flow_solves": track.flow_solves, "flow_solved": int(solved)}
+    for k in SERIES_FIELDS:
+        track.series[k].append(row[k])
+
+
+def _output(ctx: _Context, track: _Track, kin: SwellingKinetics, state: KineticState, pts: np.ndarray, *,
+            advance: bool = True) -> None:
+    """An output time: the gel VTU and its series, the outline, the checkpoint and a progress line."""
+    from solid import SolidState
+
+    try:
+        kin.solver.set_state(SolidState(u=state.u, pH=state.pH))
+        kin.solver.write_vtu(str(track.dir / f"gel_{len(track.gel_vtus):04d}.vtu"))
+        track.gel_vtus.append(state.time_s)
+        write_pvd(track.dir / "gel.pvd", [(t, f"gel_{i:04d}.vtu") for i, t in enumerate(track.gel_vtus)])
+    except Exception as exc:  # a viewer file never costs the run
+        ctx.reporter.line(f"gel VTU at t = {state.time_s:g} s not written: {exc}")
+    track.outlines.append(np.column_stack([np.full(len(pts), state.time_s), pts]))
+    buf = io.StringIO()
+    np.savetxt(buf, np.concatenate(track.outlines), delimiter=",", header="time_s,x_m,r_m", comments="")
+    casedir.atomic_write_text(track.dir / "outlines.csv", buf.getvalue())
+    _checkpoint(track)
+    if not advance:
+        return
+    row = {k: col[-1] for k, col in track.series.items()}
+    flow = "" if row["flow_rate_m3s"] is None else f", Q = {row['flow_rate_m3s']:.4g} m^3/s"
+    ctx.reporter.advance(f"t = {state.time_s:.6g} s: r = {row['outer_radius_mm']:.4f} mm{flow}, "
+                         f"{track.gel_steps} gel steps, {track.flow_solves} flow solves")
+
+
+# ------------------------------------------------------------------------------------------------------
+# checkpoint: one npz per track, written atomically, read back without pickle and checked
+def _checkpoint(track: _Track) -> None:
+    arrays: dict[str, Any] = {"kind": np.asarray(_KIND), "format": np.asarray(_FORMAT), "key": np.asarray(track.key),
+                              "segment": np.asarray(track.segment),
+                              "counts": np.array([track.flow_solves, track.fluid_iterations, track.gel_steps,
+                                                  track.rejected, track.newton, track.outputs_done]),
+                              "fluid_time_s": np.asarray(float(track.fluid_time_s)),
+                              "gel_vtus": np.array(track.gel_vtus, dtype=float),
+                              "fluid_vtus": np.array(track.fluid_vtus, dtype=float),
+                              "outlines": (np.concatenate(track.outlines) if track.outlines else np.zeros((0, 3)))}
+    for name, a in track.state.to_arrays().items():
+        arrays[f"gel_{name}"] = a
+    for k in SERIES_FIELDS:
+        arrays[f"series_{k}"] = np.array([np.nan if v is None else v for v in track.series[k]], dtype=float)
+    if track.held is not None:
+        h = track.held
+        arrays.update(held_profile=h.profile, held_theta=h.load.theta, held_pressure_pa=h.load.pressure_pa,
+                      held_shear_pa=h.load.shear_pa,
+                      held_values=np.array([h.flow_rate_m3s, h.max_velocity_ms, float(h.closed)]))
+    casedir.save_arrays(track.dir / _CHECKPOINT, arrays)
+
+
+def _restore(ctx: _Context, track: _Track, kin: SwellingKinetics) -> None:
+    """Continue from the track's checkpoint when it verifies (kind, key, shapes); else say why, start over."""
+    path = track.dir / _CHECKPOINT
+    if not path.exists():
+        return
+    try:
+        _read_checkpoint(track, casedir.load_arrays(path), kin)
+    except (casedir.StateFileError, ValueError, KeyError) as exc:
+        ctx.reporter.line(f"transient {track.name}: checkpoint {path} not used ({exc}); starting over")
+        fresh = _Track(name=track.name, loaded=track.loaded, dir=track.dir, key=track.key)
+        track.__dict__.update(fresh.__dict__)
+        return
+    track.resumed_from_s = track.state.time_s
+    ctx.reporter.line(f"transient {track.name}: resumed at t = {track.state.time_s:g} s "
+                      f"({track.gel_steps} gel steps, {track.flow_solves} flow solves)")
+
+
+def _read_checkpoint(track: _Track, a: dict[str, np.ndarray], kin: SwellingKinetics) -> None:
+    from solid import SurfaceLoad
+    from solid.kinetics import KineticState
+
+    if str(a.get("kind")) != _KIND or int(a.get("format", -1)) != _FORMAT:
+        raise ValueError("is not a transient checkpoint of this format")
+    if str(a["key"]) != track.key:
+        raise ValueError("was written for other inputs or code")
+    state = KineticState.from_arrays({k[4:]: v for k, v in a.items() if k.startswith("gel_") and k != "gel_vtus"})
+    if state.u.shape != (kin.solver.basis.N,) or state.m.shape != (kin.solver.mesh.nvertices,):
+        raise ValueError(f"holds a gel state of another mesh (u {state.u.shape}, m {state.m.shape})")
+    n = {len(a[f"series_{k}"]) for k in SERIES_FIELDS}
+    if len(n) != 1:
+        raise ValueError("holds series of different lengths")
+    series = {k: [None if not math.isfinite(v) else v for v in a[f"series_{k}"].tolist()] for k in SERIES_FIELDS}
+    for k in ("flow_solves", "flow_solved"):
+        series[k] = [int(v) for v in series[k]]
+    held = None
+    if "held_profile" in a:
+        q, speed, closed = a["held_values"].tolist()
+        load = SurfaceLoad(theta=a["held_theta"], pressure_pa=a["held_pressure_pa"], shear_pa=a["held_shear_pa"],
+                           drained=True)
+        held = _HeldFlow(profile=a["held_profile"].copy(), load=load, flow_rate_m3s=q, max_velocity_ms=speed,
+                         closed=bool(closed))
+    counts = [int(v) for v in a["counts"].tolist()]
+    (track.flow_solves, track.fluid_iterations, track.gel_steps, track.rejected, track.newton,
+     track.outputs_done) = counts
+    track.fluid_time_s = float(a["fluid_time_s"])
+    track.state, track.segment, track.series, track.held = state, int(a["segment"]), series, held
+    track.gel_vtus, track.fluid_vtus = a["gel_vtus"].tolist(), a["fluid_vtus"].tolist()
+    outlines = a["outlines"]
+    track.outlines = [outlines[outlines[:, 0] == t] for t in track.gel_vtus] if len(outlines) else []
+
+
+# ------------------------------------------------------------------------------------------------------
+def _responses(ctx: _Context, track: _Track, kin: SwellingKinetics) -> list[StepResponse]:
+    """t50 / t90 of the radius and of the flow rate after each pH step (StepResponse)."""
+    from solid.kinetics import crossing_time
+
+    pr = ctx.scene.transient
+    t = np.array(track.series["time_s"], dtype=float)
+    r = np.array(track.series["outer_radius_mm"], dtype=float)
+    q = np.array([np.nan if v is None else v for v in track.series["flow_rate_m3s"]], dtype=float)
+    solved = np.array(track.series["flow_solved"], dtype=bool)
+    radius: dict[float, float] = {}
+
+    def eq_radius(pH: float) -> float:
+        if pH not in radius:
+            radius[pH] = kin.outer_radius(kin.equilibrium(pH), pH) * 1e3
+        return radius[pH]
+
+    out = []
+    steps = list(zip(pr.step_times_s, pr.step_pH, strict=True))
+    for k, (t_k, pH) in enumerate(steps):
+        t_e = steps[k + 1][0] if k + 1 < len(steps) else pr.until_s
+        prev = pr.initial_pH if k == 0 else steps[k - 1][1]
+        sel = np.nonzero((t >= t_k * (1 - 1e-14)) & (t <= t_e * (1 + 1e-14)))[0]
+        if sel.size == 0:
+            continue
+        first = sel[0]
+        if k > 0:  # the row at the step instant is the last one of the previous segment
+            first = int(np.nonzero(t <= t_k * (1 + 1e-14))[0][-1])
+        sel = np.arange(first, sel[-1] + 1)
+        r0, r1 = float(r[first]), eq_radius(pH)  # from the radius at the step to the equilibrium after it
+        tt = t[sel] - t_k
+        q_from = q_end = q50 = q90 = None
+        flows = [i for i in sel if solved[i]]
+        if ctx.plan.flow and flows:
+            idx = np.array([first] + [i for i in flows if i != first])
+            q_from, q_end = float(q[first]), float(q[flows[-1]])
+            q50 = _none(crossing_time(t[idx] - t_k, q[idx], q_from, q_end, 0.5))
+            q90 = _none(crossing_time(t[idx] - t_k, q[idx], q_from, q_end, 0.9))
+        out.append(StepResponse(
+            step=k + 1, at_s=float(t_k), pH_from=float(prev), pH_to=float(pH),
+            direction="closing" if r1 > r0 else "reopening", radius_from_mm=r0, radius_to_mm=r1,
+            radius_t50_s=_none(crossing_time(tt, r[sel], r0, r1, 0.5)),
+            radius_t90_s=_none(crossing_time(tt, r[sel], r0, r1, 0.9)),
+            radius_end_fraction=float((r[sel][-1] - r0) / (r1 - r0)),
+            flow_rate_from_m3s=q_from, flow_rate_end_m3s=q_end, flow_t50_s=q50, flow_t90_s=q90))
+    return out
+
+
+def _none(x: float) -> float | None:
+    return None if not math.isfinite(x) else float(x)
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _clean_dict(d: dict) -> dict:
+    return {k: _clean(v) for k, v in d.items()}
+
+
+def _series_csv(series: dict[str, list]) -> str:
+    buf = io.StringIO()
+    buf.write(",".join(SERIES_FIELDS) + "\n")
+    for i in range(len(series["time_s"])):
+        cells = []
+        for k in SERIES_FIELDS:
+            v = series[k][i]
+            cells.append("" if v is None else (repr(float(v)) if isinstance(v, float) else str(v)))
+        buf.write(",".join(cells) + "\n")
+    return buf.getvalue()
