@@ -72,7 +72,8 @@ class StepResponse:
     radius covers 50% / 90% of its change from the step instant (radius_from_mm; at t = 0 the equilibrium at
     the initial pH) to the unloaded equilibrium at pH_to (radius_to_mm), and at which
     the flow rate (at its solves) covers 50% / 90% of its change from the step instant to the last solve
-    before the next step (or the end). end_fraction: the share of the radius change reached by then.
+    before the next step (or the end), the flow rate between solves interpolated in the radius
+    (``_flow_between_solves``). end_fraction: the share of the radius change reached by then.
     "closing": the gel swells (the gap narrows); "reopening": it deswells."""
 
     step: int
@@ -217,6 +218,8 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
                              on_state=lambda st: _after_step(ctx, track, kin, fluid, st))
                 track.rejected += tr.rejected
                 track.newton += tr.newton_iterations
+            if fluid is not None:
+                _end_of_segment(ctx, track, kin, fluid)
             track.segment = k + 1
         _checkpoint(track)
     finally:
@@ -342,6 +345,20 @@ def _after_step(ctx: _Context, track: _Track, kin: SwellingKinetics, fluid: Foam
         _output(ctx, track, kin, state, pts)
     elif solved:
         _checkpoint(track)
+
+
+def _end_of_segment(ctx: _Context, track: _Track, kin: SwellingKinetics, fluid: FoamFluid) -> None:
+    """At a pH step and at the end the flow is solved past the current surface (unless it has not moved
+    since the last solve), so that each step's flow response ends on a solved flow; its row is updated."""
+    state = track.state
+    pts = kin.surface_points(state.u, state.pH)
+    if _moved(pts, track.held.profile) == 0.0:
+        return
+    _solve_flow(ctx, track, fluid, pts, state.time_s)
+    s, held = track.series, track.held
+    s["flow_rate_m3s"][-1], s["max_velocity_ms"][-1] = held.flow_rate_m3s, held.max_velocity_ms
+    s["flow_solves"][-1], s["flow_solved"][-1] = track.flow_solves, 1
+    _checkpoint(track)
 
 
 def _record(ctx: _Context, track: _Track, kin: SwellingKinetics, state: KineticState, *, solved: bool) -> None:
@@ -488,10 +505,10 @@ def _responses(ctx: _Context, track: _Track, kin: SwellingKinetics) -> list[Step
         q_from = q_end = q50 = q90 = None
         flows = [i for i in sel if solved[i]]
         if ctx.plan.flow and flows:
-            idx = np.array([first] + [i for i in flows if i != first])
             q_from, q_end = float(q[first]), float(q[flows[-1]])
-            q50 = _none(crossing_time(t[idx] - t_k, q[idx], q_from, q_end, 0.5))
-            q90 = _none(crossing_time(t[idx] - t_k, q[idx], q_from, q_end, 0.9))
+            q_at = _flow_between_solves(r, q, np.array(sorted({first, *flows})), sel)
+            q50 = _none(crossing_time(tt, q_at, q_from, q_end, 0.5))
+            q90 = _none(crossing_time(tt, q_at, q_from, q_end, 0.9))
         out.append(StepResponse(
             step=k + 1, at_s=float(t_k), pH_from=float(prev), pH_to=float(pH),
             direction="closing" if r1 > r0 else "reopening", radius_from_mm=r0, radius_to_mm=r1,
@@ -500,6 +517,14 @@ def _responses(ctx: _Context, track: _Track, kin: SwellingKinetics) -> list[Step
             radius_end_fraction=float((r[sel][-1] - r0) / (r1 - r0)),
             flow_rate_from_m3s=q_from, flow_rate_end_m3s=q_end, flow_t50_s=q50, flow_t90_s=q90))
     return out
+
+
+def _flow_between_solves(r: np.ndarray, q: np.ndarray, solved: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The quasi-steady flow rate at every gel step of ``rows``: interpolated in the effective radius between
+    the flow solves (the flow is a function of the shape, and the radius is known at every step; linear in r,
+    held beyond the solved range), so t50 / t90 resolve the gel's steps, not only the solves."""
+    order = np.argsort(r[solved], kind="stable")
+    return np.interp(r[rows], r[solved][order], q[solved][order])
 
 
 def _none(x: float) -> float | None:

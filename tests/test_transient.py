@@ -1,0 +1,267 @@
+"""A scene's pH programme (cosim/transient.py): scene and plan, the flow-off limit, the re-solve threshold,
+resume and closure, all with an analytic fake fluid (no OpenFOAM), and one short live OpenFOAM run.
+
+Coarse gel mesh, short programmes (a few thousand seconds of the 4.15 -> 5.6 step: t50 is 6.9e3 s).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from cosim.bridge import gel_material
+from cosim.cli import main
+from cosim.errors import ConvergenceError, SceneError, SolverError
+from cosim.participants import peak_radius
+from cosim.plan import make_plan
+from cosim.progress import Reporter
+from cosim.runner import run_scene
+from cosim.scene import default_scene, load_scene, parse_scene, scene_to_toml
+from cosim.transient import SERIES_FIELDS
+from solid.kinetics import swelling_transient
+
+PIPE = 1.7e-3
+
+
+def _scene(name: str, transient: dict, **sections) -> dict:
+    return {"name": name, "mesh": {"level": "coarse"}, "transient": {"outputs": 4, **transient}, **sections}
+
+
+class _AnalyticFlow:
+    """A fake flow driver: the flow rate of an annular gap, Q ~ gap^1.5, the peak speed Q / (2 pi R gap), a
+    flow-like surface pressure 1000 (1 - cos theta) Pa scaled with the gap's narrowing, no shear. Counts its
+    solves (over every instance) and fails on solve number ``fail_at`` (a killed solver)."""
+
+    calls = 0
+    fail_at: int | None = None
+
+    def solve(self, profile, warm_start=True, *, tolerance=None):
+        type(self).calls += 1
+        if type(self).fail_at is not None and type(self).calls >= type(self).fail_at:
+            raise SolverError("fake flow solver killed", log="fake.log")
+        gap = PIPE - peak_radius(profile)
+        theta = np.linspace(0.0, np.pi, 60)
+        scale = 0.6e-3 / gap
+        surface = {"theta": theta, "pressure_pa": 1000.0 * scale * (1.0 - np.cos(theta)), "shear_pa": np.zeros(60),
+                   "area_m2": np.ones(60), "x": np.zeros(60), "r": np.zeros(60)}
+        q = 1e-5 * (gap / 0.6e-3) ** 1.5
+        return SimpleNamespace(converged=True, flow_rate_m3s=q, max_velocity_ms=q / (2 * np.pi * PIPE * gap),
+                               drag_n=1e-3, iterations=10, wall_time_s=0.0, surface=surface, log="fake",
+                               settings="default", tolerance=None, mesh="fake", attempts=[])
+
+
+def _factory(fail_at: int | None = None):
+    _AnalyticFlow.calls = 0
+    _AnalyticFlow.fail_at = fail_at
+    return lambda scene, case_dir, **kwargs: _AnalyticFlow()
+
+
+# ------------------------------------------------------------------------------------------------------
+# scene and plan
+def test_a_scene_without_a_programme_is_unchanged():
+    scene = default_scene()
+    assert scene.transient is None
+    assert "transient" not in scene.to_dict() and "transient" not in make_plan(scene).to_dict()
+    assert "[transient]" not in scene_to_toml(scene)
+
+
+def test_programme_round_trips_through_the_scene_writer(tmp_path):
+    scene = parse_scene(_scene("p", {"step_pH": [5.6, 4.15], "step_times_s": [0.0, 3600.0], "until_s": 7200.0,
+                                     "resolve_um": 5.0, "without_fsi": True}))
+    path = tmp_path / "p.toml"
+    path.write_text(scene_to_toml(scene))
+    again = load_scene(path)
+    assert again == scene and again.transient.step_pH == (5.6, 4.15) and again.transient.resolve_um == 5.0
+
+
+@pytest.mark.parametrize(("table", "effects", "field"), [
+    ({"step_times_s": [5.0]}, {}, "transient.step_times_s[0]"),
+    ({"step_pH": [5.6, 4.15], "step_times_s": [0.0]}, {}, "transient.step_times_s"),
+    ({"step_pH": [5.6, 4.15], "step_times_s": [0.0, 0.0]}, {}, "transient.step_times_s[1]"),
+    ({"until_s": 0.0}, {}, "transient.until_s"),
+    ({"step_pH": [4.15]}, {}, "transient.step_pH[0]"),
+    ({"step_pH": [15.0]}, {}, "transient.step_pH[0]"),
+    ({"step_times_s": [-1.0]}, {}, "transient.step_times_s[0]"),
+    ({"resolve_um": 0.0}, {}, "transient.resolve_um"),
+    ({"outputs": 0}, {}, "transient.outputs"),
+    ({"outputs": 2.5}, {}, "transient.outputs"),
+    ({"until": 5.0}, {}, "transient.until"),
+    ({}, {"pressure_reference": "outlet"}, "effects.pressure_reference"),
+    ({"without_fsi": True}, {"fsi": "none"}, "transient.without_fsi"),
+    ({}, {"swelling": False, "fsi": "none"}, "transient"),
+])
+def test_bad_programme_fields_are_named(table, effects, field):
+    with pytest.raises(SceneError) as err:
+        parse_scene(_scene("bad", table, effects=effects))
+    assert err.value.field == field
+
+
+def test_cli_refuses_a_bad_programme_with_exit_2(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "bad"\n[transient]\nstep_times_s = [1.0]\n')
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "transient.step_times_s[0]" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_plan_of_a_programme_says_whether_openfoam_runs():
+    off = make_plan(parse_scene(_scene("off", {}, effects={"flow": False, "fsi": "none"})))
+    assert off.stages == () and not off.needs_openfoam and off.transient.solvers == ("gel",)
+    on = make_plan(parse_scene(_scene("on", {"without_fsi": True})))
+    assert on.needs_openfoam and on.transient.loaded and on.transient.flow_model == "kOmegaSST"
+    assert json.loads(json.dumps(on.to_dict()))["transient"]["steps"] == [[0.0, 5.6]]
+    oneway = make_plan(parse_scene(_scene("none", {}, effects={"fsi": "none"})))
+    assert oneway.needs_openfoam and not oneway.transient.loaded
+
+
+# ------------------------------------------------------------------------------------------------------
+# the flow-off limit
+def test_without_flow_the_programme_is_the_swelling_transient_and_starts_no_process(tmp_path, monkeypatch):
+    def forbidden(*args, **kwargs):
+        raise AssertionError(f"a process was started: {args!r}")
+
+    monkeypatch.setattr(subprocess, "Popen", forbidden)
+    monkeypatch.setattr(subprocess, "run", forbidden)
+    scene = parse_scene(_scene("off", {"until_s": 8000.0}, effects={"flow": False, "fsi": "none"}))
+    outcome = run_scene(scene, tmp_path / "out")
+    assert outcome.error is None
+    tr = outcome.results["transient"]
+    ref = swelling_transient(gel_material(scene), 4.15, 5.6, 8000.0, level="coarse", diffusivity=scene.gel.diffusivity)
+    assert np.array_equal(tr["series"]["time_s"], ref.times_s)  # the same steps, one by one
+    np.testing.assert_allclose(np.array(tr["series"]["outer_radius_mm"]) * 1e-3, ref.outer_radius_m, rtol=1e-14)
+    (resp,) = tr["responses"]
+    assert resp["radius_t50_s"] == pytest.approx(ref.t50_s, rel=1e-12) and resp["direction"] == "closing"
+    assert tr["flow_solves"] == 0 and all(q is None for q in tr["series"]["flow_rate_m3s"])
+    assert tr["gel_steps"] == ref.steps
+    out = tmp_path / "out"
+    assert not list(out.rglob("fluid*")) and (out / "transient.csv").read_text().startswith(",".join(SERIES_FIELDS))
+    pvd = (out / "transient" / "gel.pvd").read_text()
+    assert pvd.count("<DataSet") == 5 and (out / "figures" / "transient_radius.png").exists()
+
+
+# ------------------------------------------------------------------------------------------------------
+# the re-solve threshold (fake flow)
+@pytest.fixture(scope="module")
+def threshold_runs(tmp_path_factory):
+    """The 4.15 -> 5.6 step to 3000 s with the flow's load, re-solve distances 1e4, 40, 10 and 1e-3 um."""
+    runs = {}
+    for um in (1e4, 40.0, 10.0, 1e-3):
+        scene = parse_scene(_scene(f"r{um:g}", {"until_s": 3000.0, "resolve_um": um}))
+        outcome = run_scene(scene, tmp_path_factory.mktemp("r") / "out", fluid_factory=_factory())
+        assert outcome.error is None, outcome.error
+        runs[um] = outcome.results["transient"]
+    return runs
+
+
+def test_resolve_count_follows_the_threshold(threshold_runs):
+    assert threshold_runs[1e4]["flow_solves"] == 2  # the start's and the end's solves; nothing moves 10 mm
+    n = [threshold_runs[um]["flow_solves"] for um in (1e4, 40.0, 10.0, 1e-3)]
+    assert n[0] < n[1] < n[2] < n[3]
+    assert n[3] >= threshold_runs[1e-3]["gel_steps"] - 5  # all but the first steps (which move < 1 nm) solve
+    for um, run in threshold_runs.items():
+        s = run["series"]
+        assert s["flow_solves"][-1] == run["flow_solves"] and sum(s["flow_solved"]) <= run["flow_solves"]
+        # a radius change beyond 1.25 re-solve distances since the last solve means a surface node moved
+        # more than one (the quadratic facets' Lebesgue constant is 1.25): that row must have solved the flow
+        r_last = s["outer_radius_mm"][0]
+        for r, solved in zip(s["outer_radius_mm"], s["flow_solved"], strict=True):
+            if abs(r - r_last) * 1e3 > 1.25 * um:
+                assert solved, (um, r, r_last)
+            if solved:
+                r_last = r
+
+
+def test_the_lagged_flow_converges_with_the_resolve_distance(threshold_runs):
+    """Radius and flow response at 3000 s, 40 um and 10 um against a solve after every step (1e-3 um).
+
+    Measured: the radius differs by 0.031 um and 0.0025 um (the load itself moves it by 0.47 um), the flow
+    rate's t50 by 0.44% and 0.03%; never re-solving (1e4 um) gives 0.15 um and 12%."""
+    ref = threshold_runs[1e-3]
+    r_ref = ref["series"]["outer_radius_mm"][-1]
+    err = {um: abs(threshold_runs[um]["series"]["outer_radius_mm"][-1] - r_ref) * 1e3 for um in (1e4, 40.0, 10.0)}
+    assert err[10.0] < 0.01 and err[40.0] < 0.1 and err[10.0] < err[40.0] / 3 < err[1e4] / 3  # um
+    t50 = {um: threshold_runs[um]["responses"][0]["flow_t50_s"] for um in threshold_runs}
+    assert abs(t50[40.0] / t50[1e-3] - 1) < 0.02 and abs(t50[10.0] / t50[1e-3] - 1) < 0.005
+    assert abs(t50[1e4] / t50[1e-3] - 1) > 0.05  # the flow's response needs the re-solves
+    # the load matters: the loaded gel differs from the gel alone by far more than the 10 um lag error
+    alone = swelling_transient(gel_material(default_scene()), 4.15, 5.6, 3000.0, level="coarse")
+    assert abs(r_ref - alone.outer_radius_m[-1] * 1e3) * 1e3 > 0.3  # um
+    for um, run in threshold_runs.items():
+        assert run["series"]["time_s"][-1] == 3000.0, um
+
+
+# ------------------------------------------------------------------------------------------------------
+# resume
+def test_a_killed_programme_resumes_to_the_uninterrupted_result(tmp_path):
+    table = {"step_pH": [5.6, 4.15], "step_times_s": [0.0, 1500.0], "until_s": 3000.0, "resolve_um": 20.0,
+             "outputs": 8}
+    scene = parse_scene(_scene("resume", table))
+    whole = run_scene(scene, tmp_path / "whole", fluid_factory=_factory())
+    assert whole.error is None
+    solves = whole.results["transient"]["flow_solves"]
+    killed = run_scene(scene, tmp_path / "run", fluid_factory=_factory(fail_at=solves - 1))
+    assert isinstance(killed.error, SolverError) and not killed.results["complete"]
+    assert (tmp_path / "run" / "transient" / "checkpoint.npz").exists()
+    again = run_scene(scene, tmp_path / "run", resume=True, fluid_factory=_factory())
+    assert again.error is None
+    a, b = whole.results["transient"], again.results["transient"]
+    assert 1500.0 < b["resumed_from_s"] < 3000.0  # killed in the second (reopening) segment
+    change = abs(a["series"]["outer_radius_mm"][-1] - a["series"]["outer_radius_mm"][0])
+    assert b["series"]["time_s"][-1] == 3000.0
+    assert abs(b["series"]["outer_radius_mm"][-1] - a["series"]["outer_radius_mm"][-1]) < 1e-3 * change
+    assert abs(b["series"]["flow_rate_m3s"][-1] / a["series"]["flow_rate_m3s"][-1] - 1.0) < 1e-3
+    for ra, rb in zip(a["responses"], b["responses"], strict=True):  # (1500 s segments: radius t50 not reached)
+        assert rb["radius_end_fraction"] == pytest.approx(ra["radius_end_fraction"], rel=1e-3)
+        assert rb["flow_t50_s"] == pytest.approx(ra["flow_t50_s"], rel=1e-2)
+        assert rb["flow_t90_s"] == pytest.approx(ra["flow_t90_s"], rel=1e-2)
+    assert abs(b["flow_solves"] - a["flow_solves"]) <= 1
+    # a finished programme resumed again does no work and gives the same results
+    done = run_scene(scene, tmp_path / "run", resume=True, fluid_factory=_factory())
+    assert _AnalyticFlow.calls == 0 and done.results["transient"]["series"] == b["series"]
+    # a damaged checkpoint is not trusted: the programme starts over and says why
+    (tmp_path / "run" / "transient" / "checkpoint.npz").write_bytes(b"PK\x03\x04broken")
+    stream = io.StringIO()
+    over = run_scene(scene, tmp_path / "run", resume=True, fluid_factory=_factory(),
+                     reporter=Reporter(stream, bar=False))
+    assert over.error is None and over.results["transient"]["resumed_from_s"] is None
+    assert "not used" in stream.getvalue() and over.results["transient"]["series"] == a["series"]
+
+
+# ------------------------------------------------------------------------------------------------------
+# closure
+def test_a_closing_gap_takes_the_blocked_valve_load_and_the_wall_stops_the_run(tmp_path):
+    """Pipe 1.2 mm: the gel (1.09 -> 1.58 mm) closes the 1% gap, then passes the wall (no contact here)."""
+    scene = parse_scene(_scene("close", {"until_s": 6000.0, "resolve_um": 5.0},
+                               geometry={"pipe_radius_mm": 1.2}))
+    stream = io.StringIO()
+    outcome = run_scene(scene, tmp_path / "out", fluid_factory=_factory(), reporter=Reporter(stream, bar=False))
+    assert isinstance(outcome.error, ConvergenceError) and "pipe wall" in str(outcome.error)
+    log = stream.getvalue()
+    assert "valve closed, blocked-valve load, no CFD" in log
+    assert "rerun with --resume" in log
+
+
+# ------------------------------------------------------------------------------------------------------
+# live OpenFOAM: a short stretch of the paper valve's closing with FSI, coarse
+@pytest.mark.foam
+def test_live_programme_with_openfoam(tmp_path):
+    scene = default_scene().replace("mesh", level="coarse")
+    scene = scene.replace("transient", until_s=900.0, resolve_um=20.0, outputs=2)
+    out = tmp_path / "out"
+    outcome = run_scene(scene, out)
+    assert outcome.error is None, outcome.error
+    tr = outcome.results["transient"]
+    s = tr["series"]
+    assert 2 <= tr["flow_solves"] <= tr["gel_steps"]
+    q = [q for q, solved in zip(s["flow_rate_m3s"], s["flow_solved"], strict=True) if solved]
+    assert all(np.isfinite(q)) and q[-1] < q[0]  # the gel swells into the gap: less flow
+    assert s["outer_radius_mm"][-1] > s["outer_radius_mm"][0] + 0.01
+    assert (out / "transient" / "fluid.pvd").exists() and (out / "figures" / "transient_flow_rate.png").exists()
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["needs_openfoam"] and plan["transient"]["loaded"]
