@@ -108,7 +108,10 @@ def _cmd_run(args) -> int:
         raise _InputError("cosim run: --resume and --fresh exclude each other")
     outcome = run_scene(scene, out, resume=args.resume, fresh=args.fresh, reporter=_reporter(args))
     started = (out / "run.json").exists()
-    if not args.quiet and started:
+    if not args.quiet and started and outcome.results.get("transient"):
+        _print_transient(outcome.results["transient"])
+        print(f"results: {out / 'results.json'}, {out / 'transient.csv'}")
+    elif not args.quiet and started and scene.transient is None:
         _print_table(outcome.results)
         print(f"results: {out / 'results.json'}  ({outcome.reused_stages} stage(s) reused)")
     if outcome.error is not None:
@@ -124,6 +127,22 @@ def _cmd_run(args) -> int:
             print("cosim: nothing was run or written", file=sys.stderr)
         return EXIT_OUTPUT if output else EXIT_SOLVER
     return EXIT_OK
+
+
+def _print_transient(tr: dict) -> None:
+    """The response times of a pH programme, step by step, with and without FSI when both ran."""
+    def h(v):
+        return "-" if v is None else f"{v:.0f} s ({v / 3600:.2f} h)"
+
+    for track in [tr] + ([tr["without_fsi"]] if tr.get("without_fsi") else []):
+        what = "with FSI" if track["flow_load_on_gel"] else "without FSI"
+        print(f"{what}: {track['gel_steps']} gel steps, {track['flow_solves']} flow solves, "
+              f"{track['wall_time_s']:.0f} s")
+        for r in track["responses"]:
+            print(f"  step {r['step']} at {r['at_s']:g} s, pH {r['pH_from']:g} -> {r['pH_to']:g} ({r['direction']}): "
+                  f"radius {r['radius_from_mm']:.4f} -> {r['radius_to_mm']:.4f} mm, t50 {h(r['radius_t50_s'])}, "
+                  f"t90 {h(r['radius_t90_s'])}" + ("" if r["flow_t50_s"] is None else
+                                                   f"; flow rate t50 {h(r['flow_t50_s'])}, t90 {h(r['flow_t90_s'])}"))
 
 
 def _print_table(results: dict) -> None:

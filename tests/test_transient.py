@@ -122,16 +122,20 @@ def test_plan_of_a_programme_says_whether_openfoam_runs():
 
 # ------------------------------------------------------------------------------------------------------
 # the flow-off limit
-def test_without_flow_the_programme_is_the_swelling_transient_and_starts_no_process(tmp_path, monkeypatch):
+def test_without_flow_the_programme_is_the_swelling_transient_and_starts_no_process(tmp_path, monkeypatch, capsys):
+    """Through the command line: ``cosim run`` on a flow-off programme."""
     def forbidden(*args, **kwargs):
         raise AssertionError(f"a process was started: {args!r}")
 
     monkeypatch.setattr(subprocess, "Popen", forbidden)
     monkeypatch.setattr(subprocess, "run", forbidden)
     scene = parse_scene(_scene("off", {"until_s": 8000.0}, effects={"flow": False, "fsi": "none"}))
-    outcome = run_scene(scene, tmp_path / "out")
-    assert outcome.error is None
-    tr = outcome.results["transient"]
+    path = tmp_path / "off.toml"
+    path.write_text(scene_to_toml(scene))
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 0
+    printed = capsys.readouterr().out
+    assert "without FSI" in printed and "(closing)" in printed and "t50 " in printed
+    tr = json.loads((tmp_path / "out" / "results.json").read_text())["transient"]
     ref = swelling_transient(gel_material(scene), 4.15, 5.6, 8000.0, level="coarse", diffusivity=scene.gel.diffusivity)
     assert np.array_equal(tr["series"]["time_s"], ref.times_s)  # the same steps, one by one
     np.testing.assert_allclose(np.array(tr["series"]["outer_radius_mm"]) * 1e-3, ref.outer_radius_m, rtol=1e-14)
