@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,6 +50,9 @@ SERIES_FIELDS = ("time_s", "pH", "outer_radius_mm", "gap_mm", "flow_rate_m3s", "
                  "flow_solved")
 #: Track name -> its directory under OUT/transient and its CSV in OUT.
 TRACKS = {"fsi": ("", "transient.csv"), "no_fsi": ("no_fsi", "transient_no_fsi.csv")}
+#: The fixed point of an equilibrium under the flow (the start, each step's end state) stops when an iteration
+#: moves the surface less than this (m), or less than the re-solve distance if that is smaller.
+EQUILIBRIUM_TOLERANCE_M = 0.5e-6
 _CHECKPOINT = "checkpoint.npz"
 _KIND = "transient-checkpoint"
 _FORMAT = 1
@@ -68,13 +72,15 @@ class _HeldFlow:
 
 @dataclass(frozen=True)
 class StepResponse:
-    """The response to one step of the bath pH at ``at_s``: times after the step (s) at which the effective
-    radius covers 50% / 90% of its change from the step instant (radius_from_mm; at t = 0 the equilibrium at
-    the initial pH) to the unloaded equilibrium at pH_to (radius_to_mm), and at which
-    the flow rate (at its solves) covers 50% / 90% of its change from the step instant to the last solve
-    before the next step (or the end), the flow rate between solves interpolated in the radius
-    (``_flow_between_solves``). end_fraction: the share of the radius change reached by then.
-    "closing": the gel swells (the gap narrows); "reopening": it deswells."""
+    """The response to one step of the bath pH at ``at_s``, times after the step in s.
+
+    radius_t50_s / radius_t90_s: the effective radius covers 50% / 90% of its change from the step instant
+    (radius_from_mm) to the equilibrium at pH_to (radius_to_mm; under the flow's load for a loaded track,
+    radius_unloaded_mm without it). flow_t50_s / flow_t90_s: the same for the flow rate, from the step
+    instant to the flow past that equilibrium (flow_rate_to_m3s), the flow between solves interpolated in
+    the radius (``_flow_between_solves``). *_end_fraction: the share of each change reached when the next
+    step comes (or the end). "closing": the gel swells (the gap narrows); "reopening": it deswells.
+    """
 
     step: int
     at_s: float
@@ -83,13 +89,16 @@ class StepResponse:
     direction: str
     radius_from_mm: float
     radius_to_mm: float
+    radius_unloaded_mm: float
     radius_t50_s: float | None
     radius_t90_s: float | None
     radius_end_fraction: float
     flow_rate_from_m3s: float | None
+    flow_rate_to_m3s: float | None
     flow_rate_end_m3s: float | None
     flow_t50_s: float | None
     flow_t90_s: float | None
+    flow_end_fraction: float | None
 
 
 @dataclass
@@ -105,6 +114,7 @@ class TrackResult:
     rejected_steps: int
     newton_iterations: int
     flow_solves: int
+    target_flow_solves: int
     fluid_iterations: int
     fluid_time_s: float
     wall_time_s: float
@@ -117,6 +127,7 @@ class TrackResult:
             "track": self.name, "flow_load_on_gel": self.loaded, "gel_steps": self.gel_steps,
             "rejected_steps": self.rejected_steps, "newton_iterations": self.newton_iterations,
             "flow_solves": self.flow_solves, "flow_solves_per_gel_step": self.flow_solves / steps,
+            "end_state_flow_solves": self.target_flow_solves,
             "fluid_iterations": self.fluid_iterations, "fluid_time_s": self.fluid_time_s,
             "wall_time_s": self.wall_time_s, "resumed_from_s": self.resumed_from_s,
             "responses": [_clean_dict(r.__dict__) for r in self.responses],
@@ -147,6 +158,8 @@ class _Track:
     fluid_vtus: list[float] = field(default_factory=list)
     outlines: list[np.ndarray] = field(default_factory=list)
     resumed_from_s: float | None = None
+    targets: dict[float, tuple[float, float]] = field(default_factory=dict)  # pH -> (radius mm, flow m^3/s)
+    target_solves: int = 0
 
 
 @dataclass
@@ -198,7 +211,7 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
     scene, pr, rep = ctx.scene, ctx.scene.transient, ctx.reporter
     track.dir.mkdir(parents=True, exist_ok=True)
     kin = gel_kinetics(scene, load=lambda t: track.held.load if (track.loaded and track.held) else None)
-    fluid = _fluid(ctx, track) if ctx.plan.flow else None
+    fluid = _fluid(ctx, track.dir / "fluid") if ctx.plan.flow else None
     if resume:
         _restore(ctx, track, kin)
     label = "with the flow's load" if track.loaded else ("without FSI" if track.name == "no_fsi" else "")
@@ -222,33 +235,35 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
                 _end_of_segment(ctx, track, kin, fluid)
             track.segment = k + 1
         _checkpoint(track)
+        _targets(ctx, track, kin)
     finally:
         rep.close()
     responses = _responses(ctx, track, kin)
     return TrackResult(name=track.name, loaded=track.loaded, series=track.series, responses=responses,
                        gel_steps=track.gel_steps, rejected_steps=track.rejected, newton_iterations=track.newton,
-                       flow_solves=track.flow_solves, fluid_iterations=track.fluid_iterations,
+                       flow_solves=track.flow_solves, target_flow_solves=track.target_solves,
+                       fluid_iterations=track.fluid_iterations,
                        fluid_time_s=track.fluid_time_s, wall_time_s=time.monotonic() - t0,
                        resumed_from_s=track.resumed_from_s)
 
 
-def _fluid(ctx: _Context, track: _Track) -> FoamFluid:
-    """The track's flow: the run's fluid factory in the track's own case directory (warm-started from solve
-    to solve), behind the coupling loop's adapter (its closure test gives the blocked-valve load)."""
+def _fluid(ctx: _Context, case: Path) -> FoamFluid:
+    """A flow in ``case``: the run's fluid factory (warm-started from solve to solve) behind the coupling
+    loop's adapter, whose closure test gives the blocked-valve load below the closure gap."""
     fl = ctx.scene.fluid
 
     def build():
-        return ctx.fluid_factory(ctx.scene, track.dir / "fluid", model=ctx.plan.flow_model, progress=ctx.reporter)
+        return ctx.fluid_factory(ctx.scene, case, model=ctx.plan.flow_model, progress=ctx.reporter)
 
     return FoamFluid(None, build=build, pipe_radius=ctx.pipe, closure_gap=CLOSURE_GAP_FRACTION * ctx.pipe,
                      inlet_pressure_pa=fl.inlet_pressure_pa, outlet_pressure_pa=fl.outlet_pressure_pa,
                      pressure_reference="drained")
 
 
-def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndarray, time_s: float) -> None:
-    """A flow solve past ``profile`` (m) at ``time_s``; its drained load (or the blocked valve's) is held."""
+def _flow_load(ctx: _Context, fluid: FoamFluid, profile: np.ndarray, time_s: float) -> _HeldFlow:
+    """A flow solve past ``profile`` (m) at ``time_s`` and the gel's drained load from it (the blocked
+    valve's below the closure gap, without CFD)."""
     fl, eff = ctx.scene.fluid, ctx.scene.effects
-    before = (fluid.solves, fluid.iterations, fluid.wall_time_s)
     load = fluid.solve(profile)
     if load.closed:
         surface, _ = blocked_load(profile, inlet_pressure_pa=fl.inlet_pressure_pa,
@@ -264,13 +279,20 @@ def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndar
         if not (math.isfinite(q) and math.isfinite(speed)):
             raise ConvergenceError(f"the flow solve at t = {time_s:g} s gave a non-finite flow rate or speed "
                                    f"(log: {getattr(flow, 'log', '?')})")
+    return _HeldFlow(profile=np.array(profile, dtype=float), load=surface, flow_rate_m3s=q, max_velocity_ms=speed,
+                     closed=load.closed)
+
+
+def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndarray, time_s: float) -> None:
+    """The track's flow solve past ``profile`` at ``time_s``: its load is held, its cost counted, its field
+    exported for the fluid's ParaView series."""
+    before = (fluid.solves, fluid.iterations, fluid.wall_time_s)
+    track.held = _flow_load(ctx, fluid, profile, time_s)
     track.flow_solves += fluid.solves - before[0]
     track.fluid_iterations += fluid.iterations - before[1]
     track.fluid_time_s += fluid.wall_time_s - before[2]
-    track.held = _HeldFlow(profile=np.array(profile, dtype=float), load=surface, flow_rate_m3s=q,
-                           max_velocity_ms=speed, closed=load.closed)
     case = track.dir / "fluid"
-    if not load.closed and (case / "system").is_dir():
+    if not track.held.closed and (case / "system").is_dir():
         try:
             export_fluid_vtu(case, track.dir / f"fluid_{len(track.fluid_vtus):04d}.vtu")
             track.fluid_vtus.append(time_s)
@@ -279,42 +301,78 @@ def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndar
             ctx.reporter.line(f"fluid VTU at t = {time_s:g} s not written: {exc}")
 
 
-def _start(ctx: _Context, track: _Track, kin: SwellingKinetics, fluid: FoamFluid | None) -> None:
-    """The state at t = 0: the equilibrium at the initial pH, under the flow's drained load when the track
-    is loaded (a fixed point of flow solve and steady drained gel solve, to the re-solve distance), then
-    the first pH step. Its row is the first of the series."""
+def _equilibrium(ctx: _Context, kin: SwellingKinetics, pH: float, *, loaded: bool,
+                 solve: Callable[[np.ndarray], _HeldFlow] | None, what: str
+                 ) -> tuple[np.ndarray, np.ndarray, _HeldFlow | None]:
+    """The gel's steady state at ``pH``: (u, m at the vertices, the flow past it or None without flow).
+
+    Unloaded: the traction-free equilibrium (and the flow past it). Loaded: a fixed point of flow solve
+    and steady drained gel solve (solid.fem, mu = v p on the surface), iterated until the surface moves
+    less than the re-solve distance or EQUILIBRIUM_TOLERANCE_M, whichever is smaller; the drained solver's
+    nodal mu/kT restricted to the vertices is the kinetics' P1 m (the two discretisations' steady states
+    agree to about 0.4 um on the coarse mesh, docs/kinetics.md)."""
     from solid import SolidState
+
+    u = kin.equilibrium(pH)
+    m = np.zeros(kin.solver.mesh.nvertices)
+    pts = kin.surface_points(u, pH)
+    held = solve(pts) if solve is not None else None
+    if not loaded:
+        return u, m, held
+    iterations = ctx.scene.coupling.max_iterations
+    tolerance = min(ctx.resolve_m, EQUILIBRIUM_TOLERANCE_M)
+    for it in range(1, iterations + 1):
+        kin.solver.set_state(SolidState(u=u, pH=pH))
+        info = kin.solver.solve(pH, load=held.load)
+        if not info.converged:
+            raise ConvergenceError(f"the gel's drained equilibrium at pH {pH:g} under the flow ({what}) did not "
+                                   f"converge (residual {info.residual:.3g})")
+        solved = kin.solver.get_state()
+        u, m = solved.u, solved.mu[: kin.solver.mesh.nvertices]
+        pts = kin.surface_points(u, pH)
+        moved = _moved(pts, held.profile)
+        ctx.reporter.line(f"{what}: equilibrium at pH {pH:g} under the flow, iteration {it}: surface moved "
+                          f"{moved * 1e6:.2f} um")
+        if moved <= tolerance:
+            return u, m, held
+        held = solve(pts)
+    raise ConvergenceError(f"{what}: the equilibrium at pH {pH:g} under the flow still moved more than "
+                           f"{tolerance * 1e6:.3g} um after {iterations} flow solves")
+
+
+def _start(ctx: _Context, track: _Track, kin: SwellingKinetics, fluid: FoamFluid | None) -> None:
+    """The state at t = 0: the equilibrium at the initial pH (under the flow's drained load when the track
+    is loaded), before the first pH step. Its row is the first of the series."""
     from solid.kinetics import KineticState
 
-    pr = ctx.scene.transient
-    pH0 = pr.initial_pH
-    u = kin.equilibrium(pH0)
-    m = np.zeros(kin.solver.mesh.nvertices)
-    pts = kin.surface_points(u, pH0)
-    if fluid is not None:
+    pH0 = ctx.scene.transient.initial_pH
+
+    def solve(pts: np.ndarray) -> _HeldFlow:
         _solve_flow(ctx, track, fluid, pts, 0.0)
-    if track.loaded:
-        for it in range(1, ctx.scene.coupling.max_iterations + 1):
-            kin.solver.set_state(SolidState(u=u, pH=pH0))
-            info = kin.solver.solve(pH0, load=track.held.load)
-            if not info.converged:
-                raise ConvergenceError(f"the gel's drained equilibrium at pH {pH0:g} under the flow did not "
-                                       f"converge (residual {info.residual:.3g})")
-            solved = kin.solver.get_state()
-            u, m = solved.u, solved.mu[: kin.solver.mesh.nvertices]  # P2 nodal mu/kT -> P1 vertex values
-            pts = kin.surface_points(u, pH0)
-            moved = _moved(pts, track.held.profile)
-            ctx.reporter.line(f"start under the flow, iteration {it}: surface moved {moved * 1e6:.2f} um")
-            if moved <= ctx.resolve_m:
-                break
-            _solve_flow(ctx, track, fluid, pts, 0.0)
-        else:
-            raise ConvergenceError(f"the start under the flow (pH {pH0:g}) moved more than {pr.resolve_um:g} um "
-                                   f"after {ctx.scene.coupling.max_iterations} flow solves")
+        return track.held
+
+    u, m, _ = _equilibrium(ctx, kin, pH0, loaded=track.loaded, solve=solve if fluid is not None else None,
+                           what="start")
     start = KineticState(time_s=0.0, pH=pH0, u=u, m=m, u_prev=u.copy(), dt_prev_s=0.0, next_step_s=0.0)
     _record(ctx, track, kin, start, solved=fluid is not None)
     track.state = start
-    _output(ctx, track, kin, start, pts, advance=False)  # the starting shape (VTU, outline, checkpoint)
+    _output(ctx, track, kin, start, kin.surface_points(u, pH0), advance=False)  # VTU, outline, checkpoint
+
+
+def _targets(ctx: _Context, track: _Track, kin: SwellingKinetics) -> None:
+    """The end state each pH step heads for, for its t50 / t90: the equilibrium at the step's pH (under the
+    flow's load for a loaded track), its effective radius and the flow past it (flow solves in their own
+    case, OUT/transient/.../equilibrium, counted apart from the programme's)."""
+    fluid = _fluid(ctx, track.dir / "equilibrium") if ctx.plan.flow else None
+    solve = None if fluid is None else (lambda pts: _flow_load(ctx, fluid, pts, math.nan))
+    for pH in dict.fromkeys(ctx.scene.transient.step_pH):
+        if pH in track.targets:
+            continue
+        before = fluid.solves if fluid is not None else 0
+        u, _, held = _equilibrium(ctx, kin, pH, loaded=track.loaded, solve=solve, what="end state")
+        track.targets[pH] = (kin.outer_radius(u, pH) * 1e3, math.nan if held is None else held.flow_rate_m3s)
+        track.target_solves += (fluid.solves - before) if fluid is not None else 0
+        _checkpoint(track)
 
 
 def _moved(a: np.ndarray, b: np.ndarray) -> float:
@@ -407,7 +465,10 @@ def _checkpoint(track: _Track) -> None:
                               "fluid_time_s": np.asarray(float(track.fluid_time_s)),
                               "gel_vtus": np.array(track.gel_vtus, dtype=float),
                               "fluid_vtus": np.array(track.fluid_vtus, dtype=float),
-                              "outlines": (np.concatenate(track.outlines) if track.outlines else np.zeros((0, 3)))}
+                              "outlines": (np.concatenate(track.outlines) if track.outlines else np.zeros((0, 3))),
+                              "targets": np.array([[pH, r, q] for pH, (r, q) in track.targets.items()],
+                                                  dtype=float).reshape(-1, 3),
+                              "target_solves": np.asarray(track.target_solves)}
     for name, a in track.state.to_arrays().items():
         arrays[f"gel_{name}"] = a
     for k in SERIES_FIELDS:
@@ -467,6 +528,8 @@ def _read_checkpoint(track: _Track, a: dict[str, np.ndarray], kin: SwellingKinet
     track.fluid_time_s = float(a["fluid_time_s"])
     track.state, track.segment, track.series, track.held = state, int(a["segment"]), series, held
     track.gel_vtus, track.fluid_vtus = a["gel_vtus"].tolist(), a["fluid_vtus"].tolist()
+    track.targets = {float(pH): (float(r), float(q)) for pH, r, q in a["targets"].tolist()}
+    track.target_solves = int(a["target_solves"])
     outlines = a["outlines"]
     track.outlines = [outlines[outlines[:, 0] == t] for t in track.gel_vtus] if len(outlines) else []
 
@@ -500,22 +563,25 @@ def _responses(ctx: _Context, track: _Track, kin: SwellingKinetics) -> list[Step
         if k > 0:  # the row at the step instant is the last one of the previous segment
             first = int(np.nonzero(t <= t_k * (1 + 1e-14))[0][-1])
         sel = np.arange(first, sel[-1] + 1)
-        r0, r1 = float(r[first]), eq_radius(pH)  # from the radius at the step to the equilibrium after it
+        r0, r1 = float(r[first]), track.targets[pH][0]
         tt = t[sel] - t_k
-        q_from = q_end = q50 = q90 = None
+        q_from = q_to = q_end = q50 = q90 = q_frac = None
         flows = [i for i in sel if solved[i]]
         if ctx.plan.flow and flows:
-            q_from, q_end = float(q[first]), float(q[flows[-1]])
+            q_from, q_to, q_end = float(q[first]), track.targets[pH][1], float(q[flows[-1]])
             q_at = _flow_between_solves(r, q, np.array(sorted({first, *flows})), sel)
-            q50 = _none(crossing_time(tt, q_at, q_from, q_end, 0.5))
-            q90 = _none(crossing_time(tt, q_at, q_from, q_end, 0.9))
+            q50 = _none(crossing_time(tt, q_at, q_from, q_to, 0.5))
+            q90 = _none(crossing_time(tt, q_at, q_from, q_to, 0.9))
+            q_frac = (q_end - q_from) / (q_to - q_from) if q_to != q_from else None
         out.append(StepResponse(
             step=k + 1, at_s=float(t_k), pH_from=float(prev), pH_to=float(pH),
             direction="closing" if r1 > r0 else "reopening", radius_from_mm=r0, radius_to_mm=r1,
+            radius_unloaded_mm=eq_radius(pH),
             radius_t50_s=_none(crossing_time(tt, r[sel], r0, r1, 0.5)),
             radius_t90_s=_none(crossing_time(tt, r[sel], r0, r1, 0.9)),
             radius_end_fraction=float((r[sel][-1] - r0) / (r1 - r0)),
-            flow_rate_from_m3s=q_from, flow_rate_end_m3s=q_end, flow_t50_s=q50, flow_t90_s=q90))
+            flow_rate_from_m3s=q_from, flow_rate_to_m3s=q_to, flow_rate_end_m3s=q_end, flow_t50_s=q50,
+            flow_t90_s=q90, flow_end_fraction=q_frac))
     return out
 
 

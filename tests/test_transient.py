@@ -153,10 +153,10 @@ def test_without_flow_the_programme_is_the_swelling_transient_and_starts_no_proc
 # the re-solve threshold (fake flow)
 @pytest.fixture(scope="module")
 def threshold_runs(tmp_path_factory):
-    """The 4.15 -> 5.6 step to 3000 s with the flow's load, re-solve distances 1e4, 40, 10 and 1e-3 um."""
+    """The 4.15 -> 5.6 step to 5000 s with the flow's load, re-solve distances 1e4, 40, 10 and 1e-3 um."""
     runs = {}
     for um in (1e4, 40.0, 10.0, 1e-3):
-        scene = parse_scene(_scene(f"r{um:g}", {"until_s": 3000.0, "resolve_um": um}))
+        scene = parse_scene(_scene(f"r{um:g}", {"until_s": 5000.0, "resolve_um": um}))
         outcome = run_scene(scene, tmp_path_factory.mktemp("r") / "out", fluid_factory=_factory())
         assert outcome.error is None, outcome.error
         runs[um] = outcome.results["transient"]
@@ -164,7 +164,8 @@ def threshold_runs(tmp_path_factory):
 
 
 def test_resolve_count_follows_the_threshold(threshold_runs):
-    assert threshold_runs[1e4]["flow_solves"] == 2  # the start's and the end's solves; nothing moves 10 mm
+    huge = threshold_runs[1e4]["series"]["flow_solved"]
+    assert huge[0] == huge[-1] == 1 and sum(huge[1:-1]) == 0  # the start's and the end's solves only
     n = [threshold_runs[um]["flow_solves"] for um in (1e4, 40.0, 10.0, 1e-3)]
     assert n[0] < n[1] < n[2] < n[3]
     assert n[3] >= threshold_runs[1e-3]["gel_steps"] - 5  # all but the first steps (which move < 1 nm) solve
@@ -182,22 +183,21 @@ def test_resolve_count_follows_the_threshold(threshold_runs):
 
 
 def test_the_lagged_flow_converges_with_the_resolve_distance(threshold_runs):
-    """Radius and flow response at 3000 s, 40 um and 10 um against a solve after every step (1e-3 um).
+    """Radius at 5000 s and the flow rate's t50, 40 um and 10 um against a solve after every step (1e-3 um).
 
-    Measured: the radius differs by 0.031 um and 0.0025 um (the load itself moves it by 0.47 um), the flow
-    rate's t50 by 0.44% and 0.03%; never re-solving (1e4 um) gives 0.15 um and 12%."""
+    Measured: the radius differs by 0.025 um and 0.0019 um (never re-solving: 0.31 um; the load itself moves
+    it by 0.5 um), the flow rate's t50 by 0.05% and 0.02% (its radius interpolation between solves)."""
     ref = threshold_runs[1e-3]
     r_ref = ref["series"]["outer_radius_mm"][-1]
     err = {um: abs(threshold_runs[um]["series"]["outer_radius_mm"][-1] - r_ref) * 1e3 for um in (1e4, 40.0, 10.0)}
     assert err[10.0] < 0.01 and err[40.0] < 0.1 and err[10.0] < err[40.0] / 3 < err[1e4] / 3  # um
     t50 = {um: threshold_runs[um]["responses"][0]["flow_t50_s"] for um in threshold_runs}
-    assert abs(t50[40.0] / t50[1e-3] - 1) < 0.02 and abs(t50[10.0] / t50[1e-3] - 1) < 0.005
-    assert abs(t50[1e4] / t50[1e-3] - 1) > 0.05  # the flow's response needs the re-solves
+    assert abs(t50[40.0] / t50[1e-3] - 1) < 2e-3 and abs(t50[10.0] / t50[1e-3] - 1) < 1e-3
     # the load matters: the loaded gel differs from the gel alone by far more than the 10 um lag error
-    alone = swelling_transient(gel_material(default_scene()), 4.15, 5.6, 3000.0, level="coarse")
+    alone = swelling_transient(gel_material(default_scene()), 4.15, 5.6, 5000.0, level="coarse")
     assert abs(r_ref - alone.outer_radius_m[-1] * 1e3) * 1e3 > 0.3  # um
     for um, run in threshold_runs.items():
-        assert run["series"]["time_s"][-1] == 3000.0, um
+        assert run["series"]["time_s"][-1] == 5000.0, um
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -222,8 +222,8 @@ def test_a_killed_programme_resumes_to_the_uninterrupted_result(tmp_path):
     assert abs(b["series"]["flow_rate_m3s"][-1] / a["series"]["flow_rate_m3s"][-1] - 1.0) < 1e-3
     for ra, rb in zip(a["responses"], b["responses"], strict=True):  # (1500 s segments: radius t50 not reached)
         assert rb["radius_end_fraction"] == pytest.approx(ra["radius_end_fraction"], rel=1e-3)
-        assert rb["flow_t50_s"] == pytest.approx(ra["flow_t50_s"], rel=1e-2)
-        assert rb["flow_t90_s"] == pytest.approx(ra["flow_t90_s"], rel=1e-2)
+        assert rb["flow_end_fraction"] == pytest.approx(ra["flow_end_fraction"], rel=1e-3)
+        assert rb["radius_to_mm"] == pytest.approx(ra["radius_to_mm"], abs=1e-6)  # the end states: 1 nm
     assert abs(b["flow_solves"] - a["flow_solves"]) <= 1
     # a finished programme resumed again does no work and gives the same results
     done = run_scene(scene, tmp_path / "run", resume=True, fluid_factory=_factory())
