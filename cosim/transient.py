@@ -3,16 +3,19 @@
 The gel evolves with ``solid.kinetics.SwellingKinetics`` through the programme's pH steps. The flow relaxes
 in milliseconds and the gel in minutes, so the flow is quasi-steady: it is solved (through the run's fluid
 factory, warm-started) past the gel's current surface when a surface node has moved more than the scene's
-``resolve_um`` since the last flow solve, and its drained load (mu = v p and the traction on the wetted
-surface) is held until the next solve: an explicit, lagged update, no iteration within an instant (the
-error it makes is the load change over one re-solve distance, docs/kinetics.md). A gap below the closure
-threshold gives the blocked-valve load instead of a flow solve; the kinetics has no wall contact, so a gel
-passing the wall stops the run.
+``resolve_um`` since the last flow solve, and at every pH step and at the end. Between solves the gel's
+drained load (mu = v p and the traction on the wetted surface) is the last solve's, continued linearly in
+time along the change from the solve before (``_load_at``): an explicit, lagged update, no iteration within
+an instant (docs/kinetics.md says why that suffices). A gap below the closure threshold gives the
+blocked-valve load instead of a flow solve; the kinetics has no wall contact, so a gel passing the wall
+stops the run.
 
 One *track* is one gel history: the scene's own (loaded by the flow when the scene couples it) and, with
 ``without_fsi``, the gel without the flow's load, with flow solves past its shapes (the "without FSI"
-curve). A track checkpoints its whole state (kinetic state, held flow, time series) atomically into one
-npz file at every output time and after every flow solve; ``resume`` continues from it.
+curve). The start is the equilibrium at the initial pH (under the flow for a loaded track); each step's
+t50 / t90 are measured towards the equilibrium at its pH (likewise). A track checkpoints its whole state
+(kinetic state, the last two flow solves, time series) atomically into one npz file at every output time
+and after every flow solve; ``resume`` continues from it.
 """
 
 from __future__ import annotations
@@ -60,14 +63,15 @@ _FORMAT = 1
 
 @dataclass
 class _HeldFlow:
-    """The flow held between re-solves: the surface it was solved past (m), the gel's load from it, its
-    flow rate (m^3/s) and peak speed (m/s); closed: the blocked-valve load (no CFD)."""
+    """A flow solve: the surface it was solved past (m), the gel's load from it, its flow rate (m^3/s) and
+    peak speed (m/s), the time it was solved at (s); closed: the blocked-valve load (no CFD)."""
 
     profile: np.ndarray
     load: SurfaceLoad
     flow_rate_m3s: float
     max_velocity_ms: float
     closed: bool
+    time_s: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -147,6 +151,7 @@ class _Track:
     state: KineticState | None = None
     segment: int = 0
     held: _HeldFlow | None = None
+    held_prev: _HeldFlow | None = None  # the solve before, in the same pH segment (None: hold ``held``)
     flow_solves: int = 0
     fluid_iterations: int = 0
     fluid_time_s: float = 0.0
@@ -210,7 +215,7 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
     t0 = time.monotonic()
     scene, pr, rep = ctx.scene, ctx.scene.transient, ctx.reporter
     track.dir.mkdir(parents=True, exist_ok=True)
-    kin = gel_kinetics(scene, load=lambda t: track.held.load if (track.loaded and track.held) else None)
+    kin = gel_kinetics(scene, load=lambda t: _load_at(track, t))
     fluid = _fluid(ctx, track.dir / "fluid") if ctx.plan.flow else None
     if resume:
         _restore(ctx, track, kin)
@@ -224,6 +229,7 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
             t_end = steps[k + 1][0] if k + 1 < len(steps) else pr.until_s
             if track.state.pH != steps[k][1]:
                 track.state = kin.step_pH(track.state, steps[k][1])
+                track.held_prev = None  # the shape's trend before the step says nothing about after it
                 rep.line(f"t = {track.state.time_s:g} s: bath pH {steps[k][1]:g}")
             if track.state.time_s < t_end * (1.0 - 1e-14):
                 pH_from = pr.initial_pH if k == 0 else steps[k - 1][1]
@@ -287,7 +293,8 @@ def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndar
     """The track's flow solve past ``profile`` at ``time_s``: its load is held, its cost counted, its field
     exported for the fluid's ParaView series."""
     before = (fluid.solves, fluid.iterations, fluid.wall_time_s)
-    track.held = _flow_load(ctx, fluid, profile, time_s)
+    track.held_prev, track.held = track.held, _flow_load(ctx, fluid, profile, time_s)
+    track.held.time_s = time_s
     track.flow_solves += fluid.solves - before[0]
     track.fluid_iterations += fluid.iterations - before[1]
     track.fluid_time_s += fluid.wall_time_s - before[2]
@@ -299,6 +306,26 @@ def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndar
             write_pvd(track.dir / "fluid.pvd", [(t, f"fluid_{i:04d}.vtu") for i, t in enumerate(track.fluid_vtus)])
         except Exception as exc:  # a viewer file never costs the run
             ctx.reporter.line(f"fluid VTU at t = {time_s:g} s not written: {exc}")
+
+
+def _load_at(track: _Track, time_s: float) -> SurfaceLoad | None:
+    """The gel's load at ``time_s`` between flow solves: the last solve's, continued along the change from
+    the solve before it (linear in time, at most one more such change), so the load has no jump at the
+    next solve but a second-order one; the last solve's alone after a pH step or across a valve closure.
+    None for a track the flow does not load."""
+    from solid import SurfaceLoad
+
+    h, p = track.held, track.held_prev
+    if not track.loaded or h is None:
+        return None
+    if p is None or p.closed or h.closed or not h.time_s > p.time_s:
+        return h.load
+    w = min(max((time_s - h.time_s) / (h.time_s - p.time_s), 0.0), 1.0)
+    theta = h.load.theta
+    dp = h.load.pressure_pa - np.interp(theta, p.load.theta, p.load.pressure_pa)
+    ds = h.load.shear_pa - np.interp(theta, p.load.theta, p.load.shear_pa)
+    return SurfaceLoad(theta=theta, pressure_pa=h.load.pressure_pa + w * dp, shear_pa=h.load.shear_pa + w * ds,
+                       drained=True)
 
 
 def _equilibrium(ctx: _Context, kin: SwellingKinetics, pH: float, *, loaded: bool,
@@ -473,11 +500,12 @@ def _checkpoint(track: _Track) -> None:
         arrays[f"gel_{name}"] = a
     for k in SERIES_FIELDS:
         arrays[f"series_{k}"] = np.array([np.nan if v is None else v for v in track.series[k]], dtype=float)
-    if track.held is not None:
-        h = track.held
-        arrays.update(held_profile=h.profile, held_theta=h.load.theta, held_pressure_pa=h.load.pressure_pa,
-                      held_shear_pa=h.load.shear_pa,
-                      held_values=np.array([h.flow_rate_m3s, h.max_velocity_ms, float(h.closed)]))
+    for prefix, h in (("held", track.held), ("prev", track.held_prev)):
+        if h is not None:
+            arrays.update({f"{prefix}_profile": h.profile, f"{prefix}_theta": h.load.theta,
+                           f"{prefix}_pressure_pa": h.load.pressure_pa, f"{prefix}_shear_pa": h.load.shear_pa,
+                           f"{prefix}_values": np.array([h.flow_rate_m3s, h.max_velocity_ms, float(h.closed),
+                                                         h.time_s])})
     casedir.save_arrays(track.dir / _CHECKPOINT, arrays)
 
 
@@ -515,13 +543,16 @@ def _read_checkpoint(track: _Track, a: dict[str, np.ndarray], kin: SwellingKinet
     series = {k: [None if not math.isfinite(v) else v for v in a[f"series_{k}"].tolist()] for k in SERIES_FIELDS}
     for k in ("flow_solves", "flow_solved"):
         series[k] = [int(v) for v in series[k]]
-    held = None
-    if "held_profile" in a:
-        q, speed, closed = a["held_values"].tolist()
-        load = SurfaceLoad(theta=a["held_theta"], pressure_pa=a["held_pressure_pa"], shear_pa=a["held_shear_pa"],
-                           drained=True)
-        held = _HeldFlow(profile=a["held_profile"].copy(), load=load, flow_rate_m3s=q, max_velocity_ms=speed,
-                         closed=bool(closed))
+    def flow(prefix: str) -> _HeldFlow | None:
+        if f"{prefix}_profile" not in a:
+            return None
+        q, speed, closed, t = a[f"{prefix}_values"].tolist()
+        load = SurfaceLoad(theta=a[f"{prefix}_theta"], pressure_pa=a[f"{prefix}_pressure_pa"],
+                           shear_pa=a[f"{prefix}_shear_pa"], drained=True)
+        return _HeldFlow(profile=a[f"{prefix}_profile"].copy(), load=load, flow_rate_m3s=q, max_velocity_ms=speed,
+                         closed=bool(closed), time_s=t)
+
+    held, track.held_prev = flow("held"), flow("prev")
     counts = [int(v) for v in a["counts"].tolist()]
     (track.flow_solves, track.fluid_iterations, track.gel_steps, track.rejected, track.newton,
      track.outputs_done) = counts

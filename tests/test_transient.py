@@ -185,12 +185,13 @@ def test_resolve_count_follows_the_threshold(threshold_runs):
 def test_the_lagged_flow_converges_with_the_resolve_distance(threshold_runs):
     """Radius at 5000 s and the flow rate's t50, 40 um and 10 um against a solve after every step (1e-3 um).
 
-    Measured: the radius differs by 0.025 um and 0.0019 um (never re-solving: 0.31 um; the load itself moves
-    it by 0.5 um), the flow rate's t50 by 0.05% and 0.02% (its radius interpolation between solves)."""
+    Measured: the radius differs by 4e-4 um and 1e-3 um (the load continued linearly between solves; held
+    constant it was 0.025 um and 0.0019 um; never re-solving: 0.31 um; the load itself moves it by 0.5 um),
+    the flow rate's t50 by 0.05% and 0.02% (its radius interpolation between solves)."""
     ref = threshold_runs[1e-3]
     r_ref = ref["series"]["outer_radius_mm"][-1]
     err = {um: abs(threshold_runs[um]["series"]["outer_radius_mm"][-1] - r_ref) * 1e3 for um in (1e4, 40.0, 10.0)}
-    assert err[10.0] < 0.01 and err[40.0] < 0.1 and err[10.0] < err[40.0] / 3 < err[1e4] / 3  # um
+    assert err[10.0] < 0.005 and err[40.0] < 0.005 and 0.1 < err[1e4] < 0.5  # um
     t50 = {um: threshold_runs[um]["responses"][0]["flow_t50_s"] for um in threshold_runs}
     assert abs(t50[40.0] / t50[1e-3] - 1) < 2e-3 and abs(t50[10.0] / t50[1e-3] - 1) < 1e-3
     # the load matters: the loaded gel differs from the gel alone by far more than the 10 um lag error
@@ -198,6 +199,20 @@ def test_the_lagged_flow_converges_with_the_resolve_distance(threshold_runs):
     assert abs(r_ref - alone.outer_radius_m[-1] * 1e3) * 1e3 > 0.3  # um
     for um, run in threshold_runs.items():
         assert run["series"]["time_s"][-1] == 5000.0, um
+
+
+def test_with_the_flow_doubling_the_diffusivity_halves_every_time(threshold_runs, tmp_path):
+    """The quasi-steady flow has no time scale of its own (its load follows the shape, the re-solve rule is a
+    distance, the load's continuation a ratio of times), so 1/D stays exact with FSI: same states at half
+    the times."""
+    d = default_scene().gel.diffusivity
+    scene = parse_scene(_scene("d2", {"until_s": 2500.0, "resolve_um": 40.0}, gel={"diffusivity": 2 * d}))
+    fast = run_scene(scene, tmp_path / "out", fluid_factory=_factory()).results["transient"]
+    slow = threshold_runs[40.0]
+    np.testing.assert_allclose(np.array(fast["series"]["time_s"]) * 2, slow["series"]["time_s"], rtol=1e-12)
+    np.testing.assert_allclose(fast["series"]["outer_radius_mm"], slow["series"]["outer_radius_mm"], rtol=1e-9)
+    assert fast["flow_solves"] == slow["flow_solves"]
+    assert 2 * fast["responses"][0]["flow_t50_s"] == pytest.approx(slow["responses"][0]["flow_t50_s"], rel=1e-9)
 
 
 # ------------------------------------------------------------------------------------------------------
