@@ -30,8 +30,9 @@ from solid.kinetics import swelling_transient
 STEPS = {"closing": (4.15, 5.6), "reopening": (5.6, 4.15)}
 FIELDS = ("step", "pH_from", "pH_to", "mesh", "resolve_um", "track", "until_s", "wall_time_s", "run_wall_time_s",
           "fluid_time_s", "gel_steps", "rejected_steps", "flow_solves", "flow_solves_per_gel_step",
-          "radius_from_mm", "radius_end_mm", "radius_end_fraction", "radius_t50_s", "radius_t90_s",
-          "flow_rate_from_m3s", "flow_rate_end_m3s", "flow_t50_s", "flow_t90_s", "load_average")
+          "end_state_flow_solves", "radius_from_mm", "radius_end_mm", "radius_to_mm", "radius_end_fraction",
+          "radius_t50_s", "radius_t90_s", "flow_rate_from_m3s", "flow_rate_end_m3s", "flow_rate_to_m3s", "flow_t50_s",
+          "flow_t90_s", "load_average")
 
 
 def _t95(scene, pH_from: float, pH_to: float) -> float:
@@ -81,7 +82,9 @@ def main(argv=None) -> int:
                     "gel_steps": track["gel_steps"], "rejected_steps": track["rejected_steps"],
                     "flow_solves": track["flow_solves"],
                     "flow_solves_per_gel_step": round(track["flow_solves_per_gel_step"], 3),
+                    "end_state_flow_solves": track["end_state_flow_solves"],
                     "radius_from_mm": resp["radius_from_mm"], "radius_end_mm": s["outer_radius_mm"][-1],
+                    "radius_to_mm": resp["radius_to_mm"], "flow_rate_to_m3s": resp["flow_rate_to_m3s"],
                     "radius_end_fraction": resp["radius_end_fraction"], "radius_t50_s": resp["radius_t50_s"],
                     "radius_t90_s": resp["radius_t90_s"], "flow_rate_from_m3s": resp["flow_rate_from_m3s"],
                     "flow_rate_end_m3s": resp["flow_rate_end_m3s"], "flow_t50_s": resp["flow_t50_s"],
@@ -102,16 +105,17 @@ def _table(rows: list[dict]) -> str:
         return "-" if v is None or v == "" else format(float(v), fmt)
 
     head = ("| step | resolve (um) | track | to (s) | wall (s) | gel steps | flow solves | solves/step | "
-            "radius t50 (s) | radius t90 (s) | flow t50 (s) | flow t90 (s) | Q start -> end (ml/min) |")
+            "radius t50 (s) | radius t90 (s) | flow t50 (s) | flow t90 (s) | r start -> end state (mm) | "
+            "Q start -> end state (ml/min) |")
     lines = [head, "|" + " --- |" * (head.count("|") - 1)]
     for r in rows:
         q = f"{f(r['flow_rate_from_m3s'] and r['flow_rate_from_m3s'] * 6e7, '.0f')} -> " \
-            f"{f(r['flow_rate_end_m3s'] and r['flow_rate_end_m3s'] * 6e7, '.0f')}"
+            f"{f(r['flow_rate_to_m3s'] and r['flow_rate_to_m3s'] * 6e7, '.0f')}"
         lines.append(f"| {r['step']} {r['pH_from']:g} -> {r['pH_to']:g} | {r['resolve_um']:g} | {r['track']} | "
                      f"{r['until_s']:.0f} | {r['wall_time_s']:.0f} | {r['gel_steps']} | {r['flow_solves']} | "
                      f"{r['flow_solves_per_gel_step']:.2f} | {f(r['radius_t50_s'], '.0f')} | "
                      f"{f(r['radius_t90_s'], '.0f')} | {f(r['flow_t50_s'], '.0f')} | {f(r['flow_t90_s'], '.0f')} | "
-                     f"{q} |")
+                     f"{r['radius_from_mm']:.4f} -> {r['radius_to_mm']:.4f} | {q} |")
     return "\n".join(lines)
 
 
