@@ -20,6 +20,7 @@ and after every flow solve; ``resume`` continues from it.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 import time
@@ -134,7 +135,7 @@ class TrackResult:
             "end_state_flow_solves": self.target_flow_solves,
             "fluid_iterations": self.fluid_iterations, "fluid_time_s": self.fluid_time_s,
             "wall_time_s": self.wall_time_s, "resumed_from_s": self.resumed_from_s,
-            "responses": [_clean_dict(r.__dict__) for r in self.responses],
+            "responses": [_clean_dict(dataclasses.asdict(r)) for r in self.responses],
             "series": {k: [_clean(v) for v in col] for k, col in self.series.items()},
         }
 
@@ -286,7 +287,7 @@ def _flow_load(ctx: _Context, fluid: FoamFluid, profile: np.ndarray, time_s: flo
             raise ConvergenceError(f"the flow solve at t = {time_s:g} s gave a non-finite flow rate or speed "
                                    f"(log: {getattr(flow, 'log', '?')})")
     return _HeldFlow(profile=np.array(profile, dtype=float), load=surface, flow_rate_m3s=q, max_velocity_ms=speed,
-                     closed=load.closed)
+                     closed=load.closed, time_s=time_s)
 
 
 def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndarray, time_s: float) -> None:
@@ -294,7 +295,6 @@ def _solve_flow(ctx: _Context, track: _Track, fluid: FoamFluid, profile: np.ndar
     exported for the fluid's ParaView series."""
     before = (fluid.solves, fluid.iterations, fluid.wall_time_s)
     track.held_prev, track.held = track.held, _flow_load(ctx, fluid, profile, time_s)
-    track.held.time_s = time_s
     track.flow_solves += fluid.solves - before[0]
     track.fluid_iterations += fluid.iterations - before[1]
     track.fluid_time_s += fluid.wall_time_s - before[2]
