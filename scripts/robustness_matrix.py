@@ -133,6 +133,8 @@ CASES: tuple[Case, ...] = (
          _scene("fsi-aitken", [4.15, 5.6], coupling={"acceleration": "aitken"}), subsets=("full",)),
     Case("fsi-iqn-imvj", 'acceleration = "iqn-imvj", pH 4.15 and 5.6',
          _scene("fsi-iqn-imvj", [4.15, 5.6], coupling={"acceleration": "iqn-imvj"}), subsets=("full",)),
+    Case("fsi-surrogate", 'acceleration = "iqn-ils" on the shape-pressure surrogate, pH 4.15 and 5.6',
+         _scene("fsi-surrogate", [4.15, 5.6], coupling={"surrogate": "shape-pressure"}), subsets=("full",)),
     Case("fsi-one-way", 'fsi = "one-way", pH 5.6', _scene("fsi-one-way", [5.6], effects={"fsi": "one-way"}),
          subsets=("full",)),
     Case("fsi-pH5.6-medium", "two-way FSI at pH 5.6, medium mesh", _scene("fsi-pH5.6-medium", [5.6], level="medium"),
