@@ -151,9 +151,9 @@ class Coupling:
     #: times the previous interface residual, between 1e-4 and the final fluid tolerance (1e-2 times the
     #: coupling tolerance, at least 1e-6). A converged iterate always has a flow settled to the final one.
     inexact_fluid: bool = True
-    #: A cheap model of the coupling under IQN-ILS (coupling.IQNSurrogate): "none", or "shape-pressure" (a
-    #: quasi-1D Bernoulli model of the gap pressure composed with the gel's response, cosim.surrogate;
-    #: docs/coupling.md). Needs acceleration = "iqn-ils".
+    #: A cheap model of the coupling under IQN-ILS (coupling.IQNSurrogate): "none", or "shape-pressure" (the
+    #: flow's surface pressure carried with the gel's shape, composed with the gel's linear response,
+    #: cosim.surrogate; docs/coupling.md). Needs acceleration = "iqn-ils".
     surrogate: str = "none"
 
 
