@@ -163,11 +163,17 @@ class _Prober:
 
         self.reporter.line(f"closure with FSI, probe {k} ({direction}): pH {pH:.4f}")
         t0 = time.monotonic()
-        res = run_stage(StageRun(scene=self.scene, stage=stage, sdir=sdir, gel=self.gel,
-                                 prev_fluid_case=self.prev_fluid_case, accelerator=self.accelerator,
-                                 reporter=self.reporter, fluid_factory=self.fluid_factory, start=start,
-                                 on_coupled=keep))
-        if (sdir / "fluid").is_dir():
+        try:
+            res = run_stage(StageRun(scene=self.scene, stage=stage, sdir=sdir, gel=self.gel,
+                                     prev_fluid_case=self.prev_fluid_case, accelerator=self.accelerator,
+                                     reporter=self.reporter, fluid_factory=self.fluid_factory, start=start,
+                                     on_coupled=keep))
+        except (CosimError, _gel_error()) as exc:  # a solver failure in a probe ends the search, not the run
+            self.gel.set_state(before)
+            self.accelerator.forget()
+            res = StageResult(stage=k, pH=pH, outcome="failed", converged=False,
+                              outcome_detail=str(exc).splitlines()[0])
+        if (sdir / "fluid").is_dir() and res.outcome != "failed":
             self.prev_fluid_case = sdir / "fluid"
         if res.outcome == "closed":
             self.closed_state = kept.get("state")
@@ -202,6 +208,8 @@ def closure_fsi(scene: Scene, out: Path, gel: Any, start_pH: float, *, reporter:
     while p < cfg.max_pH - 1e-12:
         p = min(p + cfg.step_pH, cfg.max_pH)
         res = probe(p)
+        if res.outcome == "failed":
+            return _stopped(result, res, lo)
         if res.outcome != "open":
             hi, result.closing_outcome = p, res.outcome
             break
@@ -214,6 +222,9 @@ def closure_fsi(scene: Scene, out: Path, gel: Any, start_pH: float, *, reporter:
         mid = 0.5 * (lo + hi)
         gel.set_state(lo_state)
         res = probe(mid)
+        if res.outcome == "failed":
+            result.bracket = (lo, hi)
+            return _stopped(result, res, lo)
         if res.outcome == "open":
             lo, lo_state = mid, gel.get_state()
         else:
@@ -222,12 +233,20 @@ def closure_fsi(scene: Scene, out: Path, gel: Any, start_pH: float, *, reporter:
     result.pH_fsi, result.bracket = 0.5 * (lo + hi), (lo, hi)
     if cfg.reopen:
         _reopen(scene, probe, result, hi, closed_state, start_pH)
-    failed = [f"{p['pH']:.4f}" for p in probe.probes if p["outcome"] == "failed"]
-    if failed:  # a probe that failed is no evidence either way: the bracket counted it as not open / not closed
-        result.note = (result.note + "; " if result.note else "") + (
-            f"probe(s) at pH {', '.join(failed)} failed (see probes_fsi) and were counted as not open (closing) or "
-            "not closed (reopening)")
     return result
+
+
+def _stopped(result: ClosureSearchResult, res: StageResult, open_pH: float) -> ClosureSearchResult:
+    """The search ends at a probe that failed (a solver failure, not physics): what is known so far."""
+    result.note = (f"the search stopped: the probe at pH {res.pH:.4f} failed ({res.outcome_detail}); the "
+                   f"coupled valve is open up to pH {open_pH:.4f}")
+    return result
+
+
+def _gel_error() -> type[Exception]:
+    from solid import GelConvergenceError
+
+    return GelConvergenceError
 
 
 def _reopen(scene: Scene, probe: _Prober, result: ClosureSearchResult, closed_pH: float, closed_state: Any,
@@ -243,6 +262,9 @@ def _reopen(scene: Scene, probe: _Prober, result: ClosureSearchResult, closed_pH
     while p > floor_pH + 1e-12:
         p = max(p - cfg.step_pH, floor_pH)
         res = probe(p, start=hi_state, direction="reopening")
+        if res.outcome == "failed":
+            result.note = f"the reopening search stopped: the probe at pH {p:.4f} failed ({res.outcome_detail})"
+            return
         if res.outcome != "closed":
             lo = p
             break
@@ -253,6 +275,9 @@ def _reopen(scene: Scene, probe: _Prober, result: ClosureSearchResult, closed_pH
     while hi - lo > cfg.tolerance_pH:
         mid = 0.5 * (lo + hi)
         res = probe(mid, start=hi_state, direction="reopening")
+        if res.outcome == "failed":
+            result.note = f"the reopening search stopped: the probe at pH {mid:.4f} failed ({res.outcome_detail})"
+            return
         if res.outcome == "closed":
             hi, hi_state = mid, probe.closed_state
         else:

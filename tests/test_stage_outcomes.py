@@ -181,3 +181,26 @@ def test_a_gel_pushed_beyond_two_radii_is_a_runaway():
     bound = RUNAWAY_RADII * 1.2e-3
     assert _runaway(run, {"iteration": 3, "max_displacement": 0.99 * bound}) is None
     assert "2 gel radii" in _runaway(run, {"iteration": 3, "max_displacement": 1.01 * bound})
+
+
+def test_a_probe_that_fails_stops_the_search_not_the_run(tmp_path):
+    """A solver failure in a closure probe is not evidence of closure: the search stops there and says so;
+    the stages' results stay complete and the run has no error."""
+    from cosim.errors import SolverError
+
+    class _Fragile(_UniformFluid):
+        def solve(self, profile, warm_start=True, *, tolerance=None):
+            if float(np.max(profile[:, 1])) > 1.665e-3:
+                raise SolverError("test: simpleFoam crashed", log="/case/log.simpleFoam")
+            return super().solve(profile, warm_start, tolerance=tolerance)
+
+    out = tmp_path / "fragile"
+    scene = _scene("fragile", [6.0], closure={"fsi": True})
+    outcome = run_scene(parse_scene(scene), out, fluid_factory=_factory(_Fragile))
+    assert outcome.error is None, outcome.error
+    res = json.loads((out / "results.json").read_text())
+    assert res["complete"] and res["stages"][0]["outcome"] == "open"
+    closure = res["closure"]
+    assert closure["pH_fsi"] is None and "stopped" in closure["fsi_search_note"]
+    assert "simpleFoam crashed" in closure["fsi_search_note"]
+    assert closure["probes_fsi"][-1]["outcome"] == "failed"
