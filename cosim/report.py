@@ -316,7 +316,7 @@ def _flow_figures(f: _Figures) -> None:
     closure = f.res.get("closure") or {}
     beyond = []
     for key, words, colour in (("pH_fsi", "closure with FSI (coupled search) at pH", c["closure_fsi"]),
-                               ("pH_fsi_extrapolated", "closure with FSI ~ pH (extrapolated)", c["closure_fsi"]),
+                               ("pH_fsi_extrapolated", "closure with FSI ~ pH", c["closure_fsi"]),
                                ("pH_no_fsi", "closure without FSI at pH", c["closure_no_fsi"])):
         at = closure.get(key)
         if not at:
