@@ -353,7 +353,28 @@ class IQNILS(Accelerator):
             del keep[int(bad[0])]
 
 
-class IQNIMVJ(IQNILS):
+class _IQNWithJacobian(IQNILS):
+    """IQN-ILS that also keeps a square inverse-Jacobian matrix ``_J`` (None: none yet) in its saved state;
+    ``_J_WHAT`` names it in a schema error."""
+
+    _J_WHAT = "inverse Jacobian"
+    _J: np.ndarray | None
+
+    def _history(self) -> dict[str, np.ndarray]:
+        state = super()._history()
+        if self._J is not None:
+            state["J"] = self._J.copy()
+        return state
+
+    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
+        J = _floats(arrays, "J", 2)
+        if J is not None and J.shape[0] != J.shape[1]:
+            raise ValueError(f"has a {self._J_WHAT} J of shape {J.shape}, expected a square one")
+        super()._restore(arrays)
+        self._J = J
+
+
+class IQNIMVJ(_IQNWithJacobian):
     """IQN-ILS with multi-vector Jacobian reuse (IQN-IMVJ): the previous problems' inverse Jacobian as prior.
 
     With the current problem's columns V, W and the prior estimate J0 of the inverse Jacobian (residual
@@ -365,24 +386,12 @@ class IQNIMVJ(IQNILS):
     """
 
     name = "iqn-imvj"
+    _J_WHAT = "prior Jacobian"
     _PARAMS = (("omega0", float), ("eps", float), ("max_columns", int))
 
     def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50):
         self._J: np.ndarray | None = None
         super().__init__(omega0, eps, max_columns, reuse=0)
-
-    def _history(self) -> dict[str, np.ndarray]:
-        state = super()._history()
-        if self._J is not None:
-            state["J"] = self._J.copy()
-        return state
-
-    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
-        J = _floats(arrays, "J", 2)
-        if J is not None and J.shape[0] != J.shape[1]:
-            raise ValueError(f"has a prior Jacobian J of shape {J.shape}, expected a square one")
-        super()._restore(arrays)
-        self._J = J
 
     @property
     def prior_jacobian(self) -> np.ndarray | None:
@@ -436,7 +445,7 @@ class IQNIMVJ(IQNILS):
         return x_tilde + step
 
 
-class IQNSurrogate(IQNILS):
+class IQNSurrogate(_IQNWithJacobian):
     """IQN-ILS on top of a surrogate's Jacobian: the secant data correct the cheap model's inverse Jacobian.
 
     At the first step of a problem the attached ``Surrogate`` gives J_H = dH/dx; its inverse Jacobian of
@@ -449,6 +458,7 @@ class IQNSurrogate(IQNILS):
     """
 
     name = "iqn-ils-surrogate"
+    _J_WHAT = "surrogate inverse Jacobian"
 
     def __init__(self, omega0: float = 0.5, eps: float = 1e-4, max_columns: int = 50, reuse: int = 0):
         self._J: np.ndarray | None = None
@@ -466,19 +476,6 @@ class IQNSurrogate(IQNILS):
     def prior_jacobian(self) -> np.ndarray | None:
         """The surrogate's inverse Jacobian J0 of the current problem (None: not evaluated yet)."""
         return None if self._J is None else self._J.copy()
-
-    def _history(self) -> dict[str, np.ndarray]:
-        state = super()._history()
-        if self._J is not None:
-            state["J"] = self._J.copy()
-        return state
-
-    def _restore(self, arrays: dict[str, np.ndarray]) -> None:
-        J = _floats(arrays, "J", 2)
-        if J is not None and J.shape[0] != J.shape[1]:
-            raise ValueError(f"has a surrogate inverse Jacobian J of shape {J.shape}, expected a square one")
-        super()._restore(arrays)
-        self._J = J
 
     def _prior(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray | None:
         """J0 of this problem: evaluated once, at its first step (None: no surrogate attached)."""
