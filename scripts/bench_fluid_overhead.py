@@ -31,6 +31,7 @@ import cosim.foam.run as foam_run
 from cosim.accuracy import write_csv
 from cosim.bridge import fluid_solver, gel_solver
 from cosim.foam.results import execution_time
+from cosim.ownership import claim
 from cosim.participants import resample_profile
 from cosim.scene import default_scene
 
@@ -72,8 +73,15 @@ def main(argv=None) -> int:
     if not info.converged:
         raise RuntimeError(f"gel swelling at pH {scene.stages.pH[0]} did not converge")
     profile = resample_profile(np.asarray(gel.surface_points(), dtype=float))
-    work = Path(args.work)
-    shutil.rmtree(work, ignore_errors=True)
+    # --work is claimed like any cosim output: a directory cosim did not create is refused, never emptied
+    lock = claim(Path(args.work), "benchmark", fresh=True, field="--work")
+    try:
+        return _measure(args, scene, profile, Path(args.work))
+    finally:
+        lock.release()
+
+
+def _measure(args, scene, profile, work: Path) -> int:
     rows = []
 
     # function objects: a prepared case, the same iterations with each controlDict
