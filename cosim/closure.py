@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from solid import GelConvergenceError
+
 from . import casedir
 from .bridge import FluidFactory, gel_solver, mm
 from .coupling import make_accelerator
@@ -86,8 +88,6 @@ def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3,
 
 def closure_summary(scene: Scene, results: Sequence[StageResult], state: Any, reporter: Reporter) -> dict:
     """The ``closure`` entry of results.json: both estimates, the first closed stage and the methods."""
-    from solid import GelConvergenceError
-
     pipe_mm = scene.geometry.pipe_radius_mm
     pH = [r.pH for r in results]
     info: dict[str, Any] = {
@@ -168,7 +168,7 @@ class _Prober:
                                      prev_fluid_case=self.prev_fluid_case, accelerator=self.accelerator,
                                      reporter=self.reporter, fluid_factory=self.fluid_factory, start=start,
                                      on_coupled=keep))
-        except (CosimError, _gel_error()) as exc:  # a solver failure in a probe ends the search, not the run
+        except (CosimError, GelConvergenceError) as exc:  # a solver failure in a probe ends the search, not the run
             self.gel.set_state(before)
             self.accelerator.forget()
             res = StageResult(stage=k, pH=pH, outcome="failed", converged=False,
@@ -241,12 +241,6 @@ def _stopped(result: ClosureSearchResult, res: StageResult, open_pH: float) -> C
     result.note = (f"the search stopped: the probe at pH {res.pH:.4f} failed ({res.outcome_detail}); the "
                    f"coupled valve is open up to pH {open_pH:.4f}")
     return result
-
-
-def _gel_error() -> type[Exception]:
-    from solid import GelConvergenceError
-
-    return GelConvergenceError
 
 
 def _reopen(scene: Scene, probe: _Prober, result: ClosureSearchResult, closed_pH: float, closed_state: Any,

@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from solid import GelConvergenceError
+
 from . import casedir
 from .bridge import FluidFactory, fluid_tolerance, mm
 from .choices import StageOutcome
@@ -275,12 +277,12 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
             final_profile, load, iterations, converged = solid.solve(first_load), first_load, 1, True
         else:
             final_profile, load, iterations, converged = _two_way(run, solid, fluid, profile, initial, log)
-    except _gel_error() as exc:  # a load without an equilibrium ends in physics: closed, or no steady state
+    except GelConvergenceError as exc:  # a load without an equilibrium ends in physics: closed, or no steady state
         if solid.no_equilibrium is None or solid.no_equilibrium[0] is not exc:
             raise  # a Newton failure: the stage failed
         final_profile = _without_equilibrium(run, res, solid, len(log.logged) + 1)
     except MeshError as exc:  # the fluid mesh cannot follow an iterate: physics only if the shape runs away
-        drift = (_runaway(run, log.logged[-1]) if log.logged else None) or _drift(log.logged)
+        drift = _no_fixed_point(run, log.logged)
         if drift is None:
             raise
         final_profile = None
@@ -306,12 +308,6 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
     _write_coupled_files(run, res, profile, None if final_profile is None else np.asarray(final_profile, dtype=float))
 
 
-def _gel_error() -> type[Exception]:
-    from solid import GelConvergenceError
-
-    return GelConvergenceError
-
-
 def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[StageOutcome, str | None]:
     """The outcome of a coupling loop that ended without a gel failure: open, closed, a chattering valve
     (no steady state: an open iterate's load closed it and a closed iterate's load opened it) or failed."""
@@ -329,7 +325,7 @@ def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[Stage
                               "closed_half": f"iterations/gel_{opened[-1]:02d}.vtu",
                               "history": "coupling_history.json"})
         return "no_steady_state", detail
-    drift = (_runaway(run, log.logged[-1]) if log.logged else None) or _drift(log.logged)
+    drift = _no_fixed_point(run, log.logged)
     if drift is not None:
         _write_evidence(run, {"outcome": "no_steady_state", "reason": drift, "history": "coupling_history.json"})
         return "no_steady_state", drift
@@ -337,6 +333,11 @@ def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[Stage
     return "failed", (f"the coupling loop did not converge in {res.coupling_iterations} iterations (residual "
                       f"{last.get('residual', float('nan')):.3g}, tolerance {run.scene.coupling.tolerance:g}); "
                       f"history: {run.sdir / 'coupling_history.json'}")
+
+
+def _no_fixed_point(run: StageRun, history: list[dict]) -> str | None:
+    """The evidence that a coupling loop has no steady state to find (a runaway or a drift), or None."""
+    return (_runaway(run, history[-1]) if history else None) or _drift(history)
 
 
 def _runaway(run: StageRun, entry: dict) -> str | None:
@@ -443,8 +444,6 @@ def _closed_half(run: StageRun, solid: GelSolid, start: np.ndarray, rounds: int 
                  ) -> tuple[np.ndarray | None, str]:
     """The gel under the blocked valve's load, from its state at the wall (the load follows the contact's
     polar angle, iterated until the profile stops moving): (profile, "") or (None, why not)."""
-    from solid import GelConvergenceError
-
     fl, pipe, gel = run.scene.fluid, _pipe(run), run.gel
     blocked = FlowLoad.blocked(inlet_pressure_pa=fl.inlet_pressure_pa, outlet_pressure_pa=fl.outlet_pressure_pa,
                                pipe_radius=pipe)
