@@ -54,7 +54,7 @@ if TYPE_CHECKING:
     from solid import GelShellSolver
 
 __all__ = ["StageResult", "StageRun", "run_stage", "flow_numerics", "RESULT_FIELDS", "CLOSURE_GAP_FRACTION",
-           "flow_area_reduction"]
+           "flow_area_reduction", "json_value"]
 
 # A gap below this fraction of the pipe radius counts as a closed valve: no CFD, blocked-flow loads.
 CLOSURE_GAP_FRACTION = 0.01
@@ -109,7 +109,7 @@ class StageResult:
 
     def to_row(self) -> dict[str, Any]:
         """The JSON/CSV row: every RESULT_FIELDS key, plain Python values, None for non-finite floats."""
-        return {k: _clean(getattr(self, k)) for k in RESULT_FIELDS}
+        return {k: json_value(getattr(self, k)) for k in RESULT_FIELDS}
 
     @classmethod
     def from_row(cls, row: Mapping[str, Any]) -> StageResult:
@@ -660,7 +660,7 @@ def _save_surface(path: Path, flow: Any) -> None:
     casedir.atomic_write_text(path, buf.getvalue())
 
 
-def _clean(value: Any) -> Any:
+def json_value(value: Any) -> Any:
     """JSON-safe value: numpy scalars to Python, non-finite floats to None (never NaN in an output)."""
     if isinstance(value, np.generic):
         value = value.item()

@@ -39,7 +39,7 @@ from .participants import FoamFluid, blocked_load, peak_radius, surface_load_fro
 from .plan import TransientPlan
 from .progress import Reporter
 from .scene import Scene
-from .stage import CLOSURE_GAP_FRACTION
+from .stage import CLOSURE_GAP_FRACTION, json_value
 
 if TYPE_CHECKING:
     from solid import SurfaceLoad
@@ -136,7 +136,7 @@ class TrackResult:
             "fluid_iterations": self.fluid_iterations, "fluid_time_s": self.fluid_time_s,
             "wall_time_s": self.wall_time_s, "resumed_from_s": self.resumed_from_s,
             "responses": [_clean_dict(dataclasses.asdict(r)) for r in self.responses],
-            "series": {k: [_clean(v) for v in col] for k, col in self.series.items()},
+            "series": {k: [json_value(v) for v in col] for k, col in self.series.items()},
         }
 
 
@@ -628,16 +628,8 @@ def _none(x: float) -> float | None:
     return None if not math.isfinite(x) else float(x)
 
 
-def _clean(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
 def _clean_dict(d: dict) -> dict:
-    return {k: _clean(v) for k, v in d.items()}
+    return {k: json_value(v) for k, v in d.items()}
 
 
 def _series_csv(series: dict[str, list]) -> str:
