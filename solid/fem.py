@@ -40,8 +40,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 from skfem import Basis, BilinearForm, ElementTriP2, ElementVector, FacetBasis, Functional, LinearForm
-from skfem.helpers import ddot, dot, grad, mul, trace, transpose
+from skfem.helpers import ddot, dot, grad, mul, transpose
 
+from .assembly import LocalForm
 from .material import GelMaterial, _check_pH, free_swelling_stretch
 from .mesh import LEVELS, shell_mesh
 
@@ -411,18 +412,27 @@ def internal_force(v, w):
     return (ddot(P, grad(v)) + P_h * _hoop(v, R)) * R
 
 
-@BilinearForm
-def tangent_stiffness(du, v, w):
+class _TangentStiffness(LocalForm):
     """Linearisation of internal_force: mu grad du : grad v + kappa2 tr(a) tr(b) - kappa1 tr(b a),
-    with a = F'^-1 grad du, b = F'^-1 grad v (3x3, hoop entries included)."""
-    R = w.x[1]
-    a, a_h = mul(w.Finv, grad(du)), _hoop(du, R) / w.F_h
-    b, b_h = mul(w.Finv, grad(v)), _hoop(v, R) / w.F_h
-    return (
-        w.mu * (ddot(grad(du), grad(v)) + _hoop(du, R) * _hoop(v, R))
-        + w.kappa2 * (trace(a) + a_h) * (trace(b) + b_h)
-        - w.kappa1 * (ddot(b, transpose(a)) + a_h * b_h)
-    ) * R
+    with a = F'^-1 grad du, b = F'^-1 grad v (3x3, hoop entries included); weight R."""
+
+    def local(self, trial, test, w):
+        R = trial.x[1]
+        Finv, F_h = w["Finv"], w["F_h"]
+        Gi, Gj = test.grad, trial.grad
+        Hi, Hj = test.value[:, 1] / R, trial.value[:, 1] / R
+        Ai = np.einsum("mkeq,ikneq->imneq", Finv, Gi)  # b = F'^-1 grad v_i
+        Aj = np.einsum("mkeq,jkneq->jmneq", Finv, Gj)  # a = F'^-1 grad du_j
+        si = Ai[:, 0, 0] + Ai[:, 1, 1] + Hi / F_h
+        sj = Aj[:, 0, 0] + Aj[:, 1, 1] + Hj / F_h
+        k1, k2 = w["kappa1"], w["kappa2"]
+        return (w["mu"] * (np.einsum("imneq,jmneq->ijeq", Gi, Gj) + np.einsum("ieq,jeq->ijeq", Hi, Hj))
+                + k2 * np.einsum("ieq,jeq->ijeq", si, sj)
+                - k1 * (np.einsum("imneq,jnmeq->ijeq", Ai, Aj) + np.einsum("ieq,jeq->ijeq", Hi / F_h, Hj / F_h))
+                ) * R
+
+
+tangent_stiffness = _TangentStiffness()
 
 
 def _surface_vectors(w, u):
@@ -440,19 +450,31 @@ def surface_force(v, w):
     return (-w.p * dot(n_ds, v) + w.tau * dot(t, v)) * r
 
 
-@BilinearForm
-def surface_stiffness(du, v, w):
+class _SurfaceStiffness(LocalForm):
     """Linearisation of surface_force: deformed normal, tangent, radius and polar angle (p(theta))."""
-    T, t, n_ds = _surface_vectors(w, w.u)
-    dt = mul(grad(du), T)
-    dn_ds = np.array([-dt[1], dt[0]])
-    x, r = w.x[0] + w.u[0], w.x[1] + w.u[1]
-    dtheta = (x * du[1] - r * du[0]) / (x**2 + r**2)
-    traction_v = -w.p * dot(n_ds, v) + w.tau * dot(t, v)
-    d_traction_v = (
-        -w.dp * dtheta * dot(n_ds, v) - w.p * dot(dn_ds, v) + w.dtau * dtheta * dot(t, v) + w.tau * dot(dt, v)
-    )
-    return d_traction_v * r + traction_v * du[1]
+
+    def local(self, trial, test, w):
+        u = w["u"]
+        uv, gu = np.asarray(u), np.asarray(u.grad)
+        n = trial.n
+        T = np.array([n[1], -n[0]])  # reference unit tangent, as _surface_vectors
+        t = T + np.einsum("mkeq,keq->meq", gu, T)
+        n_ds = np.array([-t[1], t[0]])
+        x, r = trial.x[0] + uv[0], trial.x[1] + uv[1]
+        Vi, Vj = test.value, trial.value  # (nb, 2, e, q)
+        dt = np.einsum("jmkeq,keq->jmeq", trial.grad, T)  # grad(du) T
+        dn_ds = np.stack([-dt[:, 1], dt[:, 0]], axis=1)
+        dtheta = (x * Vj[:, 1] - r * Vj[:, 0]) / (x**2 + r**2)
+        nv = np.einsum("meq,imeq->ieq", n_ds, Vi)
+        tv = np.einsum("meq,imeq->ieq", t, Vi)
+        p, dp, tau, dtau = w["p"], w["dp"], w["tau"], w["dtau"]
+        d_traction_v = (-dp * np.einsum("jeq,ieq->ijeq", dtheta, nv) - p * np.einsum("jmeq,imeq->ijeq", dn_ds, Vi)
+                        + dtau * np.einsum("jeq,ieq->ijeq", dtheta, tv) + tau * np.einsum("jmeq,imeq->ijeq", dt, Vi))
+        traction_v = -p * nv + tau * tv
+        return d_traction_v * r + np.einsum("ieq,jeq->ijeq", traction_v, Vj[:, 1])
+
+
+surface_stiffness = _SurfaceStiffness()
 
 
 @Functional
@@ -475,33 +497,56 @@ def wall_stiffness(du, v, w):
 
 
 # drained loads: m = mu / kT is a nodal scalar field (units: mu/v in kT/v)
-@BilinearForm
-def pore_coupling(dm, v, w):
-    """d internal_force / d m: the pore term -m det F' F'^-T : grad v (hoop included) per unit m."""
-    R = w.x[1]
-    return -dm * w.detF * (trace(mul(w.Finv, grad(v))) + _hoop(v, R) / w.F_h) * R
+def _volume_change(basis, w) -> np.ndarray:
+    """tr(F'^-1 grad phi) + phi_r / (R F_h) per vector basis function (nb, e, q): d(det F') / det F'."""
+    return (np.einsum("mkeq,ikmeq->ieq", w["Finv"], basis.grad)
+            + basis.value[:, 1] / (basis.x[1] * w["F_h"]))
 
 
-@BilinearForm
-def seepage(dm, q, w):
+def _pulled_back(basis, Finv) -> np.ndarray:
+    """F'^-T Grad phi per scalar basis function (nb, 2, e, q)."""
+    return np.einsum("baeq,ibeq->iaeq", Finv, basis.grad)
+
+
+class _PoreCoupling(LocalForm):
+    """d internal_force / d m: the pore term -m det F' F'^-T : grad v (hoop included) per unit m (trial m,
+    test v)."""
+
+    def local(self, trial, test, w):
+        return -np.einsum("jeq,ieq->ijeq", trial.value, _volume_change(test, w)) * w["detF"] * test.x[1]
+
+
+pore_coupling = _PoreCoupling()
+
+
+class _Seepage(LocalForm):
     """Steady solvent flux pulled back to the reference: int c (F'^-T Grad dm) . (F'^-T Grad q) R dA,
     c = det F' (1 - 1/J) = (J - 1) / lambda0^3 (the mobility D C / kT up to its constant factor)."""
-    R = w.x[1]
-    FiT = transpose(w.Finv)
-    return w.c * dot(mul(FiT, grad(dm)), mul(FiT, grad(q))) * R
+
+    def local(self, trial, test, w):
+        yi, yj = _pulled_back(test, w["Finv"]), _pulled_back(trial, w["Finv"])
+        return w["c"] * np.einsum("iaeq,jaeq->ijeq", yi, yj) * trial.x[1]
 
 
-@BilinearForm
-def seepage_stiffness(du, q, w):
-    """Linearisation of seepage(m, q) in the displacement at the iterate's current gradient gm = F'^-T Grad m:
-    dc = det F' (tr(F'^-1 grad du) + du_r / (R F_h)), d(F'^-T g) = -F'^-T grad du^T F'^-T g."""
-    R = w.x[1]
-    FiT = transpose(w.Finv)
-    gq = mul(FiT, grad(q))
-    de = trace(mul(w.Finv, grad(du))) + _hoop(du, R) / w.F_h
-    dgm = -mul(FiT, mul(transpose(grad(du)), w.gm))
-    dgq = -mul(FiT, mul(transpose(grad(du)), gq))
-    return (w.detF * de * dot(w.gm, gq) + w.c * (dot(dgm, gq) + dot(w.gm, dgq))) * R
+seepage = _Seepage()
+
+
+class _SeepageStiffness(LocalForm):
+    """Linearisation of seepage(m, q) in the displacement at the iterate's current gradient gm = F'^-T Grad m
+    (trial du, test q): dc = det F' (tr(F'^-1 grad du) + du_r / (R F_h)), d(F'^-T g) = -F'^-T grad du^T
+    F'^-T g; so gm . d(F'^-T Grad q) = -(grad du F'^-1 gm) . (F'^-T Grad q)."""
+
+    def local(self, trial, test, w):
+        Finv, gm = w["Finv"], np.asarray(w["gm"])
+        gq = _pulled_back(test, Finv)  # (ni, 2, e, q)
+        de = _volume_change(trial, w)  # (nj, e, q)
+        dgm = -np.einsum("baeq,jbeq->jaeq", Finv, np.einsum("jkmeq,keq->jmeq", trial.grad, gm))
+        zeta = np.einsum("jabeq,beq->jaeq", trial.grad, np.einsum("abeq,beq->aeq", Finv, gm))
+        return (w["detF"] * np.einsum("jeq,ieq->ijeq", de, np.einsum("aeq,iaeq->ieq", gm, gq))
+                + w["c"] * np.einsum("jaeq,iaeq->ijeq", dgm - zeta, gq)) * trial.x[1]
+
+
+seepage_stiffness = _SeepageStiffness()
 
 
 # ------------------------------------------------------------------------------------------------------

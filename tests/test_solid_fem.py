@@ -328,3 +328,87 @@ def test_load_response_is_the_derivative_of_the_loaded_equilibrium(swollen_coars
         solver.set_state(state)
         uniform = solver.load_response([SurfaceLoad(theta, np.ones_like(theta), drained=True)])
         assert np.abs(uniform).max() < 1e-6 * np.abs(response).max()
+
+
+def _reference_forms():
+    """The gel's bilinear forms written as skfem weak forms (assembled pair by pair by skfem itself)."""
+    from skfem import BilinearForm
+    from skfem.helpers import ddot, dot, grad, mul, trace, transpose
+
+    from solid.fem import _surface_vectors
+
+    @BilinearForm
+    def tangent(du, v, w):
+        R = w.x[1]
+        a, a_h = mul(w.Finv, grad(du)), du[1] / R / w.F_h
+        b, b_h = mul(w.Finv, grad(v)), v[1] / R / w.F_h
+        return (w.mu * (ddot(grad(du), grad(v)) + du[1] / R * v[1] / R)
+                + w.kappa2 * (trace(a) + a_h) * (trace(b) + b_h)
+                - w.kappa1 * (ddot(b, transpose(a)) + a_h * b_h)) * R
+
+    @BilinearForm
+    def surface(du, v, w):
+        T, t, n_ds = _surface_vectors(w, w.u)
+        dt = mul(grad(du), T)
+        dn_ds = np.array([-dt[1], dt[0]])
+        x, r = w.x[0] + w.u[0], w.x[1] + w.u[1]
+        dtheta = (x * du[1] - r * du[0]) / (x**2 + r**2)
+        traction_v = -w.p * dot(n_ds, v) + w.tau * dot(t, v)
+        d_traction_v = (-w.dp * dtheta * dot(n_ds, v) - w.p * dot(dn_ds, v) + w.dtau * dtheta * dot(t, v)
+                        + w.tau * dot(dt, v))
+        return d_traction_v * r + traction_v * du[1]
+
+    @BilinearForm
+    def pore(dm, v, w):
+        R = w.x[1]
+        return -dm * w.detF * (trace(mul(w.Finv, grad(v))) + v[1] / R / w.F_h) * R
+
+    @BilinearForm
+    def seep(dm, q, w):
+        FiT = transpose(w.Finv)
+        return w.c * dot(mul(FiT, grad(dm)), mul(FiT, grad(q))) * w.x[1]
+
+    @BilinearForm
+    def seep_stiffness(du, q, w):
+        R = w.x[1]
+        FiT = transpose(w.Finv)
+        gq = mul(FiT, grad(q))
+        de = trace(mul(w.Finv, grad(du))) + du[1] / R / w.F_h
+        dgm = -mul(FiT, mul(transpose(grad(du)), w.gm))
+        dgq = -mul(FiT, mul(transpose(grad(du)), gq))
+        return (w.detF * de * dot(w.gm, gq) + w.c * (dot(dgm, gq) + dot(w.gm, dgq))) * R
+
+    return tangent, surface, pore, seep, seep_stiffness
+
+
+def test_local_forms_equal_skfem_assembly(swollen_coarse):
+    """Every gel bilinear form assembled for all local pairs at once (solid.assembly.LocalForm) equals
+    skfem's pair-by-pair assembly of the same weak form to round-off (1e-12 of the largest entry), on a
+    swollen, randomly disturbed state under a drained load with shear and a nonzero chemical potential."""
+    from solid import fem
+
+    solver = swollen_coarse
+    rng = np.random.default_rng(7)
+    u = solver.get_state().u + 1e-3 * rng.standard_normal(solver.basis.N)
+    m = 1e-2 * rng.standard_normal(solver.mbasis.N)
+    theta = np.linspace(0.0, np.pi, 40)
+    load = SurfaceLoad(theta, 50.0 + 20.0 * np.cos(theta), 5.0 * np.sin(theta), drained=True)
+    mf = solver.material_fields(u, 5.0, m)
+    mf["kappa1"] = mf["kappa1"] * (1.0 + 0.1 * rng.standard_normal(mf["kappa1"].shape))
+    sf = solver.surface_fields(u, load)
+    seep = solver._seepage_fields(u, m)
+    tangent, surface, pore, seep_ref, seep_stiffness = _reference_forms()
+    cases = [
+        (fem.tangent_stiffness, tangent, (solver.basis,), mf),
+        (fem.surface_stiffness, surface, (solver.fbasis,), sf),
+        (fem.pore_coupling, pore, (solver.mbasis, solver.basis), seep),
+        (fem.seepage, seep_ref, (solver.mbasis,), seep),
+        (fem.seepage_stiffness, seep_stiffness, (solver.basis, solver.mbasis), seep),
+    ]
+    for form, reference, bases, fields in cases:
+        K = form.assemble(*bases, **fields).toarray()
+        K_ref = reference.assemble(*bases, **fields).toarray()
+        assert K.shape == K_ref.shape
+        scale = np.abs(K_ref).max()
+        assert scale > 0.0
+        assert np.abs(K - K_ref).max() <= 1e-12 * scale, reference.form.__name__
