@@ -188,6 +188,34 @@ def test_allrun_reruns_the_case_exactly_as_cosim_ran_it(tmp_path, monkeypatch):
         assert (case / final / f).read_bytes() == data, f
 
 
+@pytest.mark.foam
+def test_a_run_in_a_limit_cycle_is_ended_where_its_part_would_be_accepted(tmp_path):
+    """A warm start on the same geometry asked for 1e-7 settles into a small limit cycle (spread about
+    1.6e-6, never within simpleFoam's own test): it is ended from outside (SIGUSR1, stopAtWriteNowSignal) as
+    soon as the judge would accept its part there, instead of running to the part's end (1000), and gives the
+    first solve's flow rate and drag within its spread; the Allrun ends the rerun there, byte for byte."""
+    import subprocess
+
+    fs = _solver(tmp_path, tolerance=1e-6)
+    prof = sphere_profile(1.1e-3)
+    first = fs.solve(prof)
+    res = fs.solve(prof, tolerance=1e-7)
+    assert res.converged and res.iterations < 300, res.attempts
+    assert "setting up write and stop" in (res.case_dir / "log.simpleFoam").read_text()
+    allrun = (res.case_dir / "Allrun").read_text()
+    assert f"cosim ended the run above at iteration {res.iterations}" in allrun
+    assert abs(res.flow_rate_m3s / first.flow_rate_m3s - 1.0) < 1e-5
+    assert abs(res.drag_n / first.drag_n - 1.0) < 1e-5
+    case, final = res.case_dir, str(res.iterations)
+    before = {f: (case / final / f).read_bytes() for f in ("U", "p")}
+    done = subprocess.run(["./Allrun"], cwd=case, env=find_openfoam().env(), capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert sorted(p.name for p in case.iterdir() if p.name.isdigit() and p.name != "0") == [final]
+    for f, data in before.items():
+        assert (case / final / f).read_bytes() == data, f
+
+
 def _synthetic_monitors(q, fx):
     from cosim.foam.results import Monitors
 

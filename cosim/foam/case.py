@@ -249,6 +249,20 @@ class FoamCase:
             shutil.copy2(target, self.path / copy)
             self.record(f"cp {copy} system/caseParameters   # {numerics.name} numerics, endTime {end}")
 
+    def end_last_run_at(self, iteration: int) -> None:
+        """The last run was ended at ``iteration`` from outside (its settling test held, cosim.foam.solver):
+        the parameter copy its Allrun step uses ends there too, so a rerun by hand stops at the same place."""
+        if not self._parameter_files:
+            return
+        name = f"Allrun.d/caseParameters.{self._parameter_files}"
+        copy = self.path / name
+        text = copy.read_text()
+        for key in ("endTime", "writeInterval"):
+            text = re.sub(rf"^{key}\s+\S+;", f"{key:<16}{int(iteration)};", text, flags=re.M)
+        copy.write_text(text)
+        self.record(f"# cosim ended the run above at iteration {int(iteration)} (its settling test held); {name} "
+                    "ends it there")
+
     def restart(self, params: dict[str, Any], numerics: Numerics, cap: int, *, keep_fields: bool,
                 settle_scale: float = 1.0, end_time: int | None = None) -> None:
         """Prepare the next run: the rung's numerics; start from the last fields (if sane) or the template's 0/."""

@@ -124,16 +124,21 @@ class Monitors:
         """The monitors of the case's last run. The gel force of every iteration is the dragGel
         coefficients times rho / 2 (``density``, kg/m^3) when forcesGel wrote fewer rows (the template's
         forcesGel and forcesPipe run at write times only); their rows are the pressure / viscous split
-        and the pipe force at those times."""
+        and the pipe force at those times. With ``density`` given, a run still going (no write time
+        yet, so no forcesGel or forcesPipe file) reads with an empty split and pipe force."""
         pp = Path(case) / "postProcessing"
 
         def dat(name: str, file: str = "surfaceFieldValue.dat") -> np.ndarray:
             return read_columns(pp / name / "0" / file)
 
+        def at_write_times(name: str) -> np.ndarray:
+            path = pp / name / "0" / "force.dat"
+            return np.empty((0, 0)) if density is not None and not path.exists() else read_columns(path)
+
         q = dat("flowOutlet")
         qin = dat("flowInlet")
-        fg = dat("forcesGel", "force.dat")
-        fp = dat("forcesPipe", "force.dat")
+        fg = at_write_times("forcesGel")
+        fp = at_write_times("forcesPipe")
         pin = dat("pressureInlet")
         pout = dat("pressureOutlet")
         um = dat("UMax", "fieldMinMax.dat")

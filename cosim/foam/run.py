@@ -135,6 +135,13 @@ def _die_with_parent(parent_pid: int):
     return preexec
 
 
+#: The signal that asks a running OpenFOAM application to write its current iteration and end normally:
+#: system/controlDict of the case template sets OptimisationSwitches { stopAtWriteNowSignal 10; }, the
+#: number of SIGUSR1 on Linux (``EARLY_STOP`` is off where the numbers differ).
+WRITE_NOW_SIGNAL = signal.SIGUSR1
+EARLY_STOP = int(WRITE_NOW_SIGNAL) == 10
+
+
 def run_app(
     app: str,
     *,
@@ -143,14 +150,16 @@ def run_app(
     log_name: str | None = None,
     timeout_s: float,
     env: Mapping[str, str] | None = None,
-    watch: Callable[[Path], None] | None = None,
+    watch: Callable[[Path], bool | None] | None = None,
     watch_every_s: float = 1.0,
 ) -> Path:
     """Run an OpenFOAM application in ``case`` (cwd), logging to ``case/log.<app>``; return the log path.
 
     Raises SolverError (with the log path and its tail) on a non-zero exit or after ``timeout_s``
     seconds, in which case the whole process group is killed. ``watch(log)`` is called about every
-    ``watch_every_s`` seconds while the application runs (live progress; it must not raise).
+    ``watch_every_s`` seconds while the application runs (live progress; an exception in it is ignored).
+    When it returns True the application is sent ``WRITE_NOW_SIGNAL`` once: the case template maps it to
+    OpenFOAM's stopAtWriteNowSignal, so the application writes the iteration it is in and ends normally.
 
     The application runs in a session of its own (so a timeout or Ctrl-C kills its whole group, mpirun's
     ranks included) and gets SIGKILL when cosim dies, SIGKILL of cosim included (Linux PR_SET_PDEATHSIG).
@@ -201,6 +210,7 @@ def _wait(proc: subprocess.Popen, timeout_s: float, log: Path, watch, every: flo
     """
     done, expired = threading.Event(), threading.Event()
     deadline = time.monotonic() + timeout_s
+    asked: list[bool] = []  # the write-and-end signal was sent
 
     def guard() -> None:
         while True:
@@ -218,8 +228,10 @@ def _wait(proc: subprocess.Popen, timeout_s: float, log: Path, watch, every: flo
                         return
                 return
             try:
-                watch(log)
-            except Exception:  # progress display never costs the run
+                if watch(log) and not asked:
+                    asked.append(True)
+                    os.kill(proc.pid, WRITE_NOW_SIGNAL)
+            except Exception:  # progress display never costs the run (nor does a process that just ended)
                 pass
 
     thread = threading.Thread(target=guard, name=f"cosim-guard-{proc.pid}", daemon=True)

@@ -22,11 +22,11 @@ import numpy as np
 from ..choices import FlowModel, InletKind, MeshLevelName, MeshMotion, check_levels, options
 from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
-from .case import TEMPLATE, FoamCase, own_case
+from .case import TEMPLATE, FoamCase, own_case, time_dirs
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
 from .motion import move_mesh
 from .results import GelSurface, Monitors, execution_time, log_progress, read_gel_surface
-from .run import run_app
+from .run import EARLY_STOP, run_app
 from .settling import (
     CHUNK_ITERATIONS,
     CONTINUATION_ITERATIONS,
@@ -43,6 +43,11 @@ from .settling import (
 __all__ = ["FluidSolver", "FlowResult", "flow_result", "TEMPLATE"]
 
 # Iteration caps per level (SIMPLE iterations per attempt)
+# how often a running simpleFoam's monitors are checked against the settling test (s)
+STOP_CHECK_S = 0.2
+# a run ends early in a settled limit cycle only after this many settling windows of its own (the decay of a
+# warm start's first disturbance is not a cycle)
+LIMIT_CYCLE_AFTER = 3
 _MAX_ITERATIONS = check_levels("SIMPLE iteration caps", {"coarse": 3000, "medium": 4000, "fine": 6000, "xfine": 8000})
 
 
@@ -167,6 +172,7 @@ class FluidSolver:
         self._seed: Path | None = None  # fields of another case with the same block topology (warm start)
         self._numerics = 0  # rung of LADDER the last converged solve used
         self._solver_wall_s = 0.0  # wall time of the last simpleFoam run, s
+        self._ended_at: int | None = None  # the iteration the last run was ended at from outside (None: itself)
         self._case = FoamCase(self.case_dir)
         #: live progress of a running simpleFoam (iteration, residuals, the settling window), about every second
         self.status = status
@@ -340,18 +346,38 @@ class FluidSolver:
         """One simpleFoam run and the verdict on it."""
         try:
             t0 = time.perf_counter()
-            log = self._run_simplefoam()
+            log = self._run_simplefoam(progress, earlier)
             self._solver_wall_s = time.perf_counter() - t0
         except SolverError as exc:
             if exc.signal is None:
                 raise  # a fatal error or a timeout, not a divergence
             return crashed(exc.signal, str(exc).splitlines()[0], progress, self._reached()), None
+        if self._ended_at is not None:  # ended from outside: judged as a part's end at that iteration
+            progress = replace(progress, end_time=self._ended_at)
         window = measure(Monitors.read(self.case_dir, density=self.density), earlier=earlier, dp=self._dp(),
                          density=self.density,
                          pipe_radius=self.pipe_radius, wedge_angle_deg=self.wedge_angle_deg,
                          tolerance=self.tolerance, residual_tolerance=self.residual_tolerance,
                          end_time=progress.end_time)
         return judge(window, progress, tolerance=self.tolerance), log
+
+    def _settled_now(self, earlier) -> bool:
+        """Whether the running simpleFoam would be accepted if its part ended now (``settling.judge``): at
+        least two settling windows of iterations (with the earlier parts of the same run), then either the
+        window test (residuals, flow rate and gel force spreads below 10x the tolerance, sane fields) with
+        a window mean that moved by less than 2x the tolerance since the window before, or, after
+        ``LIMIT_CYCLE_AFTER`` windows of this run, a settled limit cycle (the same mean test, spreads below
+        LIMIT_CYCLE_SPREAD times the tolerance), whose loads are then the window means."""
+        mon = Monitors.read(self.case_dir, density=self.density)
+        n = len(mon.iteration)
+        if n + (0 if earlier is None else len(earlier[0])) < 2 * SETTLE_WINDOW:
+            return False
+        w = measure(mon, earlier=earlier, dp=self._dp(), density=self.density, pipe_radius=self.pipe_radius,
+                    wedge_angle_deg=self.wedge_angle_deg, tolerance=self.tolerance,
+                    residual_tolerance=self.residual_tolerance, end_time=int(mon.iteration[-1]))
+        if w.settled and w.mean_change < 2.0 * self.tolerance:
+            return True
+        return w.limit_cycle and n >= LIMIT_CYCLE_AFTER * SETTLE_WINDOW
 
     def _restart(self, verdict: Verdict, progress: Progress, params: dict[str, Any], fields_warm: bool) -> None:
         """Prepare the run after ``verdict``: another part, a short continuation, or a new start."""
@@ -403,13 +429,38 @@ class FluidSolver:
         (case / "cosim-fluid-warm.json").write_text(
             json.dumps({k: v for k, v in self._last.items() if k != "profile"}, default=str))
 
-    def _run_simplefoam(self) -> Path:
-        """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar."""
+    def _run_simplefoam(self, progress: Progress | None = None, earlier=None) -> Path:
+        """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar.
+
+        A serial run is watched: as soon as its monitors pass the test the judge applies at a part's end
+        (``_settled_now``) it is asked to write and end there (``run.WRITE_NOW_SIGNAL``) instead of running
+        on to simpleFoam's own test, which a flow in a small limit cycle never meets, and it is then
+        judged as a part that ended there (``_ended_at``).
+        """
         case = self.case_dir
+        self._ended_at = None
         watch = self._watch if self.status is not None else None
         if self.processes == 1:
             self._case.record("simpleFoam > log.simpleFoam 2>&1")
-            return run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch)
+            if not EARLY_STOP or progress is None:
+                return run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch)
+            shown, asked = [0.0], []
+
+            def watch_and_stop(log: Path) -> bool:
+                if watch is not None and time.monotonic() - shown[0] >= 1.0:
+                    shown[0] = time.monotonic()
+                    watch(log)
+                if not asked and self._settled_now(earlier):
+                    asked.append(True)
+                return bool(asked)
+
+            log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch_and_stop,
+                          watch_every_s=STOP_CHECK_S)
+            times = time_dirs(case)
+            if asked and times and times[-1].name != "0":
+                self._ended_at = int(float(times[-1].name))
+                self._case.end_last_run_at(self._ended_at)
+            return log
         self._case.remove_processor_dirs()
         self._case.write_decomposition(self.processes)
         run_app("decomposePar", case=case, args=["-force"], timeout_s=self.timeout_s)
