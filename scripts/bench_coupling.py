@@ -65,6 +65,9 @@ class _Recorded:
     def __init__(self, driver, log: ExecutionLog, stage_dir: Path):
         self._driver, self._log, self._stage = driver, log, stage_dir
 
+    def __getattr__(self, name: str) -> Any:  # everything else is the driver's (its layout check, admissible)
+        return getattr(self._driver, name)
+
     def solve(self, profile, warm_start: bool = True, *, tolerance: float | None = None) -> Any:
         res = self._driver.solve(profile, warm_start, tolerance=tolerance)
         self._log.seconds[self._stage] += res.execution_time_s

@@ -42,12 +42,12 @@ from .settling import (
 
 __all__ = ["FluidSolver", "FlowResult", "flow_result", "TEMPLATE"]
 
-# Iteration caps per level (SIMPLE iterations per attempt)
 # how often a running simpleFoam's monitors are checked against the settling test (s)
 STOP_CHECK_S = 0.2
 # a run ends early in a settled limit cycle only after this many settling windows of its own (the decay of a
 # warm start's first disturbance is not a cycle)
 LIMIT_CYCLE_AFTER = 3
+# Iteration caps per level (SIMPLE iterations per attempt)
 _MAX_ITERATIONS = check_levels("SIMPLE iteration caps", {"coarse": 3000, "medium": 4000, "fine": 6000, "xfine": 8000})
 
 
