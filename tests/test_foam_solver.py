@@ -191,7 +191,7 @@ def test_allrun_reruns_the_case_exactly_as_cosim_ran_it(tmp_path, monkeypatch):
 @pytest.mark.foam
 def test_a_run_in_a_limit_cycle_is_ended_where_its_part_would_be_accepted(tmp_path):
     """A warm start on the same geometry asked for 1e-7 settles into a small limit cycle (spread about
-    1.6e-6, never within simpleFoam's own test): it is ended from outside (SIGUSR1, stopAtWriteNowSignal) as
+    1.6e-6, never within simpleFoam's own test): it is ended from outside (SIGWINCH, stopAtWriteNowSignal) as
     soon as the judge would accept its part there, instead of running to the part's end (1000), and gives the
     first solve's flow rate and drag within its spread; the Allrun ends the rerun there, byte for byte."""
     import subprocess
@@ -214,6 +214,20 @@ def test_a_run_in_a_limit_cycle_is_ended_where_its_part_would_be_accepted(tmp_pa
     assert sorted(p.name for p in case.iterdir() if p.name.isdigit() and p.name != "0") == [final]
     for f, data in before.items():
         assert (case / final / f).read_bytes() == data, f
+
+
+@pytest.mark.foam
+def test_an_early_end_signal_outside_the_handler_is_harmless(tmp_path):
+    """The write-and-end signal sent before simpleFoam installs its handler (here a millisecond after the
+    start) is ignored (SIGWINCH's default action), not fatal: the run goes on to its own stop and exits 0."""
+    fs = _solver(tmp_path, tolerance=1e-4)
+    case = fs.prepare_case(sphere_profile(1.1e-3))
+    sent = []
+    log = run_app("simpleFoam", case=case, timeout_s=300, watch=lambda _: sent.append(1) or True,
+                  watch_every_s=0.001)
+    text = log.read_text()
+    assert sent and "upon signal 28" in text and text.rstrip().endswith("End")
+    assert any(p.name.isdigit() and p.name != "0" for p in case.iterdir())
 
 
 def _synthetic_monitors(q, fx):

@@ -136,10 +136,12 @@ def _die_with_parent(parent_pid: int):
 
 
 #: The signal that asks a running OpenFOAM application to write its current iteration and end normally:
-#: system/controlDict of the case template sets OptimisationSwitches { stopAtWriteNowSignal 10; }, the
-#: number of SIGUSR1 on Linux (``EARLY_STOP`` is off where the numbers differ).
-WRITE_NOW_SIGNAL = signal.SIGUSR1
-EARLY_STOP = int(WRITE_NOW_SIGNAL) == 10
+#: system/controlDict of the case template sets OptimisationSwitches { stopAtWriteNowSignal 28; }, the
+#: number of SIGWINCH (``EARLY_STOP`` is off where the numbers differ). SIGWINCH, because its default action
+#: is to ignore it: a signal that arrives before OpenFOAM installs its handler or after it removes it (a run
+#: that ends on its own at that moment) is lost, where SIGUSR1's default action would kill the run.
+WRITE_NOW_SIGNAL = signal.SIGWINCH
+EARLY_STOP = int(WRITE_NOW_SIGNAL) == 28
 
 
 def run_app(
