@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from bench_coupling import parse_named  # scripts/ is this script's own directory
 
 from cosim.accuracy import write_csv
 from cosim.bridge import fluid_solver
@@ -40,7 +41,7 @@ from cosim.foam.run import run_app
 from cosim.ownership import claim
 from cosim.progress import Reporter
 from cosim.runner import run_scene
-from cosim.scene import default_scene, parse_scene
+from cosim.scene import default_scene
 
 FIELDS = ("U", "p", "k", "omega", "nut", "phi")
 POSITIVE = ("k", "omega", "nut")
@@ -151,9 +152,7 @@ def _measure(args, work: Path) -> int:
     store.mkdir(exist_ok=True)
     log: list[dict] = []
     base = default_scene().replace("mesh", level=args.mesh)
-    d = base.replace("stages", pH=[base.stages.pH[0]]).to_dict()
-    d["name"] = "coupling-floor"
-    scene = parse_scene(d)
+    scene = parse_named(base.replace("stages", pH=[base.stages.pH[0]]), "coupling-floor")
     rep = Reporter()
 
     def factory(sc, case_dir, **kw):

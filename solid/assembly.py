@@ -11,6 +11,7 @@ writes each one as a skfem ``BilinearForm`` and checks that both assemble the sa
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,7 +58,7 @@ def local_basis(basis: Any) -> LocalBasis:
     return cached
 
 
-class LocalForm:
+class LocalForm(ABC):
     """A bilinear form assembled from element matrices computed for all local pairs at once.
 
     Subclasses define ``local(trial, test, w) -> (n_test, n_trial, e, q)``, the integrand at the quadrature
@@ -66,8 +67,9 @@ class LocalForm:
     the matrix (test DOFs, trial DOFs) as CSR.
     """
 
+    @abstractmethod
     def local(self, trial: LocalBasis, test: LocalBasis, w: dict[str, Any]) -> np.ndarray:
-        raise NotImplementedError
+        """The integrand (n_test, n_trial, e, q) of every (test, trial) pair at the quadrature points."""
 
     def assemble(self, ubasis: Any, vbasis: Any = None, **w: Any) -> sp.csr_matrix:
         trial = local_basis(ubasis)

@@ -346,7 +346,7 @@ class FluidSolver:
         """One simpleFoam run and the verdict on it."""
         try:
             t0 = time.perf_counter()
-            log = self._run_simplefoam(progress, earlier)
+            log = self._run_simplefoam(earlier)
             self._solver_wall_s = time.perf_counter() - t0
         except SolverError as exc:
             if exc.signal is None:
@@ -354,12 +354,14 @@ class FluidSolver:
             return crashed(exc.signal, str(exc).splitlines()[0], progress, self._reached()), None
         if self._ended_at is not None:  # ended from outside: judged as a part's end at that iteration
             progress = replace(progress, end_time=self._ended_at)
-        window = measure(Monitors.read(self.case_dir, density=self.density), earlier=earlier, dp=self._dp(),
-                         density=self.density,
-                         pipe_radius=self.pipe_radius, wedge_angle_deg=self.wedge_angle_deg,
-                         tolerance=self.tolerance, residual_tolerance=self.residual_tolerance,
-                         end_time=progress.end_time)
+        window = self._measure(Monitors.read(self.case_dir, density=self.density), earlier, progress.end_time)
         return judge(window, progress, tolerance=self.tolerance), log
+
+    def _measure(self, mon: Monitors, earlier, end_time: int):
+        """The judge's window test (``settling.measure``) on monitors of this solver's case and settings."""
+        return measure(mon, earlier=earlier, dp=self._dp(), density=self.density, pipe_radius=self.pipe_radius,
+                       wedge_angle_deg=self.wedge_angle_deg, tolerance=self.tolerance,
+                       residual_tolerance=self.residual_tolerance, end_time=end_time)
 
     def _settled_now(self, earlier) -> bool:
         """Whether the running simpleFoam would be accepted if its part ended now (``settling.judge``): at
@@ -372,9 +374,7 @@ class FluidSolver:
         n = len(mon.iteration)
         if n + (0 if earlier is None else len(earlier[0])) < 2 * SETTLE_WINDOW:
             return False
-        w = measure(mon, earlier=earlier, dp=self._dp(), density=self.density, pipe_radius=self.pipe_radius,
-                    wedge_angle_deg=self.wedge_angle_deg, tolerance=self.tolerance,
-                    residual_tolerance=self.residual_tolerance, end_time=int(mon.iteration[-1]))
+        w = self._measure(mon, earlier, int(mon.iteration[-1]))
         if w.settled and w.mean_change < 2.0 * self.tolerance:
             return True
         return w.limit_cycle and n >= LIMIT_CYCLE_AFTER * SETTLE_WINDOW
@@ -429,20 +429,21 @@ class FluidSolver:
         (case / "cosim-fluid-warm.json").write_text(
             json.dumps({k: v for k, v in self._last.items() if k != "profile"}, default=str))
 
-    def _run_simplefoam(self, progress: Progress | None = None, earlier=None) -> Path:
+    def _run_simplefoam(self, earlier=None) -> Path:
         """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar.
 
         A serial run is watched: as soon as its monitors pass the test the judge applies at a part's end
         (``_settled_now``) it is asked to write and end there (``run.WRITE_NOW_SIGNAL``) instead of running
         on to simpleFoam's own test, which a flow in a small limit cycle never meets, and it is then
-        judged as a part that ended there (``_ended_at``).
+        judged as a part that ended there (``_ended_at``). ``earlier``: the flow rate and gel force of the
+        run's earlier parts, judged together with this one's.
         """
         case = self.case_dir
         self._ended_at = None
         watch = self._watch if self.status is not None else None
         if self.processes == 1:
             self._case.record("simpleFoam > log.simpleFoam 2>&1")
-            if not EARLY_STOP or progress is None:
+            if not EARLY_STOP:
                 return run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch)
             shown, asked = [0.0], []
 
