@@ -418,15 +418,15 @@ class _TangentStiffness(LocalForm):
 
     def local(self, trial, test, w):
         R = trial.x[1]
-
-        def per_function(basis):  # F'^-1 grad phi, phi_r / R, tr(F'^-1 grad phi) + phi_r / (R F_h)
-            return (np.einsum("mkeq,jkneq->jmneq", w["Finv"], basis.grad), basis.value[:, 1] / R,
-                    _volume_change(basis, w))
-
-        Ai, Hi, si = per_function(test)  # b of the test functions v_i
-        Aj, Hj, sj = (Ai, Hi, si) if trial is test else per_function(trial)  # a of the trial functions du_j
-        F_h, k1, k2 = w["F_h"], w["kappa1"], w["kappa2"]
-        return (w["mu"] * (np.einsum("imneq,jmneq->ijeq", test.grad, trial.grad) + np.einsum("ieq,jeq->ijeq", Hi, Hj))
+        Finv, F_h = w["Finv"], w["F_h"]
+        Gi, Gj = test.grad, trial.grad
+        Hi, Hj = test.value[:, 1] / R, trial.value[:, 1] / R
+        Ai = np.einsum("mkeq,ikneq->imneq", Finv, Gi)  # b = F'^-1 grad v_i
+        Aj = np.einsum("mkeq,jkneq->jmneq", Finv, Gj)  # a = F'^-1 grad du_j
+        si = Ai[:, 0, 0] + Ai[:, 1, 1] + Hi / F_h
+        sj = Aj[:, 0, 0] + Aj[:, 1, 1] + Hj / F_h
+        k1, k2 = w["kappa1"], w["kappa2"]
+        return (w["mu"] * (np.einsum("imneq,jmneq->ijeq", Gi, Gj) + np.einsum("ieq,jeq->ijeq", Hi, Hj))
                 + k2 * np.einsum("ieq,jeq->ijeq", si, sj)
                 - k1 * (np.einsum("imneq,jnmeq->ijeq", Ai, Aj) + np.einsum("ieq,jeq->ijeq", Hi / F_h, Hj / F_h))
                 ) * R
