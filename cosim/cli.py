@@ -363,6 +363,11 @@ def _cmd_doctor(args) -> int:
         print("Swelling-only scenes (effects.flow = false) still run without it.")
         return EXIT_SOLVER
     print(f"OpenFOAM: {getattr(inst, 'version', '?')} at {getattr(inst, 'project_dir', '?')}")
+    from .foam.native import find_library
+
+    lib = find_library()
+    print(f"live runs (fluid.mesh_motion = 'live'): {lib}" if lib is not None else
+          "live runs (fluid.mesh_motion = 'live'): function object not built (scripts/install.sh builds it)")
     return EXIT_OK
 
 

@@ -251,6 +251,12 @@ class FoamFluid:
         self._last = (profile.copy(), load)
         return load
 
+    def finish(self) -> None:
+        """End what the flow driver keeps running between solves (a live simpleFoam), if it keeps anything."""
+        finish = getattr(self._driver, "finish", None)
+        if finish is not None:
+            finish()
+
     def admissible(self, profile: np.ndarray) -> str | None:
         """Why the fluid cannot take ``profile`` (its mesher's objection), None when it can; a profile
         that closes the gap is always admissible (a blocked valve needs no mesh)."""

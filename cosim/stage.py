@@ -273,6 +273,16 @@ def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: F
         initial = np.asarray(run.gel.surface_points(), dtype=float)
     log = _IterationLog(run, fluid)
     try:
+        _couple(run, res, solid, fluid, profile, initial, first_load, log)
+    finally:
+        fluid.finish()  # a live simpleFoam (fluid.mesh_motion = "live") ends with the loop
+
+
+def _couple(run: StageRun, res: StageResult, solid: GelSolid, fluid: FoamFluid, profile: np.ndarray,
+            initial: np.ndarray | None, first_load: FlowLoad, log: _IterationLog) -> None:
+    """Step 4's loop and its ending in physics (closed, no steady state) or in a converged coupled state."""
+    stage = run.stage
+    try:
         if stage.fsi == "one-way":
             final_profile, load, iterations, converged = solid.solve(first_load), first_load, 1, True
         else:

@@ -8,7 +8,9 @@ surrogate alone.
 IQN-ILS runs four times: as the scene has it (stages start from the unloaded shape, early flow solves
 settled loosely), with every flow solve settled to the final tolerance (coupling.inexact_fluid = false,
 ``iqn-ils-exact``), with the stage predictor (coupling.predictor = true) and with the coupling
-iterations' meshes moved by moveMesh instead of regenerated (fluid.mesh_motion = "moveMesh").
+iterations' meshes moved by moveMesh instead of regenerated (fluid.mesh_motion = "moveMesh"). ``-live``
+(``iqn-ils-live``, ``iqn-ils-surrogate-live``): the coupling loop's flow solves in one running simpleFoam whose
+mesh is moved in place (fluid.mesh_motion = "live", cosim.foam.live).
 
 Writes benchmarks/coupling.csv with, per accelerator and stage: coupling iterations, fluid solves and
 iterations, wall time, the time in the fluid solver and in the gel solver, and the time of one cold fluid
@@ -45,7 +47,8 @@ from cosim.runner import run_scene
 from cosim.scene import default_scene
 
 ACCELERATORS = ("constant", "aitken", "iqn-ils", "iqn-imvj", "iqn-ils-exact", "iqn-ils-predictor", "iqn-imvj-predictor",
-                "iqn-ils-movemesh", "iqn-ils-surrogate", "iqn-ils-surrogate-fresh")
+                "iqn-ils-movemesh", "iqn-ils-surrogate", "iqn-ils-surrogate-fresh", "iqn-ils-live",
+                "iqn-ils-surrogate-live")
 
 
 class ExecutionLog:
@@ -104,7 +107,7 @@ def main(argv=None) -> int:
     rep = Reporter()
     rows = []
     for acc in args.accelerators:
-        method = (acc.removesuffix("-predictor").removesuffix("-exact").removesuffix("-movemesh")
+        method = (acc.removesuffix("-live").removesuffix("-predictor").removesuffix("-exact").removesuffix("-movemesh")
                   .removesuffix("-fresh").removesuffix("-surrogate"))
         scene = base.replace("coupling", acceleration=method, relaxation=0.5, tolerance=args.tolerance,
                              max_iterations=40, predictor=acc.endswith("-predictor"),
@@ -114,6 +117,8 @@ def main(argv=None) -> int:
             scene = scene.replace("coupling", reuse_stages=0)
         if acc.endswith("-movemesh"):
             scene = scene.replace("fluid", mesh_motion="moveMesh")
+        if acc.endswith("-live"):
+            scene = scene.replace("fluid", mesh_motion="live")
         scene = parse_named(scene, f"bench-{acc}")
         t0 = time.perf_counter()
         execution = ExecutionLog()

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +170,17 @@ class Monitors:
             u_max=um[:n, 2],
             residuals={k: v[:n] for k, v in res.items()},
         )
+
+
+    def since(self, iteration: int) -> Monitors:
+        """The per-iteration histories after ``iteration`` (a live run's current solve, cosim.foam.live); the
+        write-time rows (the force split, the pipe force) are kept whole: their last row is the last write."""
+        keep = self.iteration > iteration
+        return replace(
+            self, iteration=self.iteration[keep], flow_rate=self.flow_rate[keep],
+            flow_rate_in=self.flow_rate_in[keep], gel_force=self.gel_force[keep],
+            inlet_p_area=self.inlet_p_area[keep], outlet_p_area=self.outlet_p_area[keep],
+            u_max=self.u_max[keep], residuals={k: v[keep] for k, v in self.residuals.items()})
 
 
 @dataclass

@@ -23,8 +23,11 @@ from ..choices import FlowModel, InletKind, MeshLevelName, MeshMotion, check_lev
 from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
 from .case import TEMPLATE, FoamCase, own_case, time_dirs
+from .foamdict import write_foam_dict
+from .live import LiveRun, exchange_entry, write_points
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
-from .motion import move_mesh
+from .motion import move_mesh, read_points
+from .native import find_library
 from .results import GelSurface, Monitors, execution_time, log_progress, read_gel_surface
 from .run import EARLY_STOP, run_app
 from .settling import (
@@ -146,7 +149,7 @@ class FluidSolver:
         if model not in options(FlowModel):
             raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
         if mesh_motion not in options(MeshMotion):
-            raise SolverError(f"mesh_motion must be 'regenerate' or 'moveMesh', got {mesh_motion!r}")
+            raise SolverError(f"mesh_motion must be 'regenerate', 'moveMesh' or 'live', got {mesh_motion!r}")
         if not 0 < wedge_angle_deg <= 10:
             raise SolverError(f"wedge angle must be in (0, 10] degrees, got {wedge_angle_deg!r}")
         self.case_dir = Path(case_dir)
@@ -182,6 +185,7 @@ class FluidSolver:
             raise SolverError(f"processes must be in [1, 256], got {processes!r}")
         self.processes = int(processes)
         self.mesh_motion = mesh_motion
+        self._live: LiveRun | None = None  # the running simpleFoam of mesh_motion "live" (between solves)
 
     # ----------------------------------------------------------------------------------------- API
 
@@ -217,6 +221,11 @@ class FluidSolver:
             "params": {k: v for k, v in params.items() if k not in ("settleFlowRate", "settleDrag")},
         }
         own_case(self.case_dir)  # before anything in it is touched: refuses a directory cosim did not create
+        if self.mesh_motion == "live" and warm_start and prof is not None and self.processes == 1:
+            live = self._live_solve(prof, layout, model, reason, params, signature, t0)
+            if live is not None:
+                return live
+        self.finish()
         warm = self._stash_warm_start(signature, warm_start)
         # a warm start keeps the numerics the previous solve needed: near closure the default settings
         # fail there every time, and each failed attempt costs a full run
@@ -412,12 +421,14 @@ class FluidSolver:
             log=str(self.case_dir / "log.simpleFoam"),
         )
 
-    def _remember(self, signature: dict[str, Any], result: FlowResult, rung: int, prof) -> None:
-        """Keep what the next solve warm-starts from, also on disk (the next stage's seed)."""
+    def _remember(self, signature: dict[str, Any], result: FlowResult, rung: int, prof,
+                  time_dir: int | None = None) -> None:
+        """Keep what the next solve warm-starts from, also on disk (the next stage's seed); ``time_dir``: the
+        time directory of the result (default: the last attempt's iteration count, a run from time 0)."""
         case = self.case_dir
         self._last = {
             "signature": signature,
-            "time": str(int(result.attempts[-1]["iterations"])),
+            "time": str(int(result.attempts[-1]["iterations"] if time_dir is None else time_dir)),
             "flow_rate": result.flow_rate_m3s,
             "numerics": rung,
             "profile": prof,
@@ -481,6 +492,103 @@ class FluidSolver:
                           f"mpirun {' '.join(mpi)} > log.simpleFoam 2>&1",
                           "reconstructPar -latestTime > log.reconstructPar 2>&1", "rm -rf processor*")
         return log
+
+    # ------------------------------------------------------------------------------------ live runs
+
+    def finish(self) -> None:
+        """End the live run of mesh_motion "live", if one runs (it writes one more iteration and exits)."""
+        if self._live is not None:
+            self._live.end()
+            self._live = None
+
+    def __del__(self) -> None:
+        live = getattr(self, "_live", None)
+        if live is not None:
+            live.kill()
+
+    def _live_solve(self, prof, layout, model: str, reason: str, params: dict[str, Any], signature: dict[str, Any],
+                    t0: float) -> FlowResult | None:
+        """A warm solve inside the running simpleFoam (cosim.foam.live): the new shape is meshed in a scratch
+        case and the run moves its mesh to those points, then goes on until the judge accepts the solve at a
+        hold. None when this solve cannot be live (no previous solve of the same topology, or the live run
+        went insane or hit its cap: it is ended and the solve runs the usual way from the last fields)."""
+        if self._last is None or self._last["signature"] != signature:
+            return None
+        library = find_library()
+        if library is None:
+            raise SolverError("fluid.mesh_motion = 'live' needs cosim's OpenFOAM function object, which is not built; "
+                              "scripts/install.sh builds it (cosim doctor says whether it is there)")
+        case, rung = self.case_dir, min(self._numerics, self.max_attempts - 1)
+        cap = self._cap(rung)
+        t_mesh = time.perf_counter()
+        scratch = case / "_live" / "mesh"
+        shutil.rmtree(scratch, ignore_errors=True)
+        scratch.mkdir(parents=True)
+        mesher = FoamCase(scratch)
+        mesher.fill(params, layout, LADDER[rung], cap, self._config(params, layout))
+        self._say(f"meshing ({layout.cells()} cells, level {self.level}) for the live run")
+        mesher.mesh(timeout_s=min(self.timeout_s, 300), check=self.check_mesh)
+        for name in ("blockGeometry", "caseParameters"):  # the case describes the shape it runs on
+            shutil.copy2(scratch / "system" / name, case / "system" / f"{name}.live")
+        mesh_time = time.perf_counter() - t_mesh
+        live = self._live
+        if live is None or not live.running:
+            # the first live solve starts simpleFoam on the new mesh from the last solve's fields; simpleFoam's
+            # own stop is off (a residual below -1 never happens): the run ends when cosim says so
+            shutil.rmtree(case / "constant" / "polyMesh")
+            shutil.copytree(scratch / "constant" / "polyMesh", case / "constant" / "polyMesh")
+            self._case.restart(dict(params, settleResidual=-1.0), LADDER[rung], cap, keep_fields=True, end_time=cap)
+            write_foam_dict(case / "system" / "liveExchange", {"exchange": exchange_entry(library)}, header=False)
+            self._case.record("# the solves that follow ran live (cosim.foam.live): one simpleFoam, its mesh "
+                              "moved in place to the points in _live/ at the holds logged in log.simpleFoam")
+            live = self._live = LiveRun(case, timeout_s=self.timeout_s)
+            live.start()
+            moved_at = 0
+            i = live.hold()
+        else:
+            moved_at = live.at
+            points = write_points(read_points(scratch), case / "_live" / "points")
+            live.answer(f"move {points}")
+            i = live.hold()
+        self._say(f"simpleFoam ({model}, live, mesh moved at iteration {moved_at})")
+        t_run, exec0 = time.perf_counter(), (execution_time(live.log) if moved_at else 0.0)
+        written, last_hold = None, moved_at  # written: how the run was ended ("stop" or "cycle")
+        while True:
+            mon = Monitors.read(case, density=self.density).since(moved_at)
+            n = len(mon.iteration)
+            w = self._measure(mon, None, i) if n >= 2 else None
+            if w is not None and not w.sane:
+                self._say(f"the live run went insane ({w.why}); ending it and solving the usual way")
+                self.finish()
+                return None
+            if written is not None:
+                # judged as a run that simpleFoam's own test stopped, or (a limit cycle) as a part that ended
+                end = i if written == "cycle" else cap + i + 1
+                verdict = judge(w, Progress(rung=rung, end_time=end, cap=cap + i + 1), tolerance=self.tolerance)
+                if verdict.outcome == "accept":
+                    break
+            written = None
+            if n >= SETTLE_WINDOW and w.settled and (
+                    _own_stop_passed(mon, params, self.density, after=last_hold)
+                    or (n >= 2 * SETTLE_WINDOW and w.mean_change < 2.0 * self.tolerance)):
+                written = "stop"
+            elif w is not None and w.limit_cycle and n >= LIMIT_CYCLE_AFTER * SETTLE_WINDOW:
+                written = "cycle"
+            elif i - moved_at >= cap:
+                self._say(f"the live run did not settle in {cap} iterations; ending it and solving the usual way")
+                self.finish()
+                return None
+            live.answer("go" if written is None else "write")
+            last_hold = i
+            i = live.hold()
+        attempt = {**verdict.record(), "iterations": i - moved_at,
+                   "execution_time_s": execution_time(live.log) - exec0, "solver_wall_s": time.perf_counter() - t_run}
+        if self.detail is not None:
+            self.detail(_verdict_line(verdict))
+        result = self._result(live.log, verdict, model, reason, layout, t0, True, [attempt])
+        result.mesh, result.mesh_time_s = "blockMesh (live: moved in place)", mesh_time
+        self._remember(signature, result, rung, prof, time_dir=i)
+        return result
 
     def warm_start_from(self, other_case: str | Path) -> None:
         """Start the next solve from the converged fields of another case with the same block topology.
@@ -609,6 +717,22 @@ class FluidSolver:
             execution_time_s=sum(float(a.get("execution_time_s", 0.0)) for a in attempts),
             solver_wall_s=sum(float(a.get("solver_wall_s", 0.0)) for a in attempts),
         )
+
+
+def _own_stop_passed(mon: Monitors, params: dict[str, Any], density: float, *, after: int) -> bool:
+    """Whether simpleFoam's own stop test (the template's runTimeControl ``converged``, off in a live run)
+    passed at an iteration after ``after``: the initial residuals of p, Ux and Ur below settleResidual, and the
+    outlet flow rate and the gel's drag coefficient within settleFlowRate / settleDrag of their means over the
+    last SETTLE_WINDOW iterations (fewer while the window fills; not in the first 10 iterations, its start-up)."""
+    cd = mon.gel_force[:, 0] * 2.0 / density
+    res = np.max([mon.residuals[f"{k}_initial"] for k in ("p", "Ux", "Uy")], axis=0)
+    for j in np.nonzero(mon.iteration > after)[0]:
+        if j < 11 or res[j] >= params["settleResidual"]:
+            continue
+        q, c = mon.flow_rate[max(0, j + 1 - SETTLE_WINDOW): j + 1], cd[max(0, j + 1 - SETTLE_WINDOW): j + 1]
+        if abs(q.mean() - q[-1]) < params["settleFlowRate"] and abs(c.mean() - c[-1]) < params["settleDrag"]:
+            return True
+    return False
 
 
 def _verdict_line(v: Verdict) -> str:

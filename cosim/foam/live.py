@@ -1,0 +1,149 @@
+"""A simpleFoam that stays running between the flow solves of a coupling loop, its mesh moved in place.
+
+A coupling loop's flow solves differ only in the gel's shape, and on a fixed block topology the mesh of
+each shape has the same points in the same order (cosim.foam.mesh). Instead of a new simpleFoam for every
+iterate (a case written, a process started, its fields read and written again), one simpleFoam runs on:
+cosim meshes the next shape with blockMesh and extrudeMesh in a scratch case and the running solver moves
+its mesh to those points (``fvMesh::movePoints``), keeping its flow fields as the warm start.
+
+cosim talks to the run through the function object ``cosimExchange`` (cosim/foam/native_src/cosimExchange.C,
+built by ``cosim.foam.native``). Every ``HOLD_EVERY`` iterations, and after every write cosim asked for,
+the run holds at the start of the next iteration until cosim answers that iteration: go on, write the next
+iteration, move the mesh, or end. cosim judges the monitors at the holds only, so where a solve ends is
+fixed by the monitors, not by when cosim looks: a live run is repeatable.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SolverError
+from .run import _die_with_parent, _kill_group, find_openfoam, log_tail
+
+__all__ = ["HOLD_EVERY", "LiveRun", "exchange_entry", "write_points"]
+
+#: iterations between two holds: the judge looks every HOLD_EVERY iterations (half a settling window)
+HOLD_EVERY = 10
+#: seconds the run waits for an answer at a hold before it ends with an error (cosim died or hung)
+REPLY_TIMEOUT_S = 120.0
+_POLL_S = 0.0005
+
+
+def exchange_entry(library: Path, directory: str = "_live") -> dict:
+    """The ``functions`` entry of the exchange function object (system/liveExchange)."""
+    return {"type": "cosimExchange", "libs": (f'"{library}"',), "directory": f'"{directory}"',
+            "holdEvery": HOLD_EVERY, "timeout": REPLY_TIMEOUT_S}
+
+
+def write_points(points: np.ndarray, path: Path) -> Path:
+    """All mesh points as the plain OpenFOAM list the exchange reads (full precision), written atomically."""
+    tmp = path.with_name(path.name + ".tmp")
+    body = "\n".join(f"({x:.17g} {y:.17g} {z:.17g})" for x, y, z in np.asarray(points, dtype=float))
+    tmp.write_text(f"{len(points)}\n(\n{body}\n)\n")
+    os.replace(tmp, path)
+    return path
+
+
+class LiveRun:
+    """One running simpleFoam in ``case`` with the exchange function object (its files in ``case/_live``).
+
+    ``hold()`` waits for the run to hold and returns the iteration it holds at; ``answer(text)`` answers
+    that hold. A run that exits or stops answering raises SolverError naming its log.
+    """
+
+    def __init__(self, case: Path, *, timeout_s: float, directory: str = "_live"):
+        self.case = Path(case)
+        self.dir = self.case / directory
+        self.log = self.case / "log.simpleFoam"
+        self.timeout_s = float(timeout_s)
+        self.at: int | None = None  # the iteration the run holds at (None: running)
+        self._proc: subprocess.Popen | None = None
+        self._log_file = None
+        self._started = 0.0
+
+    @property
+    def running(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    def start(self) -> None:
+        self.dir.mkdir(exist_ok=True)
+        for old in self.dir.glob("hold*"):
+            old.unlink()
+        for old in self.dir.glob("reply*"):
+            old.unlink()
+        install = find_openfoam()
+        self._log_file = open(self.log, "w", encoding="utf-8")
+        self._proc = subprocess.Popen(
+            ["simpleFoam"], cwd=self.case, stdout=self._log_file, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, env={**install.env(), "PWD": str(self.case.resolve())},
+            start_new_session=True, preexec_fn=_die_with_parent(os.getpid()))
+        self._started = time.monotonic()
+        self.at = None
+
+    def hold(self) -> int:
+        """Wait until the run holds at a new iteration; that iteration."""
+        deadline = time.monotonic() + self.timeout_s
+        path = self.dir / "hold"
+        while True:
+            try:
+                i = int(path.read_text())
+            except (OSError, ValueError):
+                i = None
+            if i is not None and i != self.at and not (self.dir / f"reply.{i}").exists():
+                self.at = i
+                return i
+            if self._proc is None or self._proc.poll() is not None:
+                raise self._failed("ended before it held")
+            if time.monotonic() > deadline:
+                self.kill()
+                raise SolverError(f"the live simpleFoam in {self.case} did not hold within {self.timeout_s:g} s",
+                                  log=str(self.log), tail=log_tail(self.log))
+            time.sleep(_POLL_S)
+
+    def answer(self, text: str) -> None:
+        """Answer the hold the run is at (``go``, ``write``, ``move <file>``, ``end``)."""
+        if self.at is None:
+            raise RuntimeError("the live run does not hold")
+        tmp = self.dir / f"reply.{self.at}.tmp"
+        tmp.write_text(text + "\n")
+        os.replace(tmp, self.dir / f"reply.{self.at}")
+
+    def end(self) -> None:
+        """End the run at its hold (it writes the next iteration and exits); kill it if it does not."""
+        if not self.running:
+            self._close()
+            return
+        try:
+            if self.at is not None:
+                self.answer("end")
+                self._proc.wait(timeout=max(30.0, self.timeout_s))
+        except subprocess.TimeoutExpired:
+            pass
+        finally:
+            self.kill()
+
+    def kill(self) -> None:
+        if self._proc is not None and self._proc.poll() is None:
+            _kill_group(self._proc)
+        self._close()
+
+    def seconds(self) -> float:
+        """Wall time since the run started."""
+        return time.monotonic() - self._started
+
+    def _close(self) -> None:
+        if self._log_file is not None:
+            self._log_file.close()
+            self._log_file = None
+        self.at = None
+
+    def _failed(self, what: str) -> SolverError:
+        rc = None if self._proc is None else self._proc.poll()
+        self._close()
+        return SolverError(f"the live simpleFoam in {self.case} {what} (exit code {rc})", log=str(self.log),
+                           tail=log_tail(self.log), returncode=rc)
