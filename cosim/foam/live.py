@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SolverError
-from .run import _die_with_parent, _kill_group, find_openfoam, log_tail
+from .run import _kill_group, log_tail, start_app
 
 __all__ = ["HOLD_EVERY", "LiveRun", "exchange_entry", "write_points"]
 
@@ -76,12 +76,8 @@ class LiveRun:
             old.unlink()
         for old in self.dir.glob("reply*"):
             old.unlink()
-        install = find_openfoam()
         self._log_file = open(self.log, "w", encoding="utf-8")
-        self._proc = subprocess.Popen(
-            ["simpleFoam"], cwd=self.case, stdout=self._log_file, stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL, env={**install.env(), "PWD": str(self.case.resolve())},
-            start_new_session=True, preexec_fn=_die_with_parent(os.getpid()))
+        self._proc = start_app(["simpleFoam"], case=self.case, out=self._log_file)
         self._started = time.monotonic()
         self.at = None
 

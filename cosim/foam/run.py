@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..errors import FoamNotFoundError, SolverError
 
-__all__ = ["FoamInstall", "find_openfoam", "forget_openfoam", "run_app", "log_tail"]
+__all__ = ["FoamInstall", "find_openfoam", "forget_openfoam", "run_app", "start_app", "log_tail"]
 
 # Debian/Ubuntu package layout (apt-get install openfoam): etc/ lives here.
 _DEBIAN_PROJECT_DIR = Path("/usr/share/openfoam")
@@ -170,21 +170,11 @@ def run_app(
     itself does. For ``mpirun`` this protects the mpirun process; its ranks are mpirun's children (see
     ``FluidSolver._run_simplefoam``).
     """
-    install = find_openfoam()
     case = Path(case)
     log = case / (log_name or f"log.{app}")
     cmd = [app, *map(str, args)]
     with open(log, "w", encoding="utf-8") as out:
-        proc = subprocess.Popen(
-            cmd,
-            cwd=case,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env={**install.env(env), "PWD": str(case.resolve())},
-            start_new_session=True,
-            preexec_fn=_die_with_parent(os.getpid()),
-        )
+        proc = start_app(cmd, case=case, out=out, env=env)
         try:
             rc = _wait(proc, timeout_s, log, watch, watch_every_s)
         except subprocess.TimeoutExpired:
@@ -199,6 +189,21 @@ def run_app(
         raise SolverError(f"{' '.join(cmd)} failed with exit code {rc} in {case}", log=str(log), tail=log_tail(log),
                           returncode=rc)
     return log
+
+
+def start_app(cmd: Sequence[str], *, case: Path, out, env: Mapping[str, str] | None = None) -> subprocess.Popen:
+    """Start an OpenFOAM command in ``case`` with its output to the open file ``out``: in a session of its own,
+    with SIGKILL when cosim dies (``run_app``'s notes; a live run, cosim.foam.live, keeps it running)."""
+    return subprocess.Popen(
+        list(cmd),
+        cwd=case,
+        stdout=out,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        env={**find_openfoam().env(env), "PWD": str(Path(case).resolve())},
+        start_new_session=True,
+        preexec_fn=_die_with_parent(os.getpid()),
+    )
 
 
 def _wait(proc: subprocess.Popen, timeout_s: float, log: Path, watch, every: float) -> int:

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import ownership
 from ..choices import FlowModel, InletKind, MeshLevelName, MeshMotion, check_levels, options
 from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
@@ -521,9 +522,7 @@ class FluidSolver:
         case, rung = self.case_dir, min(self._numerics, self.max_attempts - 1)
         cap = self._cap(rung)
         t_mesh = time.perf_counter()
-        scratch = case / "_live" / "mesh"
-        shutil.rmtree(scratch, ignore_errors=True)
-        scratch.mkdir(parents=True)
+        scratch = _fresh_dir(_fresh_dir(case / "_live", keep=True) / "mesh")
         mesher = FoamCase(scratch)
         mesher.fill(params, layout, LADDER[rung], cap, self._config(params, layout))
         self._say(f"meshing ({layout.cells()} cells, level {self.level}) for the live run")
@@ -535,7 +534,7 @@ class FluidSolver:
         if live is None or not live.running:
             # the first live solve starts simpleFoam on the new mesh from the last solve's fields; simpleFoam's
             # own stop is off (a residual below -1 never happens): the run ends when cosim says so
-            shutil.rmtree(case / "constant" / "polyMesh")
+            ownership.remove_entry(case / "constant" / "polyMesh")
             shutil.copytree(scratch / "constant" / "polyMesh", case / "constant" / "polyMesh")
             self._case.restart(dict(params, settleResidual=-1.0), LADDER[rung], cap, keep_fields=True, end_time=cap)
             write_foam_dict(case / "system" / "liveExchange", {"exchange": exchange_entry(library)}, header=False)
@@ -717,6 +716,16 @@ class FluidSolver:
             execution_time_s=sum(float(a.get("execution_time_s", 0.0)) for a in attempts),
             solver_wall_s=sum(float(a.get("solver_wall_s", 0.0)) for a in attempts),
         )
+
+
+def _fresh_dir(path: Path, *, keep: bool = False) -> Path:
+    """``path`` as a real, empty directory of cosim's inside a case cosim owns (``keep``: a real directory that
+    exists is kept with its files). Whatever else is there goes by ``ownership.remove_entry``, so a link put in
+    its place is unlinked, never followed into a delete."""
+    if path.is_symlink() or (path.exists() and not (keep and path.is_dir())):
+        ownership.remove_entry(path)
+    path.mkdir(exist_ok=True)
+    return path
 
 
 def _own_stop_passed(mon: Monitors, params: dict[str, Any], density: float, *, after: int) -> bool:
