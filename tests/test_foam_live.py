@@ -94,6 +94,34 @@ def test_finish_ends_the_live_simplefoam(runs):
     assert len(mon.since(int(mon.iteration[-1]) - 5).iteration) == 5
 
 
+def test_the_allrun_replays_the_live_run_bit_for_bit(runs, tmp_path):
+    """A live case's Allrun reruns the rigid solve, then the live run with the exchange answering each hold
+    from the replies cosim gave (Allrun.d/live): without cosim, every time the run wrote has the same fields
+    and the same mesh, byte for byte."""
+    import shutil
+
+    from cosim.foam.run import find_openfoam
+
+    copy = tmp_path / "replay"
+    shutil.copytree(runs["case"], copy, symlinks=True)
+    replies = (copy / "Allrun.d" / "live" / "replies").read_text().splitlines()
+    assert sum(r.split()[1] == "move" for r in replies) == len(RADII_MM) - 2 and replies[-1].endswith(" end")
+
+    def written(case):
+        return sorted((p for p in case.iterdir() if p.name.isdigit() and p.name != "0"), key=lambda p: int(p.name))
+
+    before = {t.name: {f: (t / f).read_bytes() for f in ("U", "p", "polyMesh/points") if (t / f).exists()}
+              for t in written(copy)}
+    assert len(before) == len(RADII_MM)  # a write per live solve and the end's (the restart removed the rigid's)
+    done = subprocess.run(["./Allrun"], cwd=copy, env=find_openfoam().env(), capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert [t.name for t in written(copy)] == list(before)
+    for name, files in before.items():
+        for f, data in files.items():
+            assert (copy / name / f).read_bytes() == data, (name, f)
+
+
 def test_a_live_run_that_gets_no_answer_ends_with_an_error(library, tmp_path):
     """The function object waits a bounded time for cosim: a run left holding ends with a fatal error that
     names the iteration (a cosim that died or hung cannot leave simpleFoam waiting forever)."""

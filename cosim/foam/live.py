@@ -25,19 +25,25 @@ import numpy as np
 from ..errors import SolverError
 from .run import _kill_group, log_tail, start_app
 
-__all__ = ["HOLD_EVERY", "LiveRun", "exchange_entry", "write_points"]
+__all__ = ["HOLD_EVERY", "REPLIES", "LiveRun", "exchange_entry", "write_points"]
 
 #: iterations between two holds: the judge looks every HOLD_EVERY iterations (half a settling window)
 HOLD_EVERY = 10
 #: seconds the run waits for an answer at a hold before it ends with an error (cosim died or hung)
 REPLY_TIMEOUT_S = 120.0
 _POLL_S = 0.0005
+#: where a live case keeps cosim's replies (relative to the case), for its Allrun to replay the run
+REPLIES = "Allrun.d/live/replies"
 
 
-def exchange_entry(library: Path, directory: str = "_live") -> dict:
-    """The ``functions`` entry of the exchange function object (system/liveExchange)."""
-    return {"type": "cosimExchange", "libs": (f'"{library}"',), "directory": f'"{directory}"',
-            "holdEvery": HOLD_EVERY, "timeout": REPLY_TIMEOUT_S}
+def exchange_entry(library: Path, directory: str = "_live", *, replies: str | None = None) -> dict:
+    """The ``functions`` entry of the exchange function object (system/liveExchange); ``replies``: a file of
+    the replies cosim gave (relative to the case), which the run then gives itself (a replay by hand)."""
+    entry = {"type": "cosimExchange", "libs": (f'"{library}"',), "directory": f'"{directory}"',
+             "holdEvery": HOLD_EVERY, "timeout": REPLY_TIMEOUT_S}
+    if replies is not None:
+        entry["replies"] = f'"{replies}"'
+    return entry
 
 
 def write_points(points: np.ndarray, path: Path) -> Path:
@@ -53,11 +59,14 @@ class LiveRun:
     """One running simpleFoam in ``case`` with the exchange function object (its files in ``case/_live``).
 
     ``hold()`` waits for the run to hold and returns the iteration it holds at; ``answer(text)`` answers
-    that hold. A run that exits or stops answering raises SolverError naming its log.
+    that hold, and every answer but ``go`` is also appended to ``replies`` ("<iteration> <answer>" lines), from
+    which the exchange can replay the run without cosim. A run that exits or stops answering raises
+    SolverError naming its log.
     """
 
-    def __init__(self, case: Path, *, timeout_s: float, directory: str = "_live"):
+    def __init__(self, case: Path, *, timeout_s: float, directory: str = "_live", replies: Path | None = None):
         self.case = Path(case)
+        self.replies = replies
         self.dir = self.case / directory
         self.log = self.case / "log.simpleFoam"
         self.timeout_s = float(timeout_s)
@@ -105,6 +114,9 @@ class LiveRun:
         """Answer the hold the run is at (``go``, ``write``, ``move <file>``, ``end``)."""
         if self.at is None:
             raise RuntimeError("the live run does not hold")
+        if self.replies is not None and text != "go":
+            with open(self.replies, "a", encoding="utf-8") as fh:
+                fh.write(f"{self.at} {text}\n")
         tmp = self.dir / f"reply.{self.at}.tmp"
         tmp.write_text(text + "\n")
         os.replace(tmp, self.dir / f"reply.{self.at}")

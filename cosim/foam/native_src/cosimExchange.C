@@ -14,6 +14,11 @@
   The run tells where it holds in <directory>/hold (the iteration index). Which iteration a reply acts
   on is fixed by the hold it answers, not by when it arrives, so a run is repeatable whatever the
   timing. A run that waits longer than `timeout` seconds for a reply ends with a fatal error.
+  A relative <file> is read from the case directory.
+
+  With `replies <file>` the run answers itself: <file> holds the replies cosim gave, one per line as
+  "<iteration> <reply>" (the holds not listed went on), so a case's Allrun replays a live run without
+  cosim, bit for bit.
   Listed last in `functions`, so that write-time function objects sample before the mesh moves.
 \*---------------------------------------------------------------------------*/
 
@@ -28,6 +33,7 @@
 #include "clock.H"
 
 #include <chrono>
+#include <map>
 #include <thread>
 
 namespace Foam
@@ -43,6 +49,28 @@ class cosimExchange
     label holdEvery_;
     scalar timeout_;
     label holdAt_;      // the next iteration that holds besides the multiples of holdEvery
+    bool replay_;       // answer from replies_ instead of waiting for cosim
+    std::map<label, string> replies_;
+
+    void readReplies(const fileName& file)
+    {
+        IFstream is(file);
+        if (!is.good())
+        {
+            FatalErrorInFunction << "cannot read the replies " << file << exit(FatalError);
+        }
+        string line;
+        while (is.good())
+        {
+            is.getLine(line);
+            const auto gap = line.find(' ');
+            if (line.empty() || gap == string::npos)
+            {
+                continue;
+            }
+            replies_[label(std::stol(line.substr(0, gap)))] = line.substr(gap + 1);
+        }
+    }
 
     fileName replyFile(const label i) const
     {
@@ -109,7 +137,8 @@ public:
         dir_(),
         holdEvery_(10),
         timeout_(600),
-        holdAt_(-1)
+        holdAt_(-1),
+        replay_(false)
     {
         read(dict);
     }
@@ -125,7 +154,18 @@ public:
         }
         holdEvery_ = dict.getOrDefault<label>("holdEvery", 10);
         timeout_ = dict.getOrDefault<scalar>("timeout", 600);
-        Foam::mkDir(dir_);
+        replies_.clear();
+        replay_ = dict.found("replies");
+        if (replay_)
+        {
+            fileName file = dict.get<fileName>("replies");
+            file.expand();
+            readReplies(file.isAbsolute() ? file : time_.path()/file);
+        }
+        else
+        {
+            Foam::mkDir(dir_);
+        }
         return true;
     }
 
@@ -136,8 +176,20 @@ public:
         {
             return true;
         }
-        announce(i);
-        const string reply = awaitReply(i);
+        string reply("go");
+        if (replay_)
+        {
+            const auto found = replies_.find(i);
+            if (found != replies_.end())
+            {
+                reply = found->second;
+            }
+        }
+        else
+        {
+            announce(i);
+            reply = awaitReply(i);
+        }
         IStringStream words(reply);
         const word action(words);
         Time& runTime = const_cast<Time&>(time_);
@@ -153,7 +205,7 @@ public:
         {
             fileName file(reply.substr(reply.find(' ') + 1));
             file.expand();
-            moveTo(file);
+            moveTo(file.isAbsolute() ? file : time_.path()/file);
         }
         else if (action == "end")
         {
