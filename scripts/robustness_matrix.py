@@ -9,7 +9,7 @@ Residual histories stay in each stage's ``coupling_history.json`` under ``--work
 
     python scripts/robustness_matrix.py --subset ci|full [--work DIR] [--only NAME ...]
 
-``CASES`` is also what tests/test_robustness_live.py runs a small subset of.
+``CASES`` is also what tests/test_robustness_cases.py runs a small subset of.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ CASES: tuple[Case, ...] = (
     Case("gel-closure", "paper gel, pH at and past closure, wall contact",
          _scene("gel-closure", PAST_CLOSURE, effects=GEL_ONLY)),
     Case("gel-soft", f"soft gel Nv={SOFT:g}, past closure", _scene("gel-soft", PAST_CLOSURE, effects=GEL_ONLY,
-                                                                   gel={"Nv": SOFT}), subsets=("ci", "full", "live")),
+                                                                   gel={"Nv": SOFT}), subsets=("ci", "full", "suite")),
     Case("gel-stiff", f"stiff gel Nv={STIFF:g}, past closure", _scene("gel-stiff", PAST_CLOSURE, effects=GEL_ONLY,
                                                                       gel={"Nv": STIFF})),
     Case("gel-salt-0.1mM", "salt 0.1 mM (v c = 6.02e-6), past closure",
@@ -78,10 +78,10 @@ CASES: tuple[Case, ...] = (
     Case("fsi-pH5.6-coarse", "two-way FSI at the hardest paper stage, coarse mesh",
          _scene("fsi-pH5.6-coarse", [5.6])),
     Case("fsi-soft", f"soft gel Nv={SOFT:g}, pH 4.15 and 5.6", _scene("fsi-soft", [4.15, 5.6], gel={"Nv": SOFT}),
-         subsets=("full", "live")),
+         subsets=("full", "suite")),
     Case("fsi-soft-20kPa", f"soft gel Nv={SOFT:g}, inlet 20000 Pa, pH 4.15",
          _scene("fsi-soft-20kPa", [4.15], gel={"Nv": SOFT}, fluid={"inlet_pressure_pa": 20000.0}),
-         subsets=("full", "live")),
+         subsets=("full", "suite")),
     Case("fsi-soft-outlet", f"soft gel Nv={SOFT:g}, pressure_reference = outlet (the paper's transfer), pH 4.15",
          _scene("fsi-soft-outlet", [4.15], gel={"Nv": SOFT}, effects={"pressure_reference": "outlet"}),
          subsets=("full",)),
@@ -373,7 +373,7 @@ def _figure(infos: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--subset", choices=("ci", "full", "live"), default="ci")
+    ap.add_argument("--subset", choices=("ci", "full", "suite"), default="ci")
     ap.add_argument("--only", nargs="*", help="rerun only these cases; the others are taken from --work if there")
     ap.add_argument("--work", help="directory for the runs (default: a temporary one)")
     ap.add_argument("--csv", default=str(ROOT / "benchmarks" / "robustness.csv"))

@@ -267,9 +267,9 @@ def test_a_closing_gap_takes_the_blocked_valve_load_and_the_wall_stops_the_run(t
 
 
 # ------------------------------------------------------------------------------------------------------
-# live OpenFOAM: a short stretch of the paper valve's closing with FSI, coarse
+# with OpenFOAM: a short stretch of the paper valve's closing with FSI, coarse
 @pytest.mark.foam
-def test_live_programme_with_openfoam(tmp_path):
+def test_programme_with_openfoam(tmp_path):
     scene = default_scene().replace("mesh", level="coarse")
     scene = scene.replace("transient", until_s=900.0, resolve_um=20.0, outputs=2)
     out = tmp_path / "out"

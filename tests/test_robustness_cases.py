@@ -1,4 +1,5 @@
-"""A small subset of the robustness matrix, run live (scripts/robustness_matrix.py, subset "live").
+"""A small subset of the robustness matrix, run with OpenFOAM in the test suite (scripts/robustness_matrix.py,
+subset "suite").
 
 Each case runs ``cosim.runner.run_scene`` in its own process with the matrix's time limit: the soft gel
 (Nv = 2.5e-4) at 2000 Pa over two stages (the second one closed by swelling) and at 20 kPa (a load the gel
@@ -27,7 +28,7 @@ def _matrix():
 
 
 MATRIX = _matrix()
-LIVE = [c for c in MATRIX.CASES if "live" in c.subsets]
+SUITE = [c for c in MATRIX.CASES if "suite" in c.subsets]
 
 
 def test_the_judge_fails_a_failed_stage_an_error_and_a_missing_stage():
@@ -39,8 +40,8 @@ def test_the_judge_fails_a_failed_stage_an_error_and_a_missing_stage():
 
 
 @pytest.mark.foam
-@pytest.mark.parametrize("case", LIVE, ids=[c.name for c in LIVE])
-def test_live_case_ends_every_stage_in_physics(case, tmp_path):
+@pytest.mark.parametrize("case", SUITE, ids=[c.name for c in SUITE])
+def test_matrix_case_ends_every_stage_in_physics(case, tmp_path):
     info = MATRIX._run_case(case, tmp_path)
     assert not info["timed_out"]
     assert info["problems"] == [], info["problems"]
