@@ -201,6 +201,10 @@ class FoamCase:
         """Shell lines of the Allrun for what was just done (OpenFOAM applications, file steps)."""
         self.steps.extend(lines)
 
+    def record_first(self, line: str) -> None:
+        """A shell line the Allrun runs before every recorded step (a leftover a rerun must not see)."""
+        self.steps.insert(0, line)
+
     def write_allrun(self) -> Path:
         """The case's Allrun (the recorded steps of its last solve) and case.foam, for ParaView."""
         from .. import __version__

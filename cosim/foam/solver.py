@@ -551,7 +551,7 @@ class FluidSolver:
             write_foam_dict(case / "Allrun.d" / "liveExchange.replay",
                             {"exchange": exchange_entry(library, replies=REPLIES)}, header=False)
             # a replay by hand starts with no exchange (one left by a live run would hold the first solve)
-            self._case.steps.insert(0, f"rm -f system/{LIVE_EXCHANGE}")
+            self._case.record_first(f"rm -f system/{LIVE_EXCHANGE}")
             self._case.record(
                 "# the live run (cosim.foam.live): one simpleFoam for the loop's flow solves, its mesh moved in place;",
                 f"# its exchange answers every hold from {REPLIES} as cosim answered it",
