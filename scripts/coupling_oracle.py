@@ -50,7 +50,7 @@ def main(argv=None) -> int:
                     help="how the final shape's mesh is made for the second solve (fluid.mesh_motion)")
     ap.add_argument("--fluid-tolerance", type=float, default=None,
                     help="settling tolerance of the final shape's solve (default: the scene's final fluid tolerance, "
-                    "cosim.bridge.fluid_tolerance)")
+                    "cosim.bridge.fluid_tolerance; below 1e-6 a flow in a limit cycle may not settle before its caps)")
     ap.add_argument("--out", default="benchmarks/coupling_oracle.csv")
     ap.add_argument("--append", action="store_true", help="keep the rows already in --out")
     ap.add_argument("--work", default=None, help="directory for the cases (default: a temporary one)")
