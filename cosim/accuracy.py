@@ -168,8 +168,13 @@ def _add_errors(rows: list[dict], levels: list[str]) -> None:
                 r[f"{k}_err_extrapolated"] = None if v is None or not e else abs(v - e) / abs(e)
 
 
-def write_csv(rows: list[dict], path: str | Path) -> None:
+def write_csv(rows: list[dict], path: str | Path, *, append: bool = False) -> None:
+    """``rows`` as a CSV at ``path`` (the union of their keys as columns); ``append``: after the rows the file
+    already has."""
     path = Path(path)
+    if append and path.exists():
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh)) + list(rows)
     path.parent.mkdir(parents=True, exist_ok=True)
     fields = list(dict.fromkeys(k for r in rows for k in r))
     with open(path, "w", newline="") as fh:

@@ -22,7 +22,6 @@ The gel solve is the run's mean gel time per coupling iteration. Writes benchmar
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import tempfile
 import time
@@ -101,11 +100,8 @@ def main(argv=None) -> int:
               f"(the run's stage: {r['run_stage_over_rigid']:.2f}x, {r['run_coupling_iterations']} coupling "
               f"iterations, {r['run_loop_iterations']} loop SIMPLE iterations)", flush=True)
     out = Path(args.out)
-    if args.append and out.exists():
-        with open(out, newline="") as fh:
-            rows = list(csv.DictReader(fh)) + rows
-    write_csv(rows, out)
-    print(f"written {args.out} (cases in {work})")
+    write_csv(rows, out, append=args.append)
+    print(f"written {out} (cases in {work})")
     return 0
 
 

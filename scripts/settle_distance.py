@@ -17,19 +17,19 @@ read. Writes benchmarks/settle_distance.csv.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
+from cosim import ownership
 from cosim.accuracy import write_csv
 from cosim.foam.case import FoamCase, time_dirs
+from cosim.foam.live import LIVE_EXCHANGE
 from cosim.foam.results import Monitors
 from cosim.foam.run import run_app
 from cosim.foam.settling import LADDER
-from cosim.foam.solver import LIVE_EXCHANGE
 from cosim.hydraulics import full_pipe_factor
 from cosim.scene import load_scene
 
@@ -42,7 +42,7 @@ def continue_case(case: Path, copy: Path, iterations: int, timeout_s: float) -> 
     times = time_dirs(copy)
     last = times[-1]
     for t in times[:-1]:
-        shutil.rmtree(t)
+        ownership.remove_entry(t)  # a link copied as a link is unlinked, never followed
     last.rename(copy / "0")  # the start (with its moved mesh, polyMesh/points, for a live case)
     cfg = json.loads((copy / "cosim-fluid.json").read_text())
     rung = int(json.loads((copy / "cosim-fluid-warm.json").read_text()).get("numerics", 0) or 0)
@@ -99,10 +99,7 @@ def main(argv=None) -> int:
               f"continuation's mean (its spread over the last {args.window}: {r['reference_flow_rate_spread']:.1e}, "
               f"{r['reference_drag_spread']:.1e}); fluid tolerance {r['fluid_tolerance']}", flush=True)
     out = Path(args.out)
-    if args.append and out.exists():
-        with open(out, newline="") as fh:
-            rows = list(csv.DictReader(fh)) + rows
-    write_csv(rows, out)
+    write_csv(rows, out, append=args.append)
     print(f"written {out} (copies in {work})")
     return 0
 

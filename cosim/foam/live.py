@@ -25,19 +25,21 @@ import numpy as np
 from ..errors import SolverError
 from .run import _kill_group, log_tail, start_app
 
-__all__ = ["HOLD_EVERY", "REPLIES", "LiveRun", "exchange_entry", "write_points"]
+__all__ = ["HOLD_EVERY", "LIVE_EXCHANGE", "REPLIES", "LiveRun", "exchange_entry", "write_points"]
 
 #: iterations between two holds: the judge looks every HOLD_EVERY iterations (half a settling window)
 HOLD_EVERY = 10
 #: seconds the run waits for an answer at a hold before it ends with an error (cosim died or hung)
 REPLY_TIMEOUT_S = 120.0
 _POLL_S = 0.0005
+#: the case's system/<this>: the exchange's ``functions`` entry, which the template's controlDict includes if present
+LIVE_EXCHANGE = "liveExchange"
 #: where a live case keeps cosim's replies (relative to the case), for its Allrun to replay the run
 REPLIES = "Allrun.d/live/replies"
 
 
 def exchange_entry(library: Path, directory: str = "_live", *, replies: str | None = None) -> dict:
-    """The ``functions`` entry of the exchange function object (system/liveExchange); ``replies``: a file of
+    """The ``functions`` entry of the exchange function object (system/LIVE_EXCHANGE); ``replies``: a file of
     the replies cosim gave (relative to the case), which the run then gives itself (a replay by hand)."""
     entry = {"type": "cosimExchange", "libs": (f'"{library}"',), "directory": f'"{directory}"',
              "holdEvery": HOLD_EVERY, "timeout": REPLY_TIMEOUT_S}
@@ -73,7 +75,6 @@ class LiveRun:
         self.at: int | None = None  # the iteration the run holds at (None: running)
         self._proc: subprocess.Popen | None = None
         self._log_file = None
-        self._started = 0.0
 
     @property
     def running(self) -> bool:
@@ -87,7 +88,6 @@ class LiveRun:
             old.unlink()
         self._log_file = open(self.log, "w", encoding="utf-8")
         self._proc = start_app(["simpleFoam"], case=self.case, out=self._log_file)
-        self._started = time.monotonic()
         self.at = None
 
     def hold(self) -> int:
@@ -139,10 +139,6 @@ class LiveRun:
         if self._proc is not None and self._proc.poll() is None:
             _kill_group(self._proc)
         self._close()
-
-    def seconds(self) -> float:
-        """Wall time since the run started."""
-        return time.monotonic() - self._started
 
     def _close(self) -> None:
         if self._log_file is not None:

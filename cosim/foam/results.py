@@ -171,7 +171,6 @@ class Monitors:
             residuals={k: v[:n] for k, v in res.items()},
         )
 
-
     def since(self, iteration: int) -> Monitors:
         """The per-iteration histories after ``iteration`` (a live run's current solve, cosim.foam.live); the
         write-time rows (the force split, the pipe force) are kept whole: their last row is the last write."""

@@ -25,7 +25,7 @@ from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
 from .case import TEMPLATE, FoamCase, own_case, time_dirs
 from .foamdict import write_foam_dict
-from .live import REPLIES, LiveRun, exchange_entry, write_points
+from .live import LIVE_EXCHANGE, REPLIES, LiveRun, exchange_entry, write_points
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
 from .motion import move_mesh, read_points
 from .native import find_library
@@ -46,8 +46,6 @@ from .settling import (
 
 __all__ = ["FluidSolver", "FlowResult", "flow_result", "TEMPLATE"]
 
-#: the controlDict's ``#includeIfPresent`` of a live run's exchange function object (system/<this>)
-LIVE_EXCHANGE = "liveExchange"
 # how often a running simpleFoam's monitors are checked against the settling test (s)
 STOP_CHECK_S = 0.2
 # a run ends early in a settled limit cycle only after this many settling windows of its own (the decay of a
@@ -536,37 +534,14 @@ class FluidSolver:
         mesh_time = time.perf_counter() - t_mesh
         live = self._live
         if live is None or not live.running:
-            # the first live solve starts simpleFoam on the new mesh from the last solve's fields; simpleFoam's
-            # own stop is off (a residual below -1 never happens): the run ends when cosim says so
-            # what the case's Allrun needs to replay the run: the first live shape's mesh, every move's points
-            # and cosim's replies (Allrun.d/live)
-            record = _fresh_dir(case / "Allrun.d" / "live")
-            shutil.copytree(scratch / "constant" / "polyMesh", record / "polyMesh")
-            ownership.remove_entry(case / "constant" / "polyMesh")
-            shutil.copytree(scratch / "constant" / "polyMesh", case / "constant" / "polyMesh")
-            self._case.record("rm -rf constant/polyMesh; cp -r Allrun.d/live/polyMesh constant/polyMesh   "
-                              "# the first live shape's mesh")
-            self._case.restart(dict(params, settleResidual=-1.0), LADDER[rung], cap, keep_fields=True, end_time=cap)
-            write_foam_dict(case / "system" / LIVE_EXCHANGE, {"exchange": exchange_entry(library)}, header=False)
-            write_foam_dict(case / "Allrun.d" / "liveExchange.replay",
-                            {"exchange": exchange_entry(library, replies=REPLIES)}, header=False)
-            # a replay by hand starts with no exchange (one left by a live run would hold the first solve)
-            self._case.record_first(f"rm -f system/{LIVE_EXCHANGE}")
-            self._case.record(
-                "# the live run (cosim.foam.live): one simpleFoam for the loop's flow solves, its mesh moved in place;",
-                f"# its exchange answers every hold from {REPLIES} as cosim answered it",
-                f"cp Allrun.d/liveExchange.replay system/{LIVE_EXCHANGE}",
-                "simpleFoam > log.simpleFoam 2>&1", f"rm -f system/{LIVE_EXCHANGE}")
-            live = self._live = LiveRun(case, timeout_s=self.timeout_s, replies=case / REPLIES)
-            live.start()
+            live = self._start_live(scratch, params, rung, cap, library)
             moved_at = 0
-            i = live.hold()
         else:
             moved_at = live.at
             name = f"Allrun.d/live/points.{live.at}"  # relative: the run reads it from the case directory
             write_points(read_points(scratch), case / name)
             live.answer(f"move {name}")
-            i = live.hold()
+        i = live.hold()
         self._say(f"simpleFoam ({model}, live, mesh moved at iteration {moved_at})")
         t_run, exec0 = time.perf_counter(), (execution_time(live.log) if moved_at else 0.0)
         written, last_hold = None, moved_at  # written: how the run was ended ("stop" or "cycle")
@@ -606,6 +581,32 @@ class FluidSolver:
         result.mesh, result.mesh_time_s = "blockMesh (live: moved in place)", mesh_time
         self._remember(signature, result, rung, prof, time_dir=i)
         return result
+
+    def _start_live(self, scratch: Path, params: dict[str, Any], rung: int, cap: int, library: Path) -> LiveRun:
+        """The first live solve: simpleFoam started on the scratch case's mesh from the last solve's fields, its
+        own stop off (a residual below -1 never happens): the run ends when cosim says so. Allrun.d/live keeps
+        what the case's Allrun needs to replay the run: this mesh, every move's points, cosim's replies."""
+        case = self.case_dir
+        record = _fresh_dir(case / "Allrun.d" / "live")
+        shutil.copytree(scratch / "constant" / "polyMesh", record / "polyMesh")
+        ownership.remove_entry(case / "constant" / "polyMesh")
+        shutil.copytree(record / "polyMesh", case / "constant" / "polyMesh")
+        self._case.record("rm -rf constant/polyMesh; cp -r Allrun.d/live/polyMesh constant/polyMesh   "
+                          "# the first live shape's mesh")
+        self._case.restart(dict(params, settleResidual=-1.0), LADDER[rung], cap, keep_fields=True, end_time=cap)
+        write_foam_dict(case / "system" / LIVE_EXCHANGE, {"exchange": exchange_entry(library)}, header=False)
+        write_foam_dict(case / "Allrun.d" / "liveExchange.replay",
+                        {"exchange": exchange_entry(library, replies=REPLIES)}, header=False)
+        # a replay by hand starts with no exchange (one left by a live run would hold the first solve)
+        self._case.record_first(f"rm -f system/{LIVE_EXCHANGE}")
+        self._case.record(
+            "# the live run (cosim.foam.live): one simpleFoam for the loop's flow solves, its mesh moved in place;",
+            f"# its exchange answers every hold from {REPLIES} as cosim answered it",
+            f"cp Allrun.d/liveExchange.replay system/{LIVE_EXCHANGE}",
+            "simpleFoam > log.simpleFoam 2>&1", f"rm -f system/{LIVE_EXCHANGE}")
+        live = self._live = LiveRun(case, timeout_s=self.timeout_s, replies=case / REPLIES)
+        live.start()
+        return live
 
     def warm_start_from(self, other_case: str | Path) -> None:
         """Start the next solve from the converged fields of another case with the same block topology.
