@@ -23,16 +23,16 @@ PY="${PYTHON:-python3}"
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 .venv/bin/python -m pip install -q -e ".${extra}"
 # cosim's OpenFOAM function object for live runs (fluid.mesh_motion = "live", cosim.foam.live), compiled
-# against the headers of the installed package's own source (Debian ships no headers): a deb-src entry for
-# Debian's archive, then `apt-get source --download-only openfoam` inside python -m cosim.foam.native.
+# against the headers of the installed package's own source (Debian ships no headers): deb-src entries made
+# from the machine's own apt sources, then `apt-get source --download-only openfoam` inside python -m cosim.foam.native.
 # Without it everything else works; a live scene then says how to build it.
 if [[ "${COSIM_SKIP_OPENFOAM:-0}" != "1" && "${COSIM_SKIP_NATIVE:-0}" != "1" ]] && command -v simpleFoam >/dev/null 2>&1; then
     SUDO=""
     [[ "$(id -u)" != "0" ]] && SUDO="sudo"
     if ! apt-get source --download-only --print-uris openfoam >/dev/null 2>&1; then
-        . /etc/os-release
-        printf 'Types: deb-src\nURIs: http://deb.debian.org/debian\nSuites: %s\nComponents: main\nSigned-By: /usr/share/keyrings/debian-archive-keyring.gpg\n' \
-            "${VERSION_CODENAME:-bookworm}" | $SUDO tee /etc/apt/sources.list.d/cosim-openfoam-src.sources >/dev/null
+        # the machine's own apt entries repeated as deb-src (the same mirror, no host named here)
+        .venv/bin/python -m cosim.foam.native --apt-source-entries \
+            | $SUDO tee /etc/apt/sources.list.d/cosim-openfoam-src.sources >/dev/null
         $SUDO apt-get update -qq || true
     fi
     command -v g++ >/dev/null 2>&1 || DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq g++ >/dev/null || true

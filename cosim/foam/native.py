@@ -26,7 +26,7 @@ from pathlib import Path
 from ..errors import SolverError
 from .run import find_openfoam
 
-__all__ = ["SOURCE", "library", "find_library", "build", "fetch_sources"]
+__all__ = ["SOURCE", "library", "find_library", "build", "fetch_sources", "source_entries"]
 
 SOURCE = Path(__file__).with_name("native_src") / "cosimExchange.C"
 #: the parts of OpenFOAM's source tree the function object includes
@@ -82,6 +82,41 @@ def fetch_sources(dest: Path) -> Path:
     return have[-1]
 
 
+def source_entries(sources: str, lists: str = "") -> str:
+    """The machine's own binary apt entries repeated as source entries (deb822 text).
+
+    ``sources``: the text of the ``*.sources`` files (deb822 stanzas); ``lists``: of the one-line ``*.list``
+    files. Each stanza or line of type ``deb`` comes back as ``deb-src`` with the same URIs, suites and
+    components, so the source package comes from whatever mirror the machine is set up with."""
+    out = []
+    for stanza in sources.split("\n\n"):
+        fields = [ln for ln in stanza.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        types = next((ln.split(":", 1)[1].split() for ln in fields if ln.lower().startswith("types:")), [])
+        if "deb" not in types or any(ln.lower().startswith("enabled:") and "no" in ln.lower() for ln in fields):
+            continue
+        out.append("\n".join("Types: deb-src" if ln.lower().startswith("types:") else ln for ln in fields))
+    for line in lists.splitlines():
+        parts = line.split("#", 1)[0].split()
+        if len(parts) >= 3 and parts[0] == "deb":
+            opts = [p for p in parts[1:] if p.startswith("[")]
+            uri, suite, *components = [p for p in parts[1:] if not p.startswith("[")]
+            signed = [o.strip("[]").split("=", 1)[1] for o in opts if "signed-by=" in o]
+            stanza = [f"Types: deb-src", f"URIs: {uri}", f"Suites: {suite}"]
+            if components:
+                stanza.append(f"Components: {' '.join(components)}")
+            if signed:
+                stanza.append(f"Signed-By: {signed[0]}")
+            out.append("\n".join(stanza))
+    return "\n\n".join(out) + ("\n" if out else "")
+
+
+def _machine_source_entries(root: Path = Path("/etc/apt")) -> str:
+    sources = "\n\n".join(p.read_text() for p in sorted((root / "sources.list.d").glob("*.sources")))
+    lists = "\n".join(p.read_text() for p in [root / "sources.list", *sorted((root / "sources.list.d").glob("*.list"))]
+                      if p.is_file())
+    return source_entries(sources, lists)
+
+
 def build(source_tree: Path | None = None, *, quiet: bool = False) -> Path:
     """Compile the exchange function object (if this source and OpenFOAM have no library yet); its path."""
     target = library()
@@ -113,7 +148,12 @@ def build(source_tree: Path | None = None, *, quiet: bool = False) -> Path:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cosim.foam.native", description=__doc__.splitlines()[0])
     ap.add_argument("--source", type=Path, help="an unpacked OpenFOAM v1912 source tree (default: download it)")
+    ap.add_argument("--apt-source-entries", action="store_true",
+                    help="print this machine's apt entries as deb-src entries (deb822) and exit")
     args = ap.parse_args(argv)
+    if args.apt_source_entries:
+        print(_machine_source_entries(), end="")
+        return 0
     try:
         build(args.source)
     except (SolverError, subprocess.SubprocessError, OSError) as exc:
