@@ -291,11 +291,13 @@ def prepare_output(out: Path, scene_name: str, scene_toml: str, *, fresh: bool, 
     created, belongs to another scene (unless ``fresh``), is in use by another process, or cannot hold an
     OpenFOAM case (``foam``: a space, quote, ';', '#' or '$' in the path).
     """
-    from .ownership import claim
+    from .ownership import check_own_entry, claim
 
     lock = claim(Path(out), "run", fresh=fresh, field="--out", foam=foam)  # checks the path first
     out = lock.path
     try:
+        for entry in ("run.json", "scene.toml"):
+            check_own_entry(out / entry)
         name = _run_scene_name(out)
         if name is not None and name != scene_name:  # (with fresh the directory was emptied above)
             raise SceneError(

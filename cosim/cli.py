@@ -18,7 +18,7 @@ from pathlib import Path
 
 from .casedir import OutputWriteError
 from .choices import MESH_LEVELS, CoreKind, FlowModel, options
-from .errors import CosimError, SceneError
+from .errors import CosimError, SceneError, show
 from .scene import Scene, load_scene
 
 __all__ = ["main", "build_parser"]
@@ -343,13 +343,26 @@ def _cmd_accuracy(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    """Redraw the figures of a run directory. OUT must be a run directory cosim wrote (it is locked while
+    the figures are written there); ``--figures DIR`` is claimed like any output (a new, empty or cosim
+    figures directory), so a user's own files are never replaced."""
+    from .ownership import claim, is_owned
     from .report import make_figures
 
     out = Path(args.out)
+    if not is_owned(out, "run"):
+        raise SceneError("OUT", f"{show(str(out))} is not a run directory written by cosim (no cosim marker)")
     if not (out / "results.json").is_file():
         raise SceneError("OUT", f"{out} has no results.json; run `cosim run --out {out}` first")
-    for path in make_figures(out, args.figures):
-        print(path)
+    locks = [claim(out, "run", field="OUT")]
+    try:
+        if args.figures:
+            locks.append(claim(Path(args.figures), "figures", field="--figures", foam=False))
+        for path in make_figures(out, locks[-1].path if args.figures else None):
+            print(path)
+    finally:
+        for lock in reversed(locks):
+            lock.release()
     return EXIT_OK
 
 

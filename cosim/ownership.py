@@ -1,12 +1,14 @@
-"""What cosim may touch on disk: directories it created carry a marker, and only those are ever emptied.
+"""What cosim may touch on disk: only what it has a record of writing.
 
 Every directory the framework creates for a user (a run's ``--out``, a flow case's ``--case``, a sweep's
-or an accuracy study's output) gets the marker file ``.cosim`` written first. ``claim`` refuses an
-existing non-empty directory without it, ``--fresh`` empties only a marked directory reached without a
-symlink, and never the current directory, one of its parents, the home directory or ``/``. ``OutputLock``
-keeps a second process out of a directory while a run writes it (``fcntl.flock``, released by the kernel
-when the holder dies, so a stale lock never blocks).
-"""
+or an accuracy study's output, a ``--figures`` directory) gets the marker file ``.cosim`` written first, and
+``.cosim-manifest.json``, the record of every file and directory cosim wrote there (``Manifest``).
+``claim`` refuses an existing non-empty directory without the marker (no other file makes a directory
+cosim's). ``--fresh`` deletes the recorded entries only: never through a symlink, never on another file
+system mounted inside, never what a user put there (a ``$HOME`` inside, notes beside the stages), and never
+in the current directory, the home directory, a parent of either, or ``/``. ``OutputLock`` keeps a second
+process out of a directory while a run writes it (``fcntl.flock``, released by the kernel when the holder
+dies, so a stale lock never blocks)."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import errno
 import fcntl
 import json
 import os
-import shutil
+import stat
 import tempfile
 from pathlib import Path
 
@@ -22,7 +24,9 @@ from .casedir import OutputWriteError, atomic_write_text
 from .errors import SceneError
 
 __all__ = [
+    "MANIFEST",
     "MARKER",
+    "Manifest",
     "OutputLock",
     "check_output_path",
     "claim",
@@ -33,7 +37,9 @@ __all__ = [
 ]
 
 MARKER = ".cosim"
+MANIFEST = ".cosim-manifest.json"
 _LOCK = ".cosim.lock"
+_OWN_FILES = (MARKER, MANIFEST, _LOCK)  # the bookkeeping of an owned directory, never in its record
 # Characters an OpenFOAM case path cannot hold (its dictionaries and #include/#calc parse them) or a shell
 # script of the case would need quoted: whitespace, quotes, ';', '#', '$', and control characters.
 _FORBIDDEN = set(" \t\n\r\v\f'\"`;#$\\{}")
@@ -42,20 +48,17 @@ _FORBIDDEN = set(" \t\n\r\v\f'\"`;#$\\{}")
 def owner_kind(path: Path) -> str | None:
     """The kind recorded in ``path``'s marker ("run", "fluid-case", ...), or None when it carries none.
 
-    Run directories of earlier versions (a ``run.json`` naming a scene, no marker) count as kind "run".
+    Only the marker counts: no other file (a ``run.json`` of some kind, say) makes a directory cosim's.
     """
-    path = Path(path)
-    for name, key in ((MARKER, "kind"), ("run.json", "scene")):
-        f = path / name
-        if f.is_symlink() or not f.is_file():
-            continue
-        try:
-            data = json.loads(f.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            continue
-        if isinstance(data, dict) and isinstance(data.get(key), str):
-            return data[key] if name == MARKER else "run"
-    return None
+    f = Path(path) / MARKER
+    if f.is_symlink() or not f.is_file():
+        return None
+    try:
+        data = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    kind = data.get("kind") if isinstance(data, dict) else None
+    return kind if isinstance(kind, str) else None
 
 
 def is_owned(path: Path, kind: str | None = None) -> bool:
@@ -77,12 +80,12 @@ def mark(path: Path, kind: str) -> None:
 
 
 def _protected() -> list[Path]:
-    """Directories never emptied: the current one and its parents, the home directory, the root."""
+    """Directories never emptied: the current one and its parents, the home directory and its parents, the root."""
     cwd = Path.cwd().resolve()
     out = [cwd, *cwd.parents, Path("/")]
     home = os.environ.get("HOME")
     if home:
-        out.append(Path(home).resolve())
+        out.extend([Path(home).resolve(), *Path(home).resolve().parents])
     return out
 
 
@@ -136,7 +139,9 @@ def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", m
     """Take ``path`` as a directory of ``kind`` for this process; return its lock, held (release it when done).
 
     An existing directory is accepted when it is empty or carries a marker of the same kind; with
-    ``fresh`` a marked directory is emptied first (under the lock). Everything else raises SceneError
+    ``fresh`` every entry its manifest records is deleted first (under the lock; what is kept is listed in
+    ``lock.kept``). The lock carries the directory's ``Manifest``, committed on release. Everything else
+    raises SceneError
     (exit 2) with nothing touched: a non-empty directory without the marker, one of another kind,
     ``fresh`` through a symlink or on a protected directory (the current one, a parent of it, home, ``/``),
     a directory another process holds.
@@ -157,9 +162,10 @@ def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", m
         if existed:
             _check_claimable(path, kind, fresh, field)
         lock.note_pid()
-        if fresh and owner_kind(path) is not None:
-            _empty_marked(path, field)
         _write_marker(path, kind, meta or {})
+        lock.manifest = Manifest.open(path)
+        if fresh:
+            lock.kept = lock.manifest.remove_recorded()
     except BaseException:
         lock.release()
         raise
@@ -184,30 +190,37 @@ def _check_deletable(path: Path, field: str) -> None:
         raise SceneError(field, f"{_short(path)} is a symlink (to {os.readlink(path)}); --fresh deletes only a "
                                 "directory given by its own path")
     if path.resolve() in _protected():
-        raise SceneError(field, f"refusing to delete {_short(path)}: it is the current directory, one of its "
-                                "parents, the home directory or /")
+        raise SceneError(field, f"refusing to delete in {_short(path)}: it is the current directory, the home "
+                                "directory, a parent of either, or /")
     if not is_owned(path):
         raise SceneError(field, f"{_short(path)} is not a cosim directory; --fresh deletes nothing else")
 
 
-def _empty_marked(path: Path, field: str) -> None:
-    _check_deletable(path, field)
-    for child in path.iterdir():
-        if child.name == _LOCK:
-            continue
-        try:
-            remove_entry(child)
-        except OSError as exc:
-            raise _output_error(exc, child) from None
-
-
 def remove_entry(path: Path) -> None:
     """Delete one entry of a directory cosim owns: a real directory with its tree, anything else (a file, a
-    symlink, even one to a directory) by unlinking it, so a user's link is never followed into a delete."""
+    symlink, even one to a directory) by unlinking it, so a user's link is never followed into a delete.
+    A tree is never left for another file system mounted inside it: such a mount (and the directories
+    above it) is kept, OSError EXDEV naming it."""
+    path = Path(path)
     if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
+        _remove_tree(path, os.lstat(path).st_dev)
     else:
         path.unlink()
+
+
+def _remove_tree(path: Path, dev: int) -> None:
+    with os.scandir(path) as it:
+        children = list(it)
+    for c in children:
+        st = c.stat(follow_symlinks=False)
+        if st.st_dev != dev:
+            raise OSError(errno.EXDEV, "another file system is mounted there; cosim does not delete across it",
+                          c.path)
+        if c.is_dir(follow_symlinks=False):
+            _remove_tree(Path(c.path), dev)
+        else:
+            os.unlink(c.path)
+    os.rmdir(path)
 
 
 def _write_marker(path: Path, kind: str, meta: dict) -> None:
@@ -222,6 +235,215 @@ def _write_marker(path: Path, kind: str, meta: dict) -> None:
     atomic_write_text(f, json.dumps(data, indent=2) + "\n")
 
 
+_Sig = tuple[int, int, int, int]  # (device, inode, size, mtime in ns) of an entry, by lstat
+
+
+def _sig(st: os.stat_result) -> _Sig:
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+class Manifest:
+    """The record of every file and directory cosim wrote in one directory it owns.
+
+    Kept atomically in ``MANIFEST`` beside the marker: ``entries``, the recorded paths (relative, POSIX),
+    and ``base``, the state of the tree (an lstat signature per entry) when a writing process took the
+    directory. Whatever a run creates or rewrites is what differs from ``base`` when the run ends
+    (``commit``); a run that was killed before it committed is committed by the next process that takes the
+    directory (``open``), so no write of cosim's goes unrecorded. A file a user put there was in ``base``
+    unchanged, or appeared while no cosim process held the directory (``base`` is cleared by ``close``): it is
+    never recorded, so never deleted or overwritten. The tree is walked without following symlinks and
+    without entering another file system.
+    """
+
+    def __init__(self, root: Path, entries: set[str], base: dict[str, _Sig] | None):
+        self.root = Path(root)
+        self.entries = entries
+        self.base = base
+
+    @classmethod
+    def load(cls, root: Path) -> Manifest:
+        """The directory's record as saved (an empty one when there is none or it is unreadable)."""
+        f = Path(root) / MANIFEST
+        entries: set[str] = set()
+        base = None
+        try:
+            if not f.is_symlink():
+                data = json.loads(f.read_text(encoding="utf-8"))
+                if isinstance(data, dict):
+                    entries = {e for e in data.get("entries", []) if isinstance(e, str) and _relative(e)}
+                    raw = data.get("base")
+                    if isinstance(raw, dict):
+                        base = {k: tuple(v) for k, v in raw.items() if isinstance(v, list) and len(v) == 4}
+        except (OSError, ValueError):
+            pass
+        return cls(Path(root), entries, base)
+
+    @classmethod
+    def open(cls, root: Path) -> Manifest:
+        """Take the record for a process that will write ``root``: an earlier process's writes that it had not
+        recorded (it was killed) are recorded first, then the tree as it is now becomes this process's base."""
+        m = cls.load(root)
+        if m.base is not None:
+            m._record_changes()
+        m.base = m.snapshot()
+        m._save()
+        return m
+
+    def close(self) -> None:
+        """Record this process's writes and leave the directory with no writer (``base`` cleared)."""
+        self._record_changes()
+        self.base = None
+        self._save()
+
+    def snapshot(self) -> dict[str, _Sig]:
+        """The lstat signature of every entry below the root: no symlink followed, no other file system."""
+        out: dict[str, _Sig] = {}
+        try:
+            dev = os.lstat(self.root).st_dev
+        except OSError:
+            return out
+        stack = [""]
+        while stack:
+            rel = stack.pop()
+            try:
+                with os.scandir(self.root / rel if rel else self.root) as it:
+                    children = list(it)
+            except OSError:
+                continue
+            for c in children:
+                name = f"{rel}/{c.name}" if rel else c.name
+                if not rel and c.name in _OWN_FILES:
+                    continue
+                try:
+                    st = c.stat(follow_symlinks=False)
+                except OSError:
+                    continue
+                if st.st_dev != dev:
+                    continue  # a mount point: neither it nor anything below it is cosim's
+                out[name] = _sig(st)
+                if c.is_dir(follow_symlinks=False):
+                    stack.append(name)
+        return out
+
+    def commit(self) -> None:
+        """Record the writes so far (a checkpoint of a long run); the tree as it is now becomes the base."""
+        self._record_changes()
+        self.base = self.snapshot()
+        self._save()
+
+    def _record_changes(self) -> None:
+        """Add every entry created or rewritten since ``base``, with its parent directories."""
+        if self.base is None:
+            return
+        for name, sig in self.snapshot().items():
+            if self.base.get(name) != sig:
+                self.entries.add(name)
+                parts = name.split("/")
+                self.entries.update("/".join(parts[:k]) for k in range(1, len(parts)))
+
+    def owns(self, path: Path) -> bool:
+        """True when cosim wrote ``path`` (a path inside the root): recorded, or created or rewritten since
+        the base by the process holding the directory (not yet committed)."""
+        rel = _rel(self.root, path)
+        if rel is None:
+            return False
+        if rel in self.entries:
+            return True
+        if self.base is None:
+            return False
+        try:
+            st = os.lstat(self.root / rel)
+        except OSError:
+            return True  # not there: cosim may create it
+        return self.base.get(rel) != _sig(st)
+
+    def remove_recorded(self) -> list[str]:
+        """Delete every recorded entry, deepest first: files and links unlinked (never followed), directories
+        removed once empty. Nothing is entered through a symlink or on another file system. Returns the
+        entries kept (not recorded, or a directory still holding them), relative to the root."""
+        dev = os.lstat(self.root).st_dev
+        for rel in sorted(self.entries, key=lambda e: (-e.count("/"), e)):
+            path = self.root / rel
+            if not _real_parents(self.root, rel, dev):
+                continue
+            try:
+                st = os.lstat(path)
+            except FileNotFoundError:
+                self.entries.discard(rel)
+                continue
+            if st.st_dev != dev:
+                continue
+            try:
+                if stat.S_ISDIR(st.st_mode):
+                    os.rmdir(path)
+                else:
+                    os.unlink(path)
+            except OSError as exc:
+                if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                    raise _output_error(exc, path) from None
+                continue
+            self.entries.discard(rel)
+        self.base = None
+        kept = sorted(self.snapshot())
+        self.base = self.snapshot()
+        self._save()
+        return kept
+
+    def _save(self) -> None:
+        data = {"format": 1, "entries": sorted(self.entries),
+                "base": {k: list(v) for k, v in sorted((self.base or {}).items())}}
+        atomic_write_text(self.root / MANIFEST, json.dumps(data, separators=(",", ":")) + "\n")
+
+
+def _relative(rel: str) -> bool:
+    parts = rel.split("/")
+    return bool(rel) and not rel.startswith("/") and all(p not in ("", ".", "..") for p in parts)
+
+
+def _rel(root: Path, path: Path) -> str | None:
+    try:
+        rel = Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
+    except ValueError:
+        return None
+    return rel if _relative(rel) else None
+
+
+def _real_parents(root: Path, rel: str, dev: int) -> bool:
+    """Every directory between ``root`` and ``root/rel`` is a real directory (no symlink) on device ``dev``."""
+    p = Path(root)
+    for part in rel.split("/")[:-1]:
+        p = p / part
+        try:
+            st = os.lstat(p)
+        except OSError:
+            return False
+        if not stat.S_ISDIR(st.st_mode) or st.st_dev != dev:
+            return False
+    return True
+
+
+def check_own_entry(path: Path, field: str = "--out") -> None:
+    """OutputWriteError unless cosim may write ``path`` inside the directory it owns: no symlink on the way
+    (``path`` itself or a directory above it inside the owned directory), and, when it exists, an entry cosim
+    wrote. Called before a stage or a result is written into an existing directory."""
+    path = Path(os.path.abspath(path))
+    root = next((p for p in path.parents if (p / MARKER).is_file() and not (p / MARKER).is_symlink()), None)
+    if root is None:
+        return
+    rel = path.relative_to(root)
+    p = root
+    for part in rel.parts:
+        p = p / part
+        if p.is_symlink():
+            raise OutputWriteError(f"{field}: {_short(p)} is a symlink (to {os.readlink(p)}); cosim does not write "
+                                   "through links in its directories; remove the link or choose another --out")
+        if not os.path.lexists(p):
+            return
+    if not Manifest.load(root).owns(path):
+        raise OutputWriteError(f"{field}: {_short(path)} was not written by cosim; nothing was touched (move it "
+                               "away or choose another --out)")
+
+
 class OutputLock:
     """An exclusive lock on an output directory for one process (``with OutputLock(out, field): ...``).
 
@@ -234,6 +456,10 @@ class OutputLock:
         self.field = field
         self._fd: int | None = None
         self._noted = False  # .cosim.lock written by this lock (only then is it removed on release)
+        #: the directory's record of what cosim wrote (set by ``claim``), closed on release
+        self.manifest: Manifest | None = None
+        #: entries ``--fresh`` kept (cosim has no record of writing them), relative to the directory
+        self.kept: list[str] = []
 
     def acquire(self, *, note: bool = True) -> OutputLock:
         """Take the lock (SceneError naming the holder when another process has it); ``note``: also write
@@ -269,6 +495,12 @@ class OutputLock:
     def release(self) -> None:
         if self._fd is None:
             return
+        if self.manifest is not None:
+            try:
+                self.manifest.close()
+            except (OSError, OutputWriteError):
+                pass  # left with its base: the next process that takes the directory records these writes
+            self.manifest = None
         if self._noted:
             try:
                 (self.path / _LOCK).unlink(missing_ok=True)

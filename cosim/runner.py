@@ -27,6 +27,7 @@ from .casedir import OutputWriteError
 from .closure import closure_summary
 from .coupling import Accelerator, make_accelerator
 from .errors import ConvergenceError, CosimError, SolverError
+from .ownership import check_own_entry
 from .plan import Plan, StagePlan, TransientPlan, make_plan
 from .progress import Reporter
 from .scene import Scene, scene_to_toml
@@ -164,6 +165,8 @@ def _results_dict(scene: Scene, plan: Plan, results: list[StageResult], extra: d
 
 def _write_results(out: Path, scene: Scene, plan: Plan, results: list[StageResult], extra: dict) -> dict:
     doc = _results_dict(scene, plan, results, extra)
+    for name in ("results.json", "results.csv"):
+        check_own_entry(out / name)
     casedir.atomic_write_text(out / "results.json", json.dumps(doc, indent=2, allow_nan=False))
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(RESULT_FIELDS), lineterminator="\n")
@@ -204,7 +207,11 @@ def run_scene(
             return RunOutcome(out=out, results={"scene": scene.name, "stages": [], "complete": False},
                               reused_stages=0, error=exc)
     lock = casedir.prepare_output(out, scene.name, scene_to_toml(scene), fresh=fresh, foam=plan.needs_openfoam)
+    if lock.kept:
+        shown = ", ".join(lock.kept[:5]) + (f" and {len(lock.kept) - 5} more" if len(lock.kept) > 5 else "")
+        reporter.line(f"--fresh kept {len(lock.kept)} entries cosim has no record of writing: {shown}")
     try:
+        check_own_entry(out / "plan.json")
         casedir.atomic_write_text(out / "plan.json", json.dumps(plan.to_dict(), indent=2))
         if plan.transient is not None:
             return _run_programme(scene, plan, out, resume=resume, reporter=reporter, fluid_factory=fluid_factory)
@@ -245,6 +252,8 @@ def _run_programme(scene: Scene, plan: Plan, out: Path, *, resume: bool, reporte
     error: CosimError | None = None
     tracks = []
     try:
+        for name in ("transient", "transient.csv", "transient_no_fsi.csv"):
+            check_own_entry(out / name)
         tracks = run_transient(scene, plan.transient, out, key=_programme_key(scene, plan), resume=resume,
                                reporter=reporter, fluid_factory=fluid_factory)
     except CosimError as exc:
@@ -324,6 +333,7 @@ def _one_stage(scene: Scene, plan: Plan, out: Path, stage: StagePlan, progress: 
                reporter: Reporter, fluid_factory: FluidFactory) -> None:
     """Reuse the stage when its directory verifies, else compute it and save it (status, states, results)."""
     sdir = out / casedir.stage_dir_name(stage.index, stage.pH)
+    check_own_entry(sdir)  # never through a symlink, never into a directory cosim did not write
     code = code_versions(stage)
     key = casedir.stage_key(_stage_inputs(scene, stage), progress.prev_key, code)
     check = casedir.check_stage(sdir, key, code) if resume else casedir.StageCheck("run")
@@ -417,6 +427,7 @@ def _closure_with_fsi(scene: Scene, out: Path, progress: _Progress, state: Any, 
                                       "the closure lies at or below it")
         return None
     search_dir = out / "closure-fsi"
+    check_own_entry(search_dir)
     if search_dir.exists() or search_dir.is_symlink():
         remove_entry(search_dir)  # an earlier search's probes (inside the run directory cosim owns)
     progress.gel.set_state(state)

@@ -90,18 +90,6 @@ def mesh_quality(log: str | Path) -> MeshQuality:
     )
 
 
-def _legacy_case(case: Path) -> bool:
-    """A case written by FluidSolver before cases were marked: its ``cosim-fluid.json`` reads back."""
-    f = case / "cosim-fluid.json"
-    if f.is_symlink() or not f.is_file():
-        return False
-    try:
-        data = json.loads(f.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and isinstance(data.get("solver"), dict) and "caseParameters" in data
-
-
 def check_owned(case: Path, doing: str) -> None:
     """Raise SceneError (naming ``case``) unless ``case`` is a fluid case cosim made, or is empty.
 
@@ -113,7 +101,7 @@ def check_owned(case: Path, doing: str) -> None:
         return
     if kind is not None:
         raise SceneError(str(case), f"is a cosim {kind} directory, not a fluid case; refusing to {doing} it")
-    if any(c.name != ".cosim.lock" for c in case.iterdir()) and not _legacy_case(case):
+    if any(c.name != ".cosim.lock" for c in case.iterdir()):
         raise SceneError(str(case), f"is not empty and was not created by cosim; refusing to {doing} it "
                                     "(nothing was touched; give a new or empty case directory)")
 

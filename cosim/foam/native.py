@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -96,17 +97,17 @@ def source_entries(sources: str, lists: str = "") -> str:
             continue
         out.append("\n".join("Types: deb-src" if ln.lower().startswith("types:") else ln for ln in fields))
     for line in lists.splitlines():
-        parts = line.split("#", 1)[0].split()
-        if len(parts) >= 3 and parts[0] == "deb":
-            opts = [p for p in parts[1:] if p.startswith("[")]
-            uri, suite, *components = [p for p in parts[1:] if not p.startswith("[")]
-            signed = [o.strip("[]").split("=", 1)[1] for o in opts if "signed-by=" in o]
-            stanza = [f"Types: deb-src", f"URIs: {uri}", f"Suites: {suite}"]
-            if components:
-                stanza.append(f"Components: {' '.join(components)}")
-            if signed:
-                stanza.append(f"Signed-By: {signed[0]}")
-            out.append("\n".join(stanza))
+        m = re.match(r"deb\s+(?:\[([^]]*)\]\s+)?(\S+)\s+(\S+)\s*(.*)$", line.split("#", 1)[0].strip())
+        if m is None:
+            continue
+        opts, uri, suite, components = m.group(1) or "", m.group(2), m.group(3), m.group(4).split()
+        signed = [o.split("=", 1)[1] for o in opts.split() if o.startswith("signed-by=")]
+        stanza = ["Types: deb-src", f"URIs: {uri}", f"Suites: {suite}"]
+        if components:
+            stanza.append(f"Components: {' '.join(components)}")
+        if signed:
+            stanza.append(f"Signed-By: {signed[0]}")
+        out.append("\n".join(stanza))
     return "\n\n".join(out) + ("\n" if out else "")
 
 
