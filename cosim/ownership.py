@@ -33,6 +33,7 @@ __all__ = [
     "is_owned",
     "mark",
     "owner_kind",
+    "record_for",
     "remove_entry",
 ]
 
@@ -101,7 +102,8 @@ def check_output_path(path: Path, field: str, *, foam: bool = True) -> Path:
 
     Raises SceneError naming ``field`` and the reason (exit 2) before anything is written: a character
     OpenFOAM cannot take (when the directory will hold OpenFOAM cases, ``foam``; control characters always),
-    a dangling symlink, a component that is a file, a place that is not writable.
+    a dangling symlink, a component that is a file; OutputWriteError (exit 4) for a place that cannot be
+    written (a read-only file system, permissions).
     """
     path = Path(os.path.abspath(path))
     bad = sorted({c for c in str(path) if (foam and c in _FORBIDDEN) or not c.isprintable()})
@@ -118,19 +120,22 @@ def check_output_path(path: Path, field: str, *, foam: bool = True) -> Path:
     real = base.resolve()
     if real == Path("/proc") or Path("/proc") in real.parents or real == Path("/sys") or Path("/sys") in real.parents:
         raise SceneError(field, f"{_short(path)} is inside a kernel file system ({real})")
+    # an output that cannot be written is an output problem (exit 4), found before anything is written
     try:
         if os.statvfs(base).f_flag & os.ST_RDONLY:
-            raise SceneError(field, f"{_short(path)} is on a read-only file system")
+            raise OutputWriteError(f"{field}: {_short(path)} is on a read-only file system; nothing was written")
     except OSError:
         pass
     if not os.access(base, os.W_OK | os.X_OK):
-        raise SceneError(field, f"{_short(path)} is not writable ({_short(base)}: permission denied)")
+        raise OutputWriteError(f"{field}: {_short(path)} is not writable ({_short(base)}: permission denied); "
+                               "nothing was written")
     try:  # root passes os.access everywhere: a real probe, a file of our own, removed at once
         fd, probe = tempfile.mkstemp(prefix=".cosim-probe-", dir=base)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise SceneError(field, f"{_short(path)} is not writable ({_short(base)}: {exc.strerror or exc})") from None
+        raise OutputWriteError(f"{field}: {_short(path)} is not writable ({_short(base)}: "
+                               f"{exc.strerror or exc}); nothing was written") from None
     return path
 
 
@@ -390,8 +395,8 @@ class Manifest:
         return kept
 
     def _save(self) -> None:
-        data = {"format": 1, "entries": sorted(self.entries),
-                "base": {k: list(v) for k, v in sorted((self.base or {}).items())}}
+        base = None if self.base is None else {k: list(v) for k, v in sorted(self.base.items())}
+        data = {"format": 1, "entries": sorted(self.entries), "base": base}
         atomic_write_text(self.root / MANIFEST, json.dumps(data, separators=(",", ":")) + "\n")
 
 
@@ -420,6 +425,15 @@ def _real_parents(root: Path, rel: str, dev: int) -> bool:
         if not stat.S_ISDIR(st.st_mode) or st.st_dev != dev:
             return False
     return True
+
+
+def record_for(path: Path) -> Manifest | None:
+    """The manifest of ``path`` or of the nearest directory above it that keeps one (None when none does)."""
+    path = Path(os.path.abspath(path))
+    for p in (path, *path.parents):
+        if (p / MANIFEST).is_file() and not (p / MANIFEST).is_symlink():
+            return Manifest.load(p)
+    return None
 
 
 def check_own_entry(path: Path, field: str = "--out") -> None:

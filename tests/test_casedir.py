@@ -57,8 +57,9 @@ def test_output_ownership(tmp_path):
     with pytest.raises(SceneError, match="belongs to scene 'scene-a'.*--fresh"):
         casedir.prepare_output(out, "scene-b", "", fresh=False)
     assert (out / "keep.txt").exists()
-    casedir.prepare_output(out, "scene-b", "", fresh=True)
-    assert not (out / "keep.txt").exists()
+    casedir.prepare_output(out, "scene-b", "", fresh=True)  # deletes what cosim wrote, keeps the user's file
+    assert (out / "keep.txt").read_text() == "x"
+    assert json.loads((out / "run.json").read_text())["scene"] == "scene-b"
 
 
 def test_foreign_directory_is_never_deleted(tmp_path):

@@ -267,7 +267,9 @@ def test_a_read_only_file_system_is_refused_up_front(tmp_path, swell_scene, caps
     _mount_tmpfs(mnt, "size=100k,ro")
     try:
         code, _, err = _run(["run", swell_scene(), "--out", mnt / "out", "--quiet"], capsys)
-        _one_line_error(code, err, "--out", "read-only")
+        # an output problem (exit 4, as the README lists it), found before anything is written
+        assert code == 4 and len(err.strip().splitlines()) == 1, err
+        assert "--out" in err and "read-only" in err and "nothing was written" in err
     finally:
         subprocess.run(["umount", "-l", str(mnt)], check=False)
 

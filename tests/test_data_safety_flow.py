@@ -150,11 +150,12 @@ def test_marked_case_is_reused_and_temporary_case_removed(tmp_path, monkeypatch,
     first = json.loads(capsys.readouterr().out)
     assert first["case"] == str(case.resolve()) and first["converged"]
     assert ownership.owner_kind(case) == CASE_KIND
-    (case / "stale.txt").write_text("from the first run\n")  # inside our own case: may go
+    (case / "notes.txt").write_text("a user's file in the case\n")  # not cosim's: kept by the next solve
     assert main([*argv, "--case", str(case)]) == 0  # a marked case is taken again
     second = json.loads(capsys.readouterr().out)
     assert second["flow_rate_m3s"] == pytest.approx(first["flow_rate_m3s"], rel=1e-9)
-    assert ownership.owner_kind(case) == CASE_KIND and not (case / "stale.txt").exists()
+    assert ownership.owner_kind(case) == CASE_KIND
+    assert (case / "notes.txt").read_text() == "a user's file in the case\n"
     assert (case / "log.simpleFoam").is_file()
     # without --case: the temporary case is gone and the output names none
     assert main(argv) == 0

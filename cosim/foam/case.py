@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import ownership
+from ..casedir import OutputWriteError
 from ..errors import MeshError, SceneError, SolverError
 from .foamdict import write_foam_dict
 from .mesh import write_block_geometry
@@ -48,7 +49,9 @@ _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face
 CASE_KIND = "fluid-case"
 # Never deleted when a case is refilled: the ownership marker and lock, the warm-start stash, the previous mesh
 # (everything else, Allrun and Allrun.d included, is written again).
-_KEEP = frozenset({ownership.MARKER, ".cosim.lock", "_warm", "_mesh"})
+_KEEP = frozenset({ownership.MARKER, ownership.MANIFEST, ".cosim.lock", "_warm", "_mesh"})
+#: what ``FoamCase.fill`` creates at the top of a case
+_TEMPLATE_ENTRIES = frozenset({"0", "0.orig", "constant", "system", "Allrun.d", "Allrun", "case.foam"})
 #: A moved mesh is accepted while checkMesh passes and it stays within these bounds (checkMesh's own
 #: limits, beyond which it reports the mesh as failing). The regenerated blockMesh meshes (coarse) reach
 #: 55 degrees and skewness 0.8 at the stage-1 gel and 65 degrees and 1.25 at stage 6 (0.12 mm gap).
@@ -208,12 +211,22 @@ class FoamCase:
         return self.path / "_warm"
 
     def fill(self, params: dict[str, Any], layout, numerics: Numerics, cap: int, config: dict[str, Any]) -> None:
-        """Empty the case (but what _KEEP names) and fill it from the template, the parameters and the layout."""
+        """Empty the case (but what _KEEP names) and fill it from the template, the parameters and the layout.
+
+        Inside a directory that keeps cosim's manifest (a run's, a ``--case``'s) only what cosim wrote is
+        removed; an entry of someone else's in the way of the template is an OutputWriteError."""
         case = self.path
         check_owned(case, "empty")  # only a case cosim made (marked) or an empty one is emptied
+        record = ownership.record_for(case)
         for child in case.iterdir():
-            if child.name not in _KEEP:
-                ownership.remove_entry(child)
+            if child.name in _KEEP:
+                continue
+            if record is not None and not record.owns(child):
+                if child.name in _TEMPLATE_ENTRIES:
+                    raise OutputWriteError(f"{child} was not written by cosim and is in the way of the fluid "
+                                           "case; move it away")
+                continue
+            ownership.remove_entry(child)
         template = resources.files("foam_templates").joinpath(TEMPLATE)
         with resources.as_file(template) as src:
             for sub in ("0", "constant", "system"):
