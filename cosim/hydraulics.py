@@ -26,7 +26,7 @@ __all__ = [
 # mesh, laminar, default numerics; /tmp runs recorded in the fluid report): converged at Re ~ 6
 # (Hagen-Poiseuille), Re << 1 (Haberman-Sayre) and at Re = 240 on the stage-1 gel (20 Pa), but on
 # the stage-6 gel (gap 0.05 mm) laminar diverged at Re = 63 (200 Pa) and did not settle at Re = 20
-# (20 Pa); on stage 1 it diverged at Re = 760 (200 Pa) and 2400 (2000 Pa, also physics.md).
+# (20 Pa); on stage 1 it diverged at Re = 760 (200 Pa) and 2400 (2000 Pa; docs/theory.md §5).
 # kOmegaSST converged on both stage geometries at 2000 Pa. The gap Re alone does not separate the
 # two behaviours, so the threshold is set conservatively low: laminar only in the creeping regime.
 LAMINAR_RE_MAX = 10.0

@@ -75,7 +75,7 @@ class Geometry:
 
 @dataclass(frozen=True)
 class Gel:
-    """pH-sensitive gel parameters (physics.md section 2); stresses scale with kT/v."""
+    """pH-sensitive gel parameters (docs/theory.md §2); stresses scale with kT/v."""
 
     Nv: float = 1e-3
     chi: float = 0.1

@@ -39,7 +39,7 @@ def test_all_stages_converge(paper_run):
 
 
 def test_no_fsi_radii_match_table_1(paper_run):
-    """The bonded shell swells slightly less than free swelling: within 2.5% of the paper's radii (physics.md)."""
+    """The bonded shell swells slightly less than free swelling: within 2.5% of the paper's radii (theory.md §9)."""
     _, _, res = paper_run
     for st, ref in zip(res["stages"], paper_table(), strict=True):
         assert st["pH"] == ref["pH"]
@@ -76,7 +76,7 @@ def test_outputs_a_user_can_open(paper_run):
                  "gel_outlines.png", "free_swelling.png"):
         assert (out / "figures" / name).stat().st_size > 10_000, name
     closure = res["closure"]
-    assert 6.6 < closure["pH_no_fsi"] < 7.0  # physics.md: the bonded shell reaches the wall at pH ~ 6.83
+    assert 6.6 < closure["pH_no_fsi"] < 7.0  # docs/theory.md §9: the bonded shell reaches the wall at pH ~ 6.83
     assert (out / "scene.toml").exists() and (out / "plan.json").exists()
 
 
@@ -116,7 +116,7 @@ def test_uniform_pressure_only_compresses(paper_run, single_stages):
     """The 'outlet' transfer adds a uniform compression to the 'mean' one, so its FSI radius is smaller at
     pH 5.6; the drained gel (the paper run's last stage) is not compressed by the mean pressure at all.
 
-    physics.md section 4: a uniform solvent pressure shrinks the shell when applied as a traction.
+    docs/theory.md §4: a uniform solvent pressure shrinks the shell when applied as a traction.
     """
     mean, outlet = single_stages["mean", 5.6, 0.0], single_stages["outlet", 5.6, 0.0]
     drained = paper_run[2]["stages"][-1]

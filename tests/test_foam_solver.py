@@ -101,7 +101,7 @@ def test_stage1_auto_regime_momentum_balance_and_warm_start(tmp_path):
     res = fs.solve(prof)
     assert res.converged and res.model == "kOmegaSST" and "auto" in res.model_reason
     assert res.max_velocity_ms < 2 * math.sqrt(2 * 2000 / RHO)
-    assert 0.9e-5 < res.flow_rate_m3s < 1.3e-5  # physics.md: ~1.09e-5 m^3/s (time-averaged laminar)
+    assert 0.9e-5 < res.flow_rate_m3s < 1.3e-5  # ~1.09e-5 m^3/s time-averaged laminar (pimpleFoam, coarse)
     flux = read_patch_fluxes(res.case_dir, time=res.iterations, density=RHO, wedge_angle_deg=fs.wedge_angle_deg)
     forces_on_fluid = -(res.inlet_pressure_force_n + res.outlet_pressure_force_n) - res.drag_n - res.pipe_force_n
     momentum_out = flux["inlet"]["momentum_n"] + flux["outlet"]["momentum_n"]

@@ -23,7 +23,7 @@ from cosim.report import (
 def test_paper_table_is_table_1():
     t = paper_table()
     assert [r["pH"] for r in t] == [4.15, 4.55, 4.80, 5.05, 5.30, 5.60]
-    # FAR from the paper's radii alone (physics.md: stage 1 gives 3.3 %, stage 6 gives 46.2 %)
+    # FAR from the paper's radii alone (docs/theory.md §7: stage 1 gives 3.3 %, stage 6 gives 46.2 %)
     for r, far in ((t[0], 3.3), (t[-1], 46.2)):
         a_no, a_fsi = 1.7**2 - r["radius_no_fsi_mm"] ** 2, 1.7**2 - r["radius_fsi_mm"] ** 2
         assert 100 * (a_no - a_fsi) / a_no == pytest.approx(far, abs=0.1)

@@ -382,7 +382,7 @@ def test_gel_failure_under_a_load_says_how_much_of_it_was_applied(gel, monkeypat
 
 
 class _PressingFluid(_QuietFluid):
-    """A uniform 2000 Pa on the gel: as a pure traction it shrinks the pH-7 shell off the wall (physics.md 4)."""
+    """A uniform 2000 Pa on the gel: as a pure traction it shrinks the pH-7 shell off the wall (docs/theory.md §4)."""
 
     def solve(self, profile, warm_start=True, *, tolerance=None):
         res = super().solve(profile, warm_start, tolerance=tolerance)

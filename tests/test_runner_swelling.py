@@ -35,7 +35,7 @@ def test_swelling_only_never_starts_openfoam(tmp_path, monkeypatch):
     st = outcome.results["stages"]
     assert [s["pH"] for s in st] == list(scene.stages.pH)
     assert all(s["flow_rate_no_fsi_m3s"] is None and s["radius_fsi_mm"] is None for s in st)
-    # the bonded shell swells a little less than free swelling (physics.md: up to ~1.8% below the paper's radii)
+    # the bonded shell swells a little less than free swelling (up to ~1.8% below the paper's radii, docs/theory.md §9)
     lam = free_swelling_stretch(GelMaterial(), [2.0, *scene.stages.pH])
     for s, free in zip(st, lam[1:] / lam[0], strict=True):
         assert 0.97 * free < s["radius_no_fsi_mm"] < free

@@ -15,7 +15,7 @@ MAT = GelMaterial()
 
 
 def donnan_residual(mat: GelMaterial, J, pH, eta):
-    """The electroneutrality equation exactly as written in physics.md, section 2."""
+    """The electroneutrality equation exactly as written in docs/theory.md §2."""
     n_h0 = MOLAR * 10.0 ** (-pH)
     n_p0 = mat.salt_vc
     n_m0 = n_p0 + n_h0

@@ -1,4 +1,4 @@
-"""The fluid side: OpenFOAM simpleFoam on an axisymmetric wedge around the gel (see physics.md 4-5).
+"""The fluid side: OpenFOAM simpleFoam on an axisymmetric wedge around the gel (docs/theory.md §5).
 
 ``FluidSolver(case_dir, ...).solve(profile)`` meshes the pipe around an (x, r) gel profile with a
 structured blockMesh (``cosim.foam.mesh``), runs simpleFoam from the ``foam_templates`` case and

@@ -6,7 +6,8 @@ can be copied onto the regenerated mesh as a warm start (the cheap equivalent of
 mapping); the gap between gel and wall (down to 2% of the pipe radius) gets a guaranteed number of
 cells across; and the mesh is body-fitted and graded to the gel and the wall. snappyHexMesh gives
 castellated, level-dependent layers in a 0.03 mm gap and a cell count that changes with the
-profile (physics.md also records a 2.8k-cell snappy mesh that blew up), so it is not used.
+profile (a 2.8k-cell snappy mesh of this geometry also blew up: kOmegaSST reported small residuals
+while its velocity reached 1e10 m/s), so it is not used.
 
 Layout in the (x, r) half plane (x = flow direction, core centre at the origin), five blocks::
 
