@@ -54,7 +54,7 @@ if TYPE_CHECKING:
     from solid import GelShellSolver
 
 __all__ = ["StageResult", "StageRun", "run_stage", "flow_numerics", "RESULT_FIELDS", "CLOSURE_GAP_FRACTION",
-           "flow_area_reduction", "json_value"]
+           "flow_area_reduction", "json_value", "touches_wall"]
 
 # A gap below this fraction of the pipe radius counts as a closed valve: no CFD, blocked-flow loads.
 CLOSURE_GAP_FRACTION = 0.01
@@ -101,6 +101,14 @@ class StageResult:
     solid_time_s: float | None = None
     wall_time_s: float | None = None
     outcome_detail: str | None = None  # why a stage is closed by FSI, has no steady state, or failed
+
+    def settle_outcome(self) -> None:
+        """The one home of the closed decision. A stage without a coupled state (no FSI, no flow, no swelling)
+        takes the unloaded gel's (``valve_closed_no_fsi``); then ``valve_closed`` holds exactly when the
+        outcome is "closed" (a failed or chattering coupling is not a closed valve)."""
+        if self.outcome is None:
+            self.outcome = "closed" if self.valve_closed_no_fsi else "open"
+        self.valve_closed = self.outcome == "closed"
 
     def non_finite(self) -> list[str]:
         """The fields that hold a non-finite number (a result that must not be written as a null)."""
@@ -171,15 +179,14 @@ def run_stage(run: StageRun) -> StageResult:
     res = StageResult(stage=stage.index, pH=stage.pH, fsi=stage.fsi, flow_model=stage.flow_model,
                       pressure_reference=run.scene.effects.pressure_reference if stage.fsi != "none" else None)
     profile = _swell(run, res)
+    res.valve_closed_no_fsi = touches_wall(profile, _pipe(run))
     if stage.flow:
         unloaded = run.gel.get_state() if stage.swelling else None
         first_load, driver = _flow_without_fsi(run, res, profile)
         if stage.fsi != "none" and stage.swelling:
             _coupled(run, res, profile, first_load, driver)
             run.gel.set_state(unloaded)  # the next stage continues from the traction-free state at this pH
-    if res.outcome is None:  # no FSI: the valve's state is the unloaded gel's
-        closed = res.valve_closed if stage.flow else gap_of(profile, _pipe(run)) <= CLOSURE_GAP_FRACTION * _pipe(run)
-        res.outcome = "closed" if closed else "open"
+    res.settle_outcome()
     res.wall_time_s = time.monotonic() - t0
     return res
 
@@ -209,6 +216,12 @@ def _rigid_profile(scene: Scene, n: int = 121) -> np.ndarray:
     return np.column_stack([a * np.cos(t), a * np.sin(t)])
 
 
+def touches_wall(profile: np.ndarray, pipe: float) -> bool:
+    """A gel outline (m) on the wall of a pipe of radius ``pipe`` (m): its gap at most CLOSURE_GAP_FRACTION of
+    the radius, the valve closed."""
+    return gap_of(profile, pipe) <= CLOSURE_GAP_FRACTION * pipe
+
+
 def _pipe(run: StageRun) -> float:
     return mm(run.scene.geometry.pipe_radius_mm)
 
@@ -216,8 +229,7 @@ def _pipe(run: StageRun) -> float:
 def _flow_without_fsi(run: StageRun, res: StageResult, profile: np.ndarray) -> tuple[FlowLoad, FlowDriver | None]:
     """Steps 2-3: the flow past the unloaded (rigid) gel, or a closed valve; its load and the flow driver."""
     stage, fl, pipe = run.stage, run.scene.fluid, _pipe(run)
-    if gap_of(profile, pipe) <= CLOSURE_GAP_FRACTION * pipe:
-        res.valve_closed_no_fsi = res.valve_closed = True
+    if res.valve_closed_no_fsi:
         res.flow_rate_no_fsi_m3s = res.max_velocity_no_fsi_ms = 0.0
         run.reporter.line(f"stage {stage.index}: the swollen gel reaches the wall; valve closed, no CFD")
         load = FlowLoad.blocked(inlet_pressure_pa=fl.inlet_pressure_pa, outlet_pressure_pa=fl.outlet_pressure_pa,
@@ -439,7 +451,7 @@ def _without_equilibrium(run: StageRun, res: StageResult, solid: GelSolid, itera
     evidence["closed_half"] = {"load": "the closed valve: upstream pressure up to the contact, downstream behind it",
                                "gap_mm": gap_of(closed_half, pipe) * 1e3, "profile": "profile_closed_half.csv",
                                "gel": "gel_closed_half.vtu"}
-    if gap_of(closed_half, pipe) > CLOSURE_GAP_FRACTION * pipe:
+    if not touches_wall(closed_half, pipe):
         ends("no_steady_state", f"{snap}, and the closed valve's load moves it off again (gap "
                                 f"{gap_of(closed_half, pipe) * 1e3:.4f} mm): the valve would chatter")
         return None
@@ -519,7 +531,7 @@ def _record_coupled(run: StageRun, res: StageResult, final_profile: np.ndarray, 
     res.far = flow_area_reduction(pipe, res.radius_no_fsi_mm * 1e-3, res.radius_fsi_mm * 1e-3)
     res.coupling_iterations = iterations
     res.converged = converged
-    if load.closed or gap_of(final_profile, pipe) <= CLOSURE_GAP_FRACTION * pipe:
+    if load.closed or touches_wall(final_profile, pipe):
         res.valve_closed, res.flow_rate_fsi_m3s, res.max_velocity_fsi_ms, res.far = True, 0.0, 0.0, 1.0
         res.drag_fsi_n = load.force
         return
@@ -579,8 +591,7 @@ class _IterationLog:
         # did the gel's answer to this load close the valve? (with entry["closed"], the load's own state:
         # the evidence of a chattering valve)
         pipe = _pipe(self.run)
-        entry["answer_closed"] = gap_of(np.asarray(self.run.gel.surface_points(), dtype=float), pipe) <= (
-            CLOSURE_GAP_FRACTION * pipe)
+        entry["answer_closed"] = touches_wall(np.asarray(self.run.gel.surface_points(), dtype=float), pipe)
         self.logged.append(entry)
         stop = None
         runaway = _runaway(self.run, entry)

@@ -204,3 +204,28 @@ def test_a_probe_that_fails_stops_the_search_not_the_run(tmp_path):
     assert closure["pH_fsi"] is None and "stopped" in closure["fsi_search_note"]
     assert "simpleFoam crashed" in closure["fsi_search_note"]
     assert closure["probes_fsi"][-1]["outcome"] == "failed"
+
+
+def test_a_swelling_only_gel_on_the_wall_is_closed_in_every_field(tmp_path):
+    """f = 1.0 swells the gel onto the wall (1.7 mm) without flow: outcome "closed" and both closed flags
+    agree (the flags used to stay false). A stage below the wall is open in every field too."""
+    scene = parse_scene(_scene("f1", [2.0, 4.15], gel={"f": 1.0}, effects={"flow": False, "fsi": "none"}))
+    outcome = run_scene(scene, tmp_path / "out")
+    assert outcome.error is None, outcome.error
+    low, high = json.loads((tmp_path / "out" / "results.json").read_text())["stages"]
+    assert high["radius_no_fsi_mm"] >= PIPE_MM * 0.99  # on the wall (the contact bounds it)
+    assert high["outcome"] == "closed" and high["valve_closed"] and high["valve_closed_no_fsi"]
+    assert low["radius_no_fsi_mm"] < PIPE_MM * 0.99
+    assert low["outcome"] == "open" and not low["valve_closed"] and not low["valve_closed_no_fsi"]
+
+
+@pytest.mark.parametrize("outcome, closed_no_fsi, closed_fsi", [
+    (None, True, False), (None, False, False), ("failed", False, True), ("no_steady_state", True, True),
+    ("closed", False, True), ("open", True, False)])
+def test_valve_closed_holds_exactly_when_the_outcome_is_closed(outcome, closed_no_fsi, closed_fsi):
+    from cosim.stage import StageResult
+
+    res = StageResult(stage=1, pH=5.0, outcome=outcome, valve_closed_no_fsi=closed_no_fsi, valve_closed=closed_fsi)
+    res.settle_outcome()
+    assert res.outcome == (outcome or ("closed" if closed_no_fsi else "open"))
+    assert res.valve_closed == (res.outcome == "closed")
