@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copyreg
+
 __all__ = ["show", "CosimError", "SceneError", "MeshError", "ConvergenceError", "SolverError", "FoamNotFoundError"]
 
 
@@ -12,9 +14,17 @@ def show(value: object, limit: int = 200) -> str:
 
 
 class CosimError(Exception):
-    """Base class of all errors raised by the framework; ``log``: the solver log that tells more, if any."""
+    """Base class of all errors raised by the framework; ``log``: the solver log that tells more, if any.
+
+    Every subclass crosses a process boundary intact (a sweep's worker, a Dask task): pickle rebuilds it
+    from its message and attributes, not by calling its ``__init__`` again with the one message (which
+    takes other arguments: the pool broke on a SceneError).
+    """
 
     log: str | None = None
+
+    def __reduce__(self):
+        return copyreg.__newobj__, (type(self), *self.args), dict(self.__dict__)
 
 
 class SceneError(CosimError, ValueError):

@@ -28,6 +28,7 @@ free-DOF tangent (``SolveInfo.path``), so a snap-through is seen, not guessed (d
 from __future__ import annotations
 
 import copy
+import copyreg
 import logging
 import os
 from collections.abc import Callable, Mapping
@@ -75,7 +76,15 @@ PathOutcome = Literal["equilibrium", "snapped", "no_equilibrium"]
 
 # ------------------------------------------------------------------------------------------------------
 # data
-class GelConvergenceError(Exception):
+class SolidError(Exception):
+    """Base of the gel solver's errors: each crosses a process boundary intact (a sweep's worker). Pickle
+    rebuilds it from its message and attributes instead of calling its ``__init__`` (keyword arguments)."""
+
+    def __reduce__(self):
+        return copyreg.__newobj__, (type(self), *self.args), dict(self.__dict__)
+
+
+class GelConvergenceError(SolidError):
     """Newton failed even after halving the continuation step; the solver keeps the last converged state.
 
     residual: the residual norm the last try ended with (above ``tolerance``, both in kT/v L^2);
@@ -386,7 +395,7 @@ class SolidState:
                    mu=None if mu is None else np.array(mu, dtype=float))
 
 
-class StepFailure(Exception):
+class StepFailure(SolidError):
     """A Newton solve did not converge (internal: triggers step halving); reason says what failed."""
 
     def __init__(self, residual: float, iterations: int = 0, reason: str = ""):

@@ -33,6 +33,7 @@ from skfem import Basis, ElementTriP1, LinearForm
 
 from .fem import (
     GelShellSolver,
+    SolidError,
     SolidState,
     StepFailure,
     SurfaceLoad,
@@ -76,7 +77,7 @@ SurfaceLoadHistory = Callable[[float], SurfaceLoad | None]
 """The load on the wetted surface at time t (s): pressure (with mu = v p) and shear; None: no load."""
 
 
-class KineticsConvergenceError(Exception):
+class KineticsConvergenceError(SolidError):
     """The time step fell below its floor (Newton kept failing); carries the time reached (s)."""
 
     def __init__(self, message: str, *, time_s: float, step_s: float):
