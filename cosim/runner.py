@@ -336,7 +336,11 @@ def _one_stage(scene: Scene, plan: Plan, out: Path, stage: StagePlan, progress: 
             return
     if check.outcome == "rerun":
         reporter.line(f"stage {stage.index}: {check.reason}; rerunning it")
-    sdir.mkdir(parents=True, exist_ok=True)
+    try:
+        sdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # e.g. a regular file where the stage directory goes: an output problem
+        raise OutputWriteError(f"cannot create the stage directory {sdir}: {exc.strerror or exc}; "
+                               "earlier results are kept") from exc
     before = casedir.snapshot(sdir)
     casedir.write_status(sdir, {"key": key, "status": "running", "results": None})
     progress.running = (sdir, key, stage)

@@ -157,3 +157,22 @@ def test_a_failed_stage_says_why_in_its_status_file(tmp_path, monkeypatch):
     assert done["outcome"] == "open" and failed["outcome"] == "failed" and failed["stage"] == 2
     assert "did not converge" in failed["outcome_detail"] and "/case/log.simpleFoam" in failed["outcome_detail"]
     assert failed["radius_no_fsi_mm"] is None and failed["converged"] is False
+
+
+def test_a_file_blocking_a_stage_directory_is_an_output_error(tmp_path, capsys):
+    """A regular file where OUT/stage-02-pH5.60/ goes: exit 4 naming that path (it was "solver failed", 3),
+    the finished stage kept."""
+    scene = tmp_path / "s.toml"
+    scene.write_text('name = "swell"\n[effects]\nflow = false\nfsi = "none"\n[stages]\npH = [4.15]\n')
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--mesh", "coarse", "-q"]) == 0
+    blocker = out / "stage-02-pH5.60"
+    blocker.write_text("not a directory\n")
+    scene.write_text('name = "swell"\n[effects]\nflow = false\nfsi = "none"\n[stages]\npH = [4.15, 5.6]\n')
+    capsys.readouterr()
+    assert main(["run", str(scene), "--out", str(out), "--mesh", "coarse", "-q", "--resume"]) == 4
+    err = capsys.readouterr().err
+    assert "output not written" in err and str(blocker) in err and "solver failed" not in err
+    assert blocker.read_text() == "not a directory\n"
+    stages = json.loads((out / "results.json").read_text())["stages"]
+    assert stages[0]["pH"] == 4.15 and stages[0]["outcome"] == "open"
