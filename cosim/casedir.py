@@ -34,10 +34,10 @@ import os
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
 
@@ -45,6 +45,7 @@ from .errors import CosimError, SceneError
 
 __all__ = [
     "atomic_write_text",
+    "atomic_write_with",
     "atomic_write_bytes",
     "prepare_output",
     "stage_dir_name",
@@ -104,6 +105,13 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     next to it (mkstemp alone makes 0600 files). A file rewritten gets that mode too, so results.json files
     that earlier versions left 0600 become readable again on the next write.
     """
+    atomic_write_with(path, lambda fh: fh.write(data))
+
+
+def atomic_write_with(path: Path, write: Callable[[BinaryIO], Any]) -> None:
+    """``write(fh)`` into a temporary file beside ``path``, then fsync and rename it over ``path``: a file
+    not written completely (a full disk midway) is removed and never replaces the one there. Any OSError
+    (full disk, quota, read-only file system, permissions) becomes an OutputWriteError naming ``path``."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -111,7 +119,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         try:
             os.fchmod(fd, 0o666 & ~_UMASK)
             with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
+                write(fh)
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, path)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from . import casedir
+
 __all__ = ["write_pvd", "export_fluid_vtu", "latest_fluid_mesh"]
 
 
@@ -13,7 +15,7 @@ def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> None:
     rows = "\n".join(f'    <DataSet timestep="{t:.10g}" part="0" file="{f}"/>' for t, f in entries)
     text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
             f"{rows}\n  </Collection>\n</VTKFile>\n")
-    Path(path).write_text(text)
+    casedir.atomic_write_text(Path(path), text)
 
 
 def latest_fluid_mesh(case: str | Path) -> Any:

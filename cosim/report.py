@@ -9,11 +9,13 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import casedir
 from .export import latest_fluid_mesh, write_pvd
 
 __all__ = [
@@ -26,6 +28,7 @@ __all__ = [
     "PNG_DPI",
     "paper_comparison_markdown",
     "render_stage",
+    "save_figure",
 ]
 
 _PAPER_CSV = """stage,pH,radius_no_fsi_mm,radius_fsi_mm,velocity_no_fsi,velocity_fsi,far_percent
@@ -81,9 +84,15 @@ def render_stage(stage_dir: str | Path, png: str | Path, *, caption: str = "") -
     plotter.camera.zoom(2.4)
     title = f"{stage_dir.name}: flow speed and deformed gel (mm)"
     plotter.add_text(f"{title}\n{caption}" if caption else title, font_size=10)
-    plotter.screenshot(str(png))
-    plotter.close()
-    return Path(png)
+    png = Path(png)
+    tmp = png.with_name(f".{png.name}.tmp.png")  # renamed over the figure when complete
+    try:
+        plotter.screenshot(str(tmp))
+        plotter.close()
+        os.replace(tmp, png)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return png
 
 
 def _load(out: Path) -> dict:
@@ -475,11 +484,20 @@ def _transient_figures(f: _Figures, out: Path) -> None:
         f.figs["transient_outlines"] = fig
 
 
+def save_figure(fig: Any, path: Path) -> None:
+    """``fig`` drawn into ``path`` (its format from the suffix, PNGs at PNG_DPI) atomically: into a temporary
+    file beside it, renamed over it when complete. A figure not written completely (a full disk midway) is
+    removed and never replaces a good one; the OSError becomes an OutputWriteError naming ``path``."""
+    path = Path(path)
+    casedir.atomic_write_with(path, lambda fh: fig.savefig(fh, format=path.suffix[1:], dpi=PNG_DPI))
+
+
 def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swelling=None) -> list[Path]:
     """Write the study's figures into ``figdir`` (default OUT/figures), each as PDF (vector) and PNG.
 
     Also writes the ParaView series of the stages (gel_stages.pvd, fluid_stages.pvd) into OUT and,
     when a stage kept its fluid case, a rendering of the last one. Returns the written figure paths.
+    Every file is written atomically (``save_figure``); OutputWriteError names the one the disk refused.
     """
     import matplotlib
     import matplotlib.pyplot as plt
@@ -491,11 +509,13 @@ def make_figures(out: str | Path, figdir: str | Path | None = None, *, free_swel
     # TrueType fonts in the PDF: text stays text (selectable, editable by a journal)
     with matplotlib.rc_context({"pdf.fonttype": 42, "ps.fonttype": 42}):
         for stem, fig in build_figures(out, free_swelling=free_swelling).items():
-            for suffix in (".pdf", ".png"):
-                path = figdir / f"{stem}{suffix}"
-                fig.savefig(path, dpi=PNG_DPI)
-                written.append(path)
-            plt.close(fig)
+            try:
+                for suffix in (".pdf", ".png"):
+                    path = figdir / f"{stem}{suffix}"
+                    save_figure(fig, path)
+                    written.append(path)
+            finally:
+                plt.close(fig)
     res = _load(out)
     st = res["stages"]
     dirs = _stage_dirs(out)

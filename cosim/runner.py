@@ -270,13 +270,22 @@ def _run_programme(scene: Scene, plan: Plan, out: Path, *, resume: bool, reporte
         error = error or exc
         results = _results_dict(scene, plan, [], {**extra, "complete": False})
     if error is None:
-        try:
-            from .report import make_figures
-
-            make_figures(out)
-        except Exception as exc:  # figures are a convenience; never lose results over them
-            reporter.line(f"figures not written: {exc}")
+        error = _figures(out, reporter)
     return RunOutcome(out=out, results=results, reused_stages=0, error=error)
+
+
+def _figures(out: Path, reporter: Reporter, **kwargs: Any) -> CosimError | None:
+    """Draw the run's figures (cosim.report.make_figures): a figure the disk refused (full, quota, read-only)
+    is removed and is the run's error (exit 4, results.json kept); a plotting problem costs only the figures."""
+    from .report import make_figures
+
+    try:
+        make_figures(out, **kwargs)
+    except OutputWriteError as exc:
+        return exc
+    except Exception as exc:  # figures are a convenience; never lose results over them
+        reporter.line(f"figures not written: {exc}")
+    return None
 
 
 def _kinetics_failures() -> tuple[type[Exception], ...]:
@@ -399,12 +408,7 @@ def _finish(scene: Scene, plan: Plan, out: Path, progress: _Progress, error: Cos
         error = error or exc
         results = _results_dict(scene, plan, progress.results, {**extra, "complete": False})
     if error is None:
-        try:
-            from .report import make_figures
-
-            make_figures(out, free_swelling=_free_swelling_curve(scene) if scene.effects.swelling else None)
-        except Exception as exc:  # figures are a convenience; never lose results over them
-            reporter.line(f"figures not written: {exc}")
+        error = _figures(out, reporter, free_swelling=_free_swelling_curve(scene) if scene.effects.swelling else None)
     return RunOutcome(out=out, results=results, reused_stages=progress.reused, error=error)
 
 
