@@ -319,7 +319,13 @@ def _cmd_sweep(args) -> int:
     rep = _reporter(args)
     rep.line(f"sweep '{sweep.name}': {len(sweep.scenes)} scene(s) on "
              + (f"scheduler {args.scheduler}" if args.scheduler else f"{args.jobs} local core(s)"))
-    rows = run_sweep(sweep, out, jobs=args.jobs, scheduler=args.scheduler, resume=not args.fresh, progress=rep)
+    try:
+        rows = run_sweep(sweep, out, jobs=args.jobs, scheduler=args.scheduler, resume=not args.fresh, progress=rep)
+    except KeyboardInterrupt:  # the workers are stopped; the summary says what finished (main: exit 130/143)
+        if (out / "sweep_summary.csv").is_file():
+            print(f"summary: {out / 'sweep_summary.csv'} (interrupted: the scenes that finished, and those that "
+                  "did not)")
+        raise
     print(f"summary: {out / 'sweep_summary.csv'} ({len(rows)} stage rows)")
     return EXIT_SOLVER if any(r.get("error") for r in rows) else EXIT_OK
 

@@ -26,6 +26,9 @@ import csv
 import io
 import itertools
 import json
+import os
+import threading
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -147,14 +150,24 @@ def _run_sweep_locked(sweep: Sweep, out: Path, *, jobs: int, scheduler: str | No
                      f"{outcome['reused']} reused" + (f", error: {outcome['error']}" if outcome["error"] else ""))
         _write_summary(out, sweep, _rows(sweep, done))  # a killed sweep keeps what finished
 
-    if scheduler:
-        _on_dask(sweep, out, scheduler, resume, finished)
-    elif jobs > 1:
-        _in_processes(sweep, out, jobs, resume, finished)
-    else:
-        for scene in sweep.scenes:
-            finished(scene, _guarded(scene, out, resume))
+    try:
+        if scheduler:
+            _on_dask(sweep, out, scheduler, resume, finished)
+        elif jobs > 1:
+            _in_processes(sweep, out, jobs, resume, finished)
+        else:
+            for scene in sweep.scenes:
+                finished(scene, _guarded(scene, out, resume))
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through the CLI: the workers are stopped already
+        for scene in sweep.scenes:  # the summary says what finished, and which scenes did not
+            done.setdefault(scene.name, _failed(INTERRUPTED))
+        _write_summary(out, sweep, _rows(sweep, done), figure=False)  # prompt: the figure takes seconds
+        raise
     return _rows(sweep, done)
+
+
+#: The error of a scene a sweep's interruption stopped (its finished stages are reused by the next run).
+INTERRUPTED = "interrupted before it finished (run the sweep again to continue it)"
 
 
 def _rows(sweep: Sweep, done: dict[str, dict]) -> list[dict]:
@@ -201,12 +214,18 @@ def concurrent_scenes(sweep: Sweep, jobs: int) -> int:
 
 
 def _pool_round(scenes, workers: int, out: Path, resume: bool, finished) -> list[Scene]:
-    """Run ``scenes`` on a pool of ``workers`` processes; return those whose result a broken pool lost."""
+    """Run ``scenes`` on a pool of ``workers`` processes; return those whose result a broken pool lost.
+
+    The workers die with this process (``_worker_init``); an interruption (KeyboardInterrupt: Ctrl-C, or
+    SIGTERM through the CLI) stops them at once instead of waiting for their scenes, and propagates.
+    """
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
     lost: list[Scene] = []
-    with ProcessPoolExecutor(max_workers=min(workers, len(scenes)), max_tasks_per_child=1) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(scenes)), max_tasks_per_child=1,
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    try:
         futures = {pool.submit(run_one, s.to_dict(), str(out / s.name), resume): s for s in scenes}
         for fut in as_completed(futures):
             scene = futures[fut]
@@ -216,7 +235,48 @@ def _pool_round(scenes, workers: int, out: Path, resume: bool, finished) -> list
                 lost.append(scene)
             except Exception as exc:
                 finished(scene, _failed(f"{type(exc).__name__}: {exc}"))
+    except BaseException:
+        _stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     return lost
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Runs first in every worker of the pool: the worker dies with the sweep. SIGKILL when its parent dies
+    (prctl PR_SET_PDEATHSIG on Linux, as cosim.foam.run does for OpenFOAM), an exit when the parent died
+    before that was set, and a watchdog thread on the parent's pid for what prctl misses (another system;
+    the parent thread that started the worker ending first). Its own OpenFOAM processes die with it."""
+    from .foam.run import _die_with_parent
+
+    set_death_signal = _die_with_parent(parent_pid)
+    if set_death_signal is not None:
+        set_death_signal()
+    elif os.getppid() != parent_pid:
+        os._exit(255)
+
+    def watchdog() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(255)
+
+    threading.Thread(target=watchdog, name="cosim-parent-watchdog", daemon=True).start()
+
+
+def _stop_workers(pool, grace_s: float = 5.0) -> None:
+    """End the pool's workers now (SIGTERM, SIGKILL after ``grace_s``) and cancel the scenes not started."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # the pool's own worker processes
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + grace_s
+    for proc in workers:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(5.0)
 
 
 def _on_dask(sweep: Sweep, out: Path, scheduler: str, resume: bool, finished) -> None:
@@ -236,7 +296,7 @@ def _on_dask(sweep: Sweep, out: Path, scheduler: str, resume: bool, finished) ->
                 finished(scene, _failed(f"{type(exc).__name__}: {exc}"))
 
 
-def _write_summary(out: Path, sweep: Sweep, rows: list[dict]) -> None:
+def _write_summary(out: Path, sweep: Sweep, rows: list[dict], *, figure: bool = True) -> None:
     if not rows:
         return
     buf = io.StringIO()
@@ -247,6 +307,8 @@ def _write_summary(out: Path, sweep: Sweep, rows: list[dict]) -> None:
         w.writerow({k: ("" if r.get(k) is None else r[k]) for k in fields})
     casedir.atomic_write_text(out / "sweep_summary.csv", buf.getvalue())
     casedir.atomic_write_text(out / "sweep_summary.json", json.dumps(rows, indent=2, allow_nan=False))
+    if not figure:
+        return
     try:
         _figure(out, sweep, rows)
     except Exception:  # a figure never costs the results
@@ -268,7 +330,7 @@ def _figure(out: Path, sweep: Sweep, rows: list[dict]) -> None:
     common = captions[0] if len(set(captions)) == 1 else None
     series = {"flow": [], "radius": []}
     for scene, vals, caption in zip(sweep.scenes, sweep.values, captions, strict=True):
-        mine = [r for r in rows if r["scene"] == scene.name]
+        mine = [r for r in rows if r["scene"] == scene.name and "pH" in r]  # a failed scene's row has none
         q = [r.get("flow_rate_fsi_m3s") if r.get("flow_rate_fsi_m3s") is not None else r.get("flow_rate_no_fsi_m3s")
              for r in mine]
         label = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in vals.items()) or scene.name

@@ -114,3 +114,86 @@ def test_sigkill_of_cosim_ends_mpirun_and_its_ranks(tmp_path):
         assert not still_alive(ranks, 15), "simpleFoam ranks outlived mpirun"
     finally:
         _cleanup(proc, tmp_path, ("mpirun", "simpleFoam"))
+
+
+# A sweep of gel-only scenes (no OpenFOAM): the first is short, the other two long enough (many stages) to be
+# stopped mid-way; their workers are python processes started with the test's directory as working directory.
+LONG_PH = ", ".join(f"{3.0 + 0.1 * i:.1f}" for i in range(26))
+SWEEP = f"""[sweep]
+name = "long"
+[grid]
+"stages.pH" = [[4.15], [{LONG_PH}], [{LONG_PH}]]
+[set]
+"effects.flow" = false
+"effects.fsi" = "none"
+"mesh.level" = "coarse"
+"""
+PYTHON = Path(sys.executable).name
+
+
+def _start_sweep(root: Path) -> subprocess.Popen:
+    (root / "sweep.toml").write_text(SWEEP)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
+    return subprocess.Popen([sys.executable, "-m", "cosim", "sweep", "sweep.toml", "--out", "out", "--jobs", "2"],
+                            cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _sweep_helpers(root: Path, proc: subprocess.Popen, timeout_s: float, running: str) -> list[int]:
+    """The sweep's other processes (two workers, the resource tracker) once the two scenes ``running`` (a
+    glob) have started their first stage."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, f"the sweep ended early: {proc.stderr.read()}"
+        helpers = [p for p in our_processes(PYTHON, root) if p != proc.pid]
+        if len(helpers) >= 3 and len(list((root / "out").glob(f"{running}/stage-01-*"))) == 2:
+            return helpers
+        time.sleep(0.2)
+    raise AssertionError(f"the sweep's workers never started: {our_processes(PYTHON, root)}")
+
+
+def _wait_for_file(path: Path, proc: subprocess.Popen, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        assert proc.poll() is None, f"the sweep ended early: {proc.stderr.read()}"
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.2)
+
+
+def test_sigkill_of_a_sweep_ends_its_workers_and_the_resource_tracker(tmp_path):
+    """The workers and the pool's resource tracker kept running (PPID 1) until their scenes finished."""
+    proc = _start_sweep(tmp_path)
+    try:
+        helpers = _sweep_helpers(tmp_path, proc, 240, "long-00[01]")
+        proc.kill()
+        proc.wait(30)
+        assert not still_alive(helpers, 10), "the sweep's processes outlived its SIGKILL"
+        assert not still_alive(our_processes(PYTHON, tmp_path), 5)
+    finally:
+        proc.stdout.close()
+        _cleanup(proc, tmp_path, (PYTHON,))
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_sigterm_or_sigint_stops_a_sweep_promptly_with_the_summary_of_what_finished(tmp_path, sig, code):
+    """SIGTERM waited for the running scenes (tens of seconds) and wrote no summary of them."""
+    import json
+
+    proc = _start_sweep(tmp_path)
+    try:
+        _wait_for_file(tmp_path / "out" / "sweep_summary.json", proc, 300)  # the short scene finished
+        helpers = _sweep_helpers(tmp_path, proc, 120, "long-00[12]")
+        signalled = time.monotonic()
+        proc.send_signal(sig)
+        assert proc.wait(20) == code
+        assert time.monotonic() - signalled < 15, "the sweep did not stop promptly"
+        assert not still_alive(helpers, 10), "the sweep's processes outlived its end"
+        assert not still_alive(our_processes(PYTHON, tmp_path), 5)
+        rows = {r["scene"]: r for r in json.loads((tmp_path / "out" / "sweep_summary.json").read_text())}
+        assert rows["long-000"]["error"] is None and rows["long-000"]["pH"] == 4.15
+        for name in ("long-001", "long-002"):
+            assert rows[name]["error"].startswith("interrupted"), rows[name]
+        assert "sweep_summary.csv" in proc.stdout.read()
+        assert "interrupted" in proc.stderr.read()
+    finally:
+        proc.stdout.close()
+        _cleanup(proc, tmp_path, (PYTHON,))

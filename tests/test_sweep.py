@@ -123,3 +123,27 @@ def test_serial_sweeps_need_no_dask_and_multi_process_fluids_reserve_cores(tmp_p
     two = parse_sweep({**GEL_SWEEP, "set": {"fluid.processes": 2, "mesh.level": "coarse"}})
     assert concurrent_scenes(two, 4) == 2 and concurrent_scenes(two, 3) == 1 and concurrent_scenes(two, 1) == 1
     assert concurrent_scenes(parse_sweep(GEL_SWEEP), 8) == 3
+
+
+def test_a_scene_refused_for_bad_input_in_a_worker_reports_its_own_input_error(tmp_path):
+    """A scene whose directory holds a user's files is refused in its worker (SceneError): with --jobs 2 its
+    row says so in one line (the error could not be rebuilt in the parent, the pool broke and the row said
+    "its worker process died") and the other scene finishes."""
+    from cosim.ownership import claim
+
+    f = tmp_path / "sweep.toml"
+    f.write_text('[sweep]\nname = "s"\n[grid]\n"gel.Nv" = [1e-3, 2e-3]\n[set]\n"effects.flow" = false\n'
+                 '"effects.fsi" = "none"\n"mesh.level" = "coarse"\n"stages.pH" = [5.0]\n')
+    out = tmp_path / "out"
+    claim(out, "sweep", field="--out").release()  # the sweep's directory, from an earlier run
+    mine = out / "s-001"  # where the second scene goes: a directory of the user's
+    mine.mkdir()
+    (mine / "notes.txt").write_text("the user's own file\n")
+    assert main(["sweep", str(f), "--out", str(out), "--jobs", "2", "--quiet"]) == 3
+    rows = {r["scene"]: r for r in json.loads((out / "sweep_summary.json").read_text())}
+    assert rows["s-000"]["error"] is None and rows["s-000"]["radius_no_fsi_mm"] > 1.0
+    error = rows["s-001"]["error"]
+    assert error.startswith("SceneError: --out") and str(mine) in error and "\n" not in error, error
+    assert "worker process died" not in error
+    assert sorted(mine.iterdir()) == [mine / "notes.txt"]
+    assert (mine / "notes.txt").read_text() == "the user's own file\n"
