@@ -83,8 +83,11 @@ def test_gel_only_past_closure_to_pH14_stays_in_the_pipe(gel, wall, tmp_path, mo
     assert np.all(radii <= PIPE_MM + CONTACT_TOL_MM), radii
     assert np.all(np.diff(radii) >= -CONTACT_TOL_MM), radii  # swelling grows with pH (or stays at the wall)
     assert (radii[-1] > PIPE_MM - CONTACT_TOL_MM) == wall, radii
-    # no valve without flow: swelling-only scenes never report one
-    assert not any(s["valve_closed"] for s in st)
+    # one closed decision: a gel on the wall is a closed valve in the outcome and both flags (the flags
+    # used to stay false beside outcome "closed")
+    for s in st:
+        assert s["valve_closed"] == s["valve_closed_no_fsi"] == (s["outcome"] == "closed"), s
+    assert st[-1]["valve_closed"] == wall
 
 
 def test_flow_scene_past_closure_reports_closed_valve_without_cfd(tmp_path, monkeypatch):
