@@ -279,13 +279,22 @@ def _run_programme(scene: Scene, plan: Plan, out: Path, *, resume: bool, reporte
         error = error or exc
         results = _results_dict(scene, plan, [], {**extra, "complete": False})
     if error is None:
-        try:
-            from .report import make_figures
-
-            make_figures(out)
-        except Exception as exc:  # figures are a convenience; never lose results over them
-            reporter.line(f"figures not written: {exc}")
+        error = _figures(out, reporter)
     return RunOutcome(out=out, results=results, reused_stages=0, error=error)
+
+
+def _figures(out: Path, reporter: Reporter, **kwargs: Any) -> CosimError | None:
+    """Draw the run's figures (cosim.report.make_figures): a figure the disk refused (full, quota, read-only)
+    is removed and is the run's error (exit 4, results.json kept); a plotting problem costs only the figures."""
+    from .report import make_figures
+
+    try:
+        make_figures(out, **kwargs)
+    except OutputWriteError as exc:
+        return exc
+    except Exception as exc:  # figures are a convenience; never lose results over them
+        reporter.line(f"figures not written: {exc}")
+    return None
 
 
 def _kinetics_failures() -> tuple[type[Exception], ...]:
@@ -346,7 +355,11 @@ def _one_stage(scene: Scene, plan: Plan, out: Path, stage: StagePlan, progress: 
             return
     if check.outcome == "rerun":
         reporter.line(f"stage {stage.index}: {check.reason}; rerunning it")
-    sdir.mkdir(parents=True, exist_ok=True)
+    try:
+        sdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # e.g. a regular file where the stage directory goes: an output problem
+        raise OutputWriteError(f"cannot create the stage directory {sdir}: {exc.strerror or exc}; "
+                               "earlier results are kept") from exc
     before = casedir.snapshot(sdir)
     casedir.write_status(sdir, {"key": key, "status": "running", "results": None})
     progress.running = (sdir, key, stage)
@@ -405,12 +418,7 @@ def _finish(scene: Scene, plan: Plan, out: Path, progress: _Progress, error: Cos
         error = error or exc
         results = _results_dict(scene, plan, progress.results, {**extra, "complete": False})
     if error is None:
-        try:
-            from .report import make_figures
-
-            make_figures(out, free_swelling=_free_swelling_curve(scene) if scene.effects.swelling else None)
-        except Exception as exc:  # figures are a convenience; never lose results over them
-            reporter.line(f"figures not written: {exc}")
+        error = _figures(out, reporter, free_swelling=_free_swelling_curve(scene) if scene.effects.swelling else None)
     return RunOutcome(out=out, results=results, reused_stages=progress.reused, error=error)
 
 
