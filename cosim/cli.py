@@ -108,17 +108,22 @@ def _cmd_run(args) -> int:
         raise _InputError("cosim run: --resume and --fresh exclude each other")
     outcome = run_scene(scene, out, resume=args.resume, fresh=args.fresh, reporter=_reporter(args))
     started = (out / "run.json").exists()
-    if not args.quiet and started and outcome.results.get("transient"):
+    # -q silences the progress only: the results and the errors are printed all the same
+    if started and outcome.results.get("transient"):
         _print_transient(outcome.results["transient"])
         print(f"results: {out / 'results.json'}, {out / 'transient.csv'}")
-    elif not args.quiet and started and scene.transient is None:
+    elif started and scene.transient is None:
         _print_table(outcome.results)
         print(f"results: {out / 'results.json'}  ({outcome.reused_stages} stage(s) reused)")
+    if isinstance(outcome.error, SceneError):  # an input the run found unusable (a gel beyond the wall at t = 0)
+        print(f"cosim: error: {_one_line(outcome.error)}", file=sys.stderr)
+        return EXIT_INPUT
     if outcome.error is not None:
         from .casedir import OutputWriteError
 
         output = isinstance(outcome.error, OutputWriteError)
-        print(f"cosim: {'output not written' if output else 'solver failed'}: {outcome.error}", file=sys.stderr)
+        print(f"cosim: {'output not written' if output else 'solver failed'}: "
+              f"{_one_line(outcome.error) if output else outcome.error}", file=sys.stderr)
         if started:
             done = sum(1 for r in outcome.results.get("stages", []) if r and r.get("outcome") != "failed")
             print(f"cosim: {done} finished stage(s) are kept in {out}; rerun with --resume to continue",
@@ -163,14 +168,24 @@ def _print_table(results: dict) -> None:
     print(figure_caption(results))  # the mesh level and the load transfer the numbers above belong to
 
 
+def _with_core(scene: Scene, core: str | None) -> Scene:
+    """The scene with ``--core`` (validated again: a bonded core must suit the gel mesh)."""
+    if core is None or core == scene.gel.core:
+        return scene
+    try:
+        return scene.replace("gel", core=core)
+    except SceneError as exc:
+        raise SceneError("--core", str(exc)) from None
+
+
 def _cmd_swell(args) -> int:
     if args.to_ph is not None or args.until is not None:
         return _cmd_swell_transient(args)
     for i, pH in enumerate(args.ph):
         if not 0.0 <= pH <= 14.0:
             raise SceneError(f"--ph[{i}]", f"pH {pH!r} is outside [0, 14]")
-    scene = _scene_with_overrides(args)
-    core = args.core or scene.gel.core
+    scene = _with_core(_scene_with_overrides(args), args.core)
+    core = scene.gel.core
     geo = scene.geometry
     from solid import swell_table
 
@@ -201,8 +216,8 @@ def _cmd_swell_transient(args) -> int:
             raise SceneError(name, f"pH {pH!r} is outside [0, 14]")
     if not args.until > 0.0:
         raise SceneError("--until", f"the duration must be positive (s), got {args.until!r}")
-    scene = _scene_with_overrides(args)
-    core = args.core or scene.gel.core
+    scene = _with_core(_scene_with_overrides(args), args.core)
+    core = scene.gel.core
     geo = scene.geometry
     from solid import GelConvergenceError
     from solid.kinetics import KineticsConvergenceError, swelling_transient
@@ -315,6 +330,10 @@ def _cmd_sweep(args) -> int:
     sweep = load_sweep(args.sweep)
     if args.jobs < 1:
         raise SceneError("--jobs", f"must be at least 1, got {args.jobs}")
+    if args.scheduler:  # before --out is claimed: an input error writes nothing
+        from .sweep import require_dask
+
+        require_dask()
     out = Path(args.out or f"runs/{sweep.name}")
     rep = _reporter(args)
     rep.line(f"sweep '{sweep.name}': {len(sweep.scenes)} scene(s) on "
@@ -328,6 +347,9 @@ def _cmd_accuracy(args) -> int:
     from .accuracy import accuracy_study, figure, table_markdown, write_csv
 
     scene = _scene_with_overrides(args)
+    if not scene.effects.flow:
+        raise SceneError("effects.flow", "the accuracy study measures the flow (flow rate, FAR, speeds) against "
+                                         "the mesh; this scene has flow = false (its gel alone: cosim swell)")
     for i, st in enumerate(args.stages):
         if not 1 <= st <= len(scene.stages.pH):
             raise SceneError(f"--stages[{i}]", f"stage {st} is not in 1..{len(scene.stages.pH)}")
@@ -343,12 +365,18 @@ def _cmd_accuracy(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from .report import make_figures
+    from .report import check_results, make_figures
 
     out = Path(args.out)
     if not (out / "results.json").is_file():
         raise SceneError("OUT", f"{out} has no results.json; run `cosim run --out {out}` first")
-    for path in make_figures(out, args.figures):
+    check_results(out / "results.json")
+    try:
+        paths = make_figures(out, args.figures)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:  # a field check_results missed
+        raise SceneError("OUT", f"{out / 'results.json'} is not a results file cosim can draw "
+                                f"({type(exc).__name__}: {exc})") from None
+    for path in paths:
         print(path)
     return EXIT_OK
 
@@ -516,6 +544,42 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(exc: BaseException | str) -> str:
+    """An error message on one line: line breaks and other control characters escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(exc))
+
+
+def _solver_failures() -> tuple[type[Exception], ...]:
+    from solid import GelConvergenceError
+    from solid.kinetics import KineticsConvergenceError
+
+    return (GelConvergenceError, KineticsConvergenceError)
+
+
+def _os_failure(exc: OSError) -> int:
+    """Exit 4 for an OS error no command turned into a message: one line; when it is standard output that
+    failed, it is replaced by /dev/null so that the interpreter's last flush does not fail again."""
+    import errno
+    import os
+
+    stdout = exc.errno in (errno.EPIPE, errno.ENOSPC, errno.EIO, errno.EBADF) and exc.filename is None
+    if stdout:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass
+    if exc.errno == errno.EPIPE:  # the reader went away (cosim plan | head -1): nothing to tell it
+        return EXIT_OUTPUT
+    where = "standard output" if stdout else (exc.filename or "output")
+    try:
+        print(f"cosim: output not written: {_one_line(where)}: {exc.strerror or exc}", file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+    return EXIT_OUTPUT
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM (a scheduler's time limit, ``kill``): unwinds like Ctrl-C so running OpenFOAM jobs are stopped."""
 
@@ -534,16 +598,23 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(args, "command", None):
             parser.print_help()
             return EXIT_INPUT
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()  # a full or closed standard output fails here, not at the interpreter's exit
+        return code
     except (_InputError, SceneError) as exc:
-        print(f"cosim: error: {exc}", file=sys.stderr)
+        print(f"cosim: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
     except OutputWriteError as exc:
-        print(f"cosim: output not written: {exc}", file=sys.stderr)
+        print(f"cosim: output not written: {_one_line(exc)}", file=sys.stderr)
         return EXIT_OUTPUT
     except CosimError as exc:
         print(f"cosim: solver failed: {exc}", file=sys.stderr)
         return EXIT_SOLVER
+    except _solver_failures() as exc:  # the gel's own solvers (cosim swell; a run wraps them itself)
+        print(f"cosim: solver failed: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_SOLVER
+    except OSError as exc:  # standard output closed (| head) or full (/dev/full), or another write
+        return _os_failure(exc)
     except KeyboardInterrupt as exc:
         print("cosim: interrupted; finished stages are kept (rerun with --resume)", file=sys.stderr)
         return 143 if isinstance(exc, _Terminated) else 130

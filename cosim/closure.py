@@ -75,7 +75,7 @@ def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3,
         lo, lo_state = p, gel.get_state()
     if hi is None:
         return None
-    while hi - lo > tol:
+    while hi - lo > tol and _shrinks(lo, hi):
         mid = 0.5 * (lo + hi)
         gel.set_state(lo_state)
         gel.solve(mid)
@@ -218,7 +218,7 @@ def closure_fsi(scene: Scene, out: Path, gel: Any, start_pH: float, *, reporter:
         result.note = f"the coupled valve stays open up to pH {cfg.max_pH:g} (closure.max_pH)"
         return result
     closed_state = probe.closed_state
-    while hi - lo > cfg.tolerance_pH:
+    while hi - lo > cfg.tolerance_pH and _shrinks(lo, hi):
         mid = 0.5 * (lo + hi)
         gel.set_state(lo_state)
         res = probe(mid)
@@ -234,6 +234,12 @@ def closure_fsi(scene: Scene, out: Path, gel: Any, start_pH: float, *, reporter:
     if cfg.reopen:
         _reopen(scene, probe, result, hi, closed_state, start_pH)
     return result
+
+
+def _shrinks(lo: float, hi: float) -> bool:
+    """Whether bisecting [lo, hi] still gives a new point strictly inside it (in floating point)."""
+    mid = 0.5 * (lo + hi)
+    return lo < mid < hi
 
 
 def _stopped(result: ClosureSearchResult, res: StageResult, open_pH: float) -> ClosureSearchResult:
@@ -266,7 +272,7 @@ def _reopen(scene: Scene, probe: _Prober, result: ClosureSearchResult, closed_pH
     if lo is None:
         result.note = f"the closed valve stays closed down to pH {floor_pH:g} (the last stage's)"
         return
-    while hi - lo > cfg.tolerance_pH:
+    while hi - lo > cfg.tolerance_pH and _shrinks(lo, hi):
         mid = 0.5 * (lo + hi)
         res = probe(mid, start=hi_state, direction="reopening")
         if res.outcome == "failed":

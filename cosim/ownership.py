@@ -101,6 +101,7 @@ def check_output_path(path: Path, field: str, *, foam: bool = True) -> Path:
     a dangling symlink, a component that is a file, a place that is not writable.
     """
     path = Path(os.path.abspath(path))
+    _check_length(path, field)
     bad = sorted({c for c in str(path) if (foam and c in _FORBIDDEN) or not c.isprintable()})
     if bad:
         shown = ", ".join(repr(c) for c in bad)
@@ -129,6 +130,27 @@ def check_output_path(path: Path, field: str, *, foam: bool = True) -> Path:
     except OSError as exc:
         raise SceneError(field, f"{_short(path)} is not writable ({_short(base)}: {exc.strerror or exc})") from None
     return path
+
+
+#: Longest output path, bytes: PATH_MAX (4096 on Linux, with its NUL) less room for the files cosim writes
+#: inside it (stage directories, OpenFOAM cases and their logs).
+MAX_PATH_BYTES = 4095 - 256
+#: Longest path component, bytes (NAME_MAX of Linux file systems).
+MAX_NAME_BYTES = 255
+
+
+def _check_length(path: Path, field: str) -> None:
+    """SceneError when ``path`` or one of its components is longer than the file system takes (ENAMETOOLONG),
+    before anything is looked up or created."""
+    size = len(os.fsencode(str(path)))
+    if size > MAX_PATH_BYTES:
+        raise SceneError(field, f"{_short(path)} is {size} bytes long; an output path may have at most "
+                                f"{MAX_PATH_BYTES} (the system's limit is 4095, less room for the files inside)")
+    for part in path.parts:
+        size = len(os.fsencode(part))
+        if size > MAX_NAME_BYTES:
+            raise SceneError(field, f"{_short(path)} has a component of {size} bytes ({_short(Path(part), 60)}); "
+                                    f"a file name may have at most {MAX_NAME_BYTES}")
 
 
 def claim(path: Path, kind: str, *, fresh: bool = False, field: str = "--out", meta: dict | None = None,
@@ -297,5 +319,6 @@ def _output_error(exc: OSError, path: Path) -> OutputWriteError:
 
 
 def _short(path: Path, limit: int = 200) -> str:
-    text = str(path)
+    """``path`` for a message: on one line (control characters escaped), cut to ``limit`` characters."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(path))
     return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -17,6 +17,7 @@ import numpy as np
 from .export import latest_fluid_mesh, write_pvd
 
 __all__ = [
+    "check_results",
     "paper_table",
     "make_figures",
     "build_figures",
@@ -88,6 +89,51 @@ def render_stage(stage_dir: str | Path, png: str | Path, *, caption: str = "") -
 
 def _load(out: Path) -> dict:
     return json.loads((Path(out) / "results.json").read_text())
+
+
+#: Largest results.json read by ``check_results`` (a programme's series are a few MB).
+MAX_RESULTS_BYTES = 1 << 28
+#: The stage fields the figures draw: numbers or null.
+_STAGE_NUMBERS = ("pH", "radius_no_fsi_mm", "radius_fsi_mm", "far", "max_velocity_no_fsi_ms",
+                  "max_velocity_fsi_ms", "flow_rate_no_fsi_m3s", "flow_rate_fsi_m3s")
+
+
+def check_results(path: Path) -> dict:
+    """``path`` read as a results.json written by ``cosim run``; SceneError naming OUT when it is not one
+    (foreign, corrupt or truncated): JSON, an object with a list of stage objects whose drawn fields are
+    numbers (pH always), a ``transient`` entry an object with its series."""
+    from .errors import SceneError, show
+
+    def refuse(why: str) -> SceneError:
+        return SceneError("OUT", f"{show(str(path))} is not a results file of cosim run: {why}")
+
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_RESULTS_BYTES + 1)
+    except OSError as exc:
+        raise refuse(f"unreadable ({exc.strerror or exc})") from None
+    if len(raw) > MAX_RESULTS_BYTES:
+        raise refuse(f"larger than {MAX_RESULTS_BYTES >> 20} MiB")
+    try:
+        res = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise refuse(f"not JSON (truncated or corrupt: {show(str(exc))[1:-1]})") from None
+    if not isinstance(res, dict) or not isinstance(res.get("stages"), list):
+        raise refuse("no list of stages")
+    for i, st in enumerate(res["stages"]):
+        if not isinstance(st, dict) or not _number(st.get("pH")):
+            raise refuse(f"stage {i + 1} is not an object with a pH")
+        for key in _STAGE_NUMBERS:
+            if st.get(key) is not None and not _number(st[key]):
+                raise refuse(f"stage {i + 1}'s {key} is not a number")
+    tr = res.get("transient")
+    if tr is not None and not (isinstance(tr, dict) and isinstance(tr.get("series"), dict)):
+        raise refuse("its transient entry has no series")
+    return res
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _stage_dirs(out: Path) -> list[Path]:

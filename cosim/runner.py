@@ -26,7 +26,7 @@ from .bridge import FluidFactory, fluid_solver, gel_material, gel_solver
 from .casedir import OutputWriteError
 from .closure import closure_summary
 from .coupling import Accelerator, make_accelerator
-from .errors import ConvergenceError, CosimError, SolverError
+from .errors import ConvergenceError, CosimError, SceneError, SolverError
 from .plan import Plan, StagePlan, TransientPlan, make_plan
 from .progress import Reporter
 from .scene import Scene, scene_to_toml
@@ -253,8 +253,9 @@ def _run_programme(scene: Scene, plan: Plan, out: Path, *, resume: bool, reporte
         error = _os_error(exc)
     except _kinetics_failures() as exc:
         error = ConvergenceError(f"gel kinetics: {exc}", reached={"time_s": getattr(exc, "time_s", None)})
-    if error is not None:
-        reporter.line(f"stopped: {error}; rerun with --resume to continue from the last checkpoint")
+    if error is not None:  # bad input found while running (the gel beyond the wall at t = 0): nothing to resume
+        advice = "" if isinstance(error, SceneError) else "; rerun with --resume to continue from the last checkpoint"
+        reporter.line(f"stopped: {error}{advice}")
         extra["error"] = str(error).splitlines()[0]
     else:
         extra["complete"] = True

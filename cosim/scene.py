@@ -54,6 +54,8 @@ __all__ = [
     "MESH_LEVELS",
     "load_scene",
     "parse_scene",
+    "read_input_text",
+    "read_toml",
     "default_scene",
     "scene_to_toml",
     "check_name",
@@ -279,6 +281,10 @@ _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("mesh", "solid_level"): ("",) + MESH_LEVELS,
 }
 
+#: The shortest pH segment of a programme, s (between step times, and from the last one to until_s): the gel's
+#: time steps stay resolvable in floating point (t + dt > t) up to until_s = 1e9 s.
+MIN_SEGMENT_S = 1e-3
+
 # (section, key): (lower, upper, lower_inclusive, upper_inclusive)
 _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("geometry", "core_radius_mm"): (0.0, math.inf, False, False),
@@ -299,14 +305,16 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
     ("coupling", "max_iterations"): (1, 10000, True, True),
     ("coupling", "reuse_stages"): (0, 100, True, True),
-    ("closure", "step_pH"): (0.0, 7.0, False, True),
-    ("closure", "tolerance_pH"): (0.0, 1.0, False, True),
+    # each closure probe is a coupled stage: a step or a tolerance below these would take thousands of them
+    ("closure", "step_pH"): (1e-3, 7.0, True, True),
+    ("closure", "tolerance_pH"): (1e-6, 1.0, True, True),
     ("closure", "max_pH"): (0.0, 14.0, True, True),
     ("transient", "initial_pH"): (0.0, 14.0, True, True),
     ("transient", "step_times_s"): (0.0, 1e9, True, False),
-    ("transient", "until_s"): (0.0, 1e9, False, True),
+    ("transient", "until_s"): (MIN_SEGMENT_S, 1e9, True, True),
     ("transient", "outputs"): (1, 10000, True, True),
-    ("transient", "resolve_um"): (0.0, 1e4, False, True),
+    # below 0.1 nm the flow is solved after every gel step anyway
+    ("transient", "resolve_um"): (1e-4, 1e4, True, True),
     ("transient", "rtol"): (1e-8, 0.1, True, True),
     # the gel's parameters: the material's own table (one source for the scene check and the solver)
     **{("gel", name): bounds for name, bounds in MATERIAL_RANGES.items()},
@@ -314,6 +322,13 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
 
 #: Scene (and sweep) names: they become directory names, so a safe set only.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+#: Largest integer a number field accepts: far above every range, and its float is finite.
+_LARGEST_INT = 10**300
+#: What the gel mesher can build for a bonded core (solid.mesh.shell_mesh): the core radius as a fraction
+#: of the gel radius. Below the lower bound the log-polar shell's innermost cells underflow (scikit-fem's
+#: "Zero Jacobian determinant" at 1e-300); above the upper one the shell is thinner than 1% of its radius and
+#: its one layer of cells too flat for the isoparametric map (at 0.9999 its inversion does not converge).
+CORE_RATIO_RANGE = (1e-6, 0.99)
 #: Largest scene file read (a scene is a few hundred bytes; this stops /dev/zero and the like).
 MAX_SCENE_BYTES = 1 << 20
 
@@ -327,6 +342,8 @@ def _check_number(where: str, value: Any, want_int: bool) -> float | int:
     if isinstance(value, bool) or not isinstance(value, int | float):
         kind = "an integer" if want_int else "a number"
         raise SceneError(where, f"expected {kind}, got {type(value).__name__} {show(value)}")
+    if isinstance(value, int) and abs(value) > _LARGEST_INT:  # a float of it would overflow (OverflowError)
+        raise SceneError(where, f"{_digits(value)} is too large for any field (at most {_LARGEST_INT:.0e})")
     if want_int and not isinstance(value, int):
         if not float(value).is_integer():
             raise SceneError(where, f"expected an integer, got {show(value)}")
@@ -334,6 +351,11 @@ def _check_number(where: str, value: Any, want_int: bool) -> float | int:
     if not math.isfinite(value):
         raise SceneError(where, f"must be finite, got {show(value)}")
     return value if want_int else float(value)
+
+
+def _digits(value: int) -> str:
+    """A huge integer shown by its size (its decimal text may exceed Python's conversion limit)."""
+    return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
 
 
 def _check_range(section: str, key: str, value: float, index: int | None = None) -> None:
@@ -421,6 +443,8 @@ def _check_consistency(scene: Scene) -> None:
             "geometry.core_radius_mm",
             f"core radius {g.core_radius_mm} mm must be smaller than gel radius {g.gel_radius_mm} mm",
         )
+    if scene.gel.core == "bonded":
+        _check_core_ratio(g)
     if not g.gel_radius_mm < g.pipe_radius_mm:
         raise SceneError(
             "geometry.gel_radius_mm",
@@ -454,6 +478,22 @@ def _check_consistency(scene: Scene) -> None:
         _check_programme(scene)
 
 
+def _check_core_ratio(g: Geometry) -> None:
+    """The bonded gel's shell must be one the mesher can build: CORE_RATIO_RANGE of the gel radius."""
+    lo, hi = CORE_RATIO_RANGE
+    ratio = g.core_radius_mm / g.gel_radius_mm
+    if ratio < lo:
+        raise SceneError("geometry.core_radius_mm", f"core radius {show(g.core_radius_mm)} mm is below {lo:g} of the "
+                                                    f"gel radius {show(g.gel_radius_mm)} mm: the gel mesh's cells at "
+                                                    "the core would be degenerate; for a gel without a core use "
+                                                    "gel.core = 'none'")
+    if ratio > hi:
+        raise SceneError("geometry.core_radius_mm", f"core radius {show(g.core_radius_mm)} mm leaves a gel shell "
+                                                    f"thinner than {1 - hi:.0%} of the gel radius "
+                                                    f"{show(g.gel_radius_mm)} mm, too thin for the gel mesh (its "
+                                                    f"cells degenerate); the core may be at most {hi:g} of it")
+
+
 def _check_programme(scene: Scene) -> None:
     """The [transient] table's fields against each other and against the effects it needs."""
     pr, eff = scene.transient, scene.effects
@@ -466,12 +506,13 @@ def _check_programme(scene: Scene) -> None:
         raise SceneError("transient.step_times_s[0]", f"the first step is at t = 0 (the gel starts at the "
                                                       f"equilibrium at initial_pH), got {show(pr.step_times_s[0])}")
     for i in range(1, len(pr.step_times_s)):
-        if not pr.step_times_s[i] > pr.step_times_s[i - 1]:
-            raise SceneError(f"transient.step_times_s[{i}]", f"{show(pr.step_times_s[i])} s must come after "
-                                                             f"{show(pr.step_times_s[i - 1])} s (increasing times)")
-    if not pr.step_times_s[-1] < pr.until_s:
-        raise SceneError("transient.until_s", f"{show(pr.until_s)} s must come after the last step time "
-                                              f"{show(pr.step_times_s[-1])} s")
+        if not pr.step_times_s[i] >= pr.step_times_s[i - 1] + MIN_SEGMENT_S:
+            raise SceneError(f"transient.step_times_s[{i}]", f"{show(pr.step_times_s[i])} s must come at least "
+                                                             f"{MIN_SEGMENT_S:g} s after {show(pr.step_times_s[i - 1])}"
+                                                             " s (increasing times)")
+    if not pr.until_s >= pr.step_times_s[-1] + MIN_SEGMENT_S:
+        raise SceneError("transient.until_s", f"{show(pr.until_s)} s must come at least {MIN_SEGMENT_S:g} s after "
+                                              f"the last step time {show(pr.step_times_s[-1])} s")
     previous = pr.initial_pH
     for i, pH in enumerate(pr.step_pH):
         if pH == previous:
@@ -520,42 +561,54 @@ def _check_flow_scales(scene: Scene) -> None:
                                          "use SI values of ordinary size")
 
 
-def _read_scene_text(path: str | Path) -> tuple[str, str]:
-    """The text of a scene file, or of standard input for ``-``; at most MAX_SCENE_BYTES, BOM dropped."""
+def read_input_text(path: str | Path, field: str = "scene", what: str = "a scene file") -> tuple[str, str]:
+    """The text of an input file (a scene, a sweep), or of standard input for ``-``: at most MAX_SCENE_BYTES
+    (``/dev/zero`` and the like stop there), UTF-8 with the BOM dropped, universal newlines. Returns (where,
+    text); SceneError naming ``field`` otherwise (a directory, a missing or unreadable file, other bytes)."""
     if str(path) == "-":
-        where, raw = "<stdin>", sys.stdin.buffer.read(MAX_SCENE_BYTES + 1)
+        where = "<stdin>"
+        if sys.stdin is None:
+            raise SceneError(field, "standard input is closed; '-' reads the input from it")
+        try:
+            raw = sys.stdin.buffer.read(MAX_SCENE_BYTES + 1)
+        except (OSError, ValueError, AttributeError) as exc:
+            raise SceneError(field, f"cannot read standard input: {getattr(exc, 'strerror', None) or exc}") from None
     else:
         p = Path(path)
         where = str(p)
-        if p.is_dir():
-            raise SceneError("scene", f"{show(where)} is a directory, not a scene file")
         try:
+            if p.is_dir():
+                raise SceneError(field, f"{show(where)} is a directory, not {what}")
             with open(p, "rb") as fh:
                 raw = fh.read(MAX_SCENE_BYTES + 1)
         except FileNotFoundError:
-            raise SceneError("scene", f"file not found: {show(where)}") from None
+            raise SceneError(field, f"file not found: {show(where)}") from None
         except OSError as exc:
-            raise SceneError("scene", f"cannot read {show(where)}: {exc.strerror or exc}") from None
+            raise SceneError(field, f"cannot read {show(where)}: {exc.strerror or exc}") from None
     if len(raw) > MAX_SCENE_BYTES:
-        raise SceneError("scene", f"{show(where)} is larger than {MAX_SCENE_BYTES // 1024} KiB; a scene file is "
-                                  "a few hundred bytes of TOML")
+        raise SceneError(field, f"{show(where)} is larger than {MAX_SCENE_BYTES // 1024} KiB; {what} is a few "
+                                "hundred bytes of TOML")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise SceneError("scene", f"{show(where)} is not UTF-8 text: {exc.reason} at byte {exc.start}") from None
+        raise SceneError(field, f"{show(where)} is not UTF-8 text: {exc.reason} at byte {exc.start}") from None
     return where, text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def read_toml(path: str | Path, field: str = "scene", what: str = "a scene file") -> dict[str, Any]:
+    """``read_input_text`` parsed as TOML (SceneError naming ``field`` when it is not TOML)."""
+    where, text = read_input_text(path, field, what)
+    try:
+        return tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, ValueError) as exc:  # ValueError: an integer over Python's digit limit
+        raise SceneError(field, f"{show(where)} is not valid TOML: {show(str(exc))[1:-1]}") from None
 
 
 def load_scene(path: str | Path | None = None) -> Scene:
     """Read and validate a scene file (``-``: standard input); ``None`` gives the embedded paper scene."""
     if path is None:
         return default_scene()
-    where, text = _read_scene_text(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError("scene", f"{show(where)} is not valid TOML: {show(str(exc))[1:-1]}") from None
-    return parse_scene(data)
+    return parse_scene(read_toml(path))
 
 
 def default_scene() -> Scene:

@@ -26,17 +26,20 @@ import csv
 import io
 import itertools
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from . import casedir
-from .errors import SceneError
+from .errors import SceneError, show
 from .ownership import claim
-from .scene import Scene, check_name, default_scene, load_scene, parse_scene
+from .scene import Scene, check_name, default_scene, load_scene, parse_scene, read_toml
 
-__all__ = ["Sweep", "load_sweep", "parse_sweep", "run_sweep", "run_one", "concurrent_scenes"]
+#: The sections a [grid] or [set] key may name ("transient" only when the base scene has that table).
+SECTIONS = (*Scene().to_dict(), "transient")
+
+__all__ = ["Sweep", "load_sweep", "parse_sweep", "run_sweep", "run_one", "concurrent_scenes", "require_dask",
+           "MAX_SCENES"]
 
 
 @dataclass(frozen=True)
@@ -49,29 +52,49 @@ class Sweep:
     grid_keys: tuple[str, ...]
 
 
+#: Most scenes a sweep may expand to (checked before expanding: 8 keys of 10 values are 1e8 scenes).
+MAX_SCENES = 10_000
+
+
 def _apply(data: dict, dotted: str, value: Any, where: str) -> None:
     section, _, key = dotted.partition(".")
+    if key and section in SECTIONS and section not in data:  # an optional table the base scene has not got
+        raise SceneError(where, f"the base scene has no [{section}] table to set {show(key)} in; add the table "
+                                f"to the base scene ([sweep] scene)")
     if not key or section not in data or not isinstance(data[section], dict):
-        raise SceneError(where, f"'{dotted}' is not a 'section.key' of a scene")
+        raise SceneError(where, f"{show(dotted)} is not a 'section.key' of a scene")
     data[section][key] = value
+
+
+def _check_grid_size(grid: dict[str, list]) -> None:
+    """SceneError (exit 2) when the grid expands to more than MAX_SCENES scenes, before any is built."""
+    total = 1
+    for values in grid.values():
+        total *= len(values)
+        if total > MAX_SCENES:
+            sizes = " x ".join(str(len(v)) for v in grid.values())
+            raise SceneError("grid", f"{sizes} values expand to more than {MAX_SCENES} scenes (at most "
+                                     f"{MAX_SCENES}); split the sweep")
 
 
 def parse_sweep(raw: dict, base_dir: Path | None = None) -> Sweep:
     """Validate sweep data; every expanded scene is validated like a scene file (errors name the field)."""
     for key in raw:
         if key not in ("sweep", "grid", "set"):
-            raise SceneError(key, f"unknown section '{key}' in a sweep file; allowed: sweep, grid, set")
+            raise SceneError(key[:100], f"unknown section {show(key)} in a sweep file; allowed: sweep, grid, set")
     head = raw.get("sweep", {})
     if not isinstance(head, dict):
         raise SceneError("sweep", "expected a table [sweep]")
     for key in head:
         if key not in ("name", "scene"):
-            raise SceneError(f"sweep.{key}", f"unknown key '{key}' in [sweep]; allowed: name, scene")
+            raise SceneError(f"sweep.{key[:100]}", f"unknown key {show(key)} in [sweep]; allowed: name, scene")
     name = head.get("name", "sweep")
     check_name("sweep.name", name)
     if len(name) > 60:  # its scenes are named <name>-000, ...
         raise SceneError("sweep.name", f"at most 60 characters, got {len(name)}")
     if "scene" in head:
+        if not isinstance(head["scene"], str) or not head["scene"]:
+            raise SceneError("sweep.scene", f"expected the path of a scene file, got {show(head['scene'])}")
         path = Path(head["scene"])
         base = load_scene(path if path.is_absolute() or base_dir is None else base_dir / path)
     else:
@@ -82,7 +105,8 @@ def parse_sweep(raw: dict, base_dir: Path | None = None) -> Sweep:
         raise SceneError("grid", "expected tables [grid] and [set]")
     for k, v in grid.items():
         if not isinstance(v, list) or not v:
-            raise SceneError(f"grid.{k}", f"expected a non-empty list of values, got {v!r}")
+            raise SceneError(f"grid.{k[:100]}", f"expected a non-empty list of values, got {show(v)}")
+    _check_grid_size(grid)
     keys = tuple(grid)
     scenes, values = [], []
     for i, combo in enumerate(itertools.product(*(grid[k] for k in keys))):
@@ -95,20 +119,16 @@ def parse_sweep(raw: dict, base_dir: Path | None = None) -> Sweep:
         try:
             scenes.append(parse_scene(data))
         except SceneError as exc:
-            raise SceneError(f"grid combination {i} ({dict(zip(keys, combo, strict=True))})", str(exc)) from None
+            raise SceneError(f"grid combination {i} ({show(dict(zip(keys, combo, strict=True)))[1:-1]})",
+                             str(exc)) from None
         values.append(dict(zip(keys, combo, strict=True)))
     return Sweep(name=name, scenes=tuple(scenes), values=tuple(values), grid_keys=keys)
 
 
 def load_sweep(path: str | Path) -> Sweep:
-    p = Path(path)
-    try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SceneError("sweep", f"file not found: {p}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError("sweep", f"{p} is not valid TOML: {exc}") from None
-    return parse_sweep(raw, p.parent)
+    """Read and validate a sweep file (read like a scene file: capped, UTF-8; SceneError naming the field)."""
+    raw = read_toml(path, "sweep", "a sweep file")
+    return parse_sweep(raw, Path.cwd() if str(path) == "-" else Path(path).parent)
 
 
 def run_one(scene_data: dict, out: str, resume: bool) -> dict:
@@ -219,12 +239,20 @@ def _pool_round(scenes, workers: int, out: Path, resume: bool, finished) -> list
     return lost
 
 
+def require_dask() -> None:
+    """SceneError naming --scheduler when Dask distributed is not installed (checked before anything is
+    written: the CLI calls it before claiming the output directory)."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise SceneError("--scheduler", "needs Dask: pip install 'hydrogel-cosim[sweep]'") from None
+
+
 def _on_dask(sweep: Sweep, out: Path, scheduler: str, resume: bool, finished) -> None:
     """The same tasks on an existing Dask distributed cluster (the ``sweep`` extra)."""
-    try:
-        from distributed import Client, as_completed
-    except ModuleNotFoundError:
-        raise SceneError("--scheduler", "needs Dask: pip install 'hydrogel-cosim[sweep]'") from None
+    require_dask()
+    from distributed import Client, as_completed
+
     with Client(scheduler) as client:
         futures = {client.submit(run_one, s.to_dict(), str(out / s.name), resume, pure=False): s
                    for s in sweep.scenes}

@@ -33,7 +33,7 @@ import numpy as np
 
 from . import casedir
 from .bridge import FluidFactory, gel_kinetics, mm
-from .errors import ConvergenceError
+from .errors import ConvergenceError, SceneError
 from .export import export_fluid_vtu, write_pvd
 from .participants import FoamFluid, blocked_load, peak_radius, surface_load_from_flow
 from .plan import TransientPlan
@@ -380,6 +380,12 @@ def _start(ctx: _Context, track: _Track, kin: SwellingKinetics, fluid: FoamFluid
 
     u, m, _ = _equilibrium(ctx, kin, pH0, loaded=track.loaded, solve=solve if fluid is not None else None,
                            what="start")
+    reach = peak_radius(kin.surface_points(u, pH0))
+    if reach >= ctx.pipe:  # an input the programme cannot start from, not a solver failure to resume
+        raise SceneError("transient.initial_pH", f"the gel's equilibrium at pH {pH0:g} reaches {reach * 1e3:.4f} mm"
+                                                 f"{' under the flow' if track.loaded else ''}, beyond the pipe wall "
+                                                 f"at {ctx.pipe * 1e3:g} mm: the programme would start with the "
+                                                 "valve closed; choose a lower initial_pH or a wider pipe")
     start = KineticState(time_s=0.0, pH=pH0, u=u, m=m, u_prev=u.copy(), dt_prev_s=0.0, next_step_s=0.0)
     _record(ctx, track, kin, start, solved=fluid is not None)
     track.state = start
@@ -515,8 +521,8 @@ def _restore(ctx: _Context, track: _Track, kin: SwellingKinetics) -> None:
     if not path.exists():
         return
     try:
-        _read_checkpoint(track, casedir.load_arrays(path), kin)
-    except (casedir.StateFileError, ValueError, KeyError) as exc:
+        _read_checkpoint(ctx, track, casedir.load_arrays(path), kin)
+    except (casedir.StateFileError, ValueError, KeyError, TypeError, IndexError) as exc:
         ctx.reporter.line(f"transient {track.name}: checkpoint {path} not used ({exc}); starting over")
         fresh = _Track(name=track.name, loaded=track.loaded, dir=track.dir, key=track.key)
         track.__dict__.update(fresh.__dict__)
@@ -526,7 +532,42 @@ def _restore(ctx: _Context, track: _Track, kin: SwellingKinetics) -> None:
                       f"({track.gel_steps} gel steps, {track.flow_solves} flow solves)")
 
 
-def _read_checkpoint(track: _Track, a: dict[str, np.ndarray], kin: SwellingKinetics) -> None:
+#: The checkpoint's arrays besides the gel state and the series: name -> (shape, dtype kinds); None in a shape is
+#: any length. The held flows' arrays (held_*, prev_*) are checked by ``_check_shapes`` against each other.
+_SHAPES: dict[str, tuple[tuple[int | None, ...], str]] = {
+    "segment": ((), "iu"), "counts": ((6,), "iu"), "fluid_time_s": ((), "f"), "gel_vtus": ((None,), "f"),
+    "fluid_vtus": ((None,), "f"), "outlines": ((None, 3), "f"), "targets": ((None, 3), "f"),
+    "target_solves": ((), "iu"),
+}
+
+
+def _check_shapes(a: dict[str, np.ndarray], steps: int) -> None:
+    """ValueError naming the first array of the checkpoint ``a`` whose shape or type is not the one written
+    (a programme of ``steps`` pH steps): a damaged or foreign checkpoint is not used, the track starts over."""
+    def bad(name: str, what: str) -> ValueError:
+        return ValueError(f"holds {name} {what}")
+
+    for name, (shape, kinds) in _SHAPES.items():
+        x = a[name]
+        if x.dtype.kind not in kinds or x.ndim != len(shape) or any(
+                n is not None and n != m for n, m in zip(shape, x.shape, strict=True)):
+            raise bad(name, f"of shape {x.shape} and dtype {x.dtype}, expected {shape} of kind {kinds!r}")
+    if not 0 <= int(a["segment"]) <= steps or np.any(a["counts"] < 0) or int(a["target_solves"]) < 0:
+        raise bad("segment or counts", "out of range")
+    for k in SERIES_FIELDS:
+        if a[f"series_{k}"].ndim != 1 or a[f"series_{k}"].dtype.kind != "f":
+            raise bad(f"series_{k}", f"of shape {a[f'series_{k}'].shape}, expected one dimension")
+    for prefix in ("held", "prev"):
+        if f"{prefix}_profile" not in a:
+            continue
+        n = a[f"{prefix}_theta"].shape
+        if (a[f"{prefix}_profile"].ndim != 2 or a[f"{prefix}_profile"].shape[1] != 2 or len(n) != 1
+                or a[f"{prefix}_pressure_pa"].shape != n or a[f"{prefix}_shear_pa"].shape != n
+                or a[f"{prefix}_values"].shape != (4,)):
+            raise bad(f"a flow ({prefix}_*)", "with arrays of inconsistent shapes")
+
+
+def _read_checkpoint(ctx: _Context, track: _Track, a: dict[str, np.ndarray], kin: SwellingKinetics) -> None:
     from solid import SurfaceLoad
     from solid.kinetics import KineticState
 
@@ -534,6 +575,7 @@ def _read_checkpoint(track: _Track, a: dict[str, np.ndarray], kin: SwellingKinet
         raise ValueError("is not a transient checkpoint of this format")
     if str(a["key"]) != track.key:
         raise ValueError("was written for other inputs or code")
+    _check_shapes(a, len(ctx.scene.transient.step_pH))
     state = KineticState.from_arrays({k[4:]: v for k, v in a.items() if k.startswith("gel_") and k != "gel_vtus"})
     if state.u.shape != (kin.solver.basis.N,) or state.m.shape != (kin.solver.mesh.nvertices,):
         raise ValueError(f"holds a gel state of another mesh (u {state.u.shape}, m {state.m.shape})")
