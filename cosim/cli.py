@@ -368,7 +368,11 @@ def _cmd_report(args) -> int:
     from .report import check_results, make_figures
 
     out = Path(args.out)
-    if not (out / "results.json").is_file():
+    try:
+        found = (out / "results.json").is_file()
+    except OSError as exc:  # a path the system cannot look up (too long, ...)
+        raise SceneError("OUT", f"{_one_line(out)[:200]}: {exc.strerror or exc}") from None
+    if not found:
         raise SceneError("OUT", f"{out} has no results.json; run `cosim run --out {out}` first")
     check_results(out / "results.json")
     try:

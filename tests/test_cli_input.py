@@ -156,3 +156,94 @@ def test_inconsistent_geometry_from_file(tmp_path, capsys):
     out = tmp_path / "out"
     code, err = _run(["run", str(scene), "--out", str(out)], capsys)
     _assert_clean_input_error(code, err, "geometry.core_radius_mm", out)
+
+
+# ------------------------------------------------------------------------------------------------------
+# fuzzers of the other inputs: sweep files and the [transient] / [closure] tables (issue 29)
+toml_scalar = st.one_of(st.floats(), st.integers(min_value=-10**400, max_value=10**400), st.booleans(),
+                        st.text(max_size=8))
+toml_value = st.one_of(toml_scalar, st.lists(toml_scalar, max_size=3))
+SWEEP_KEYS = ["mesh.level", "stages.pH", "gel.Nv", "fluid.inlet_pressure_pa", "transient.until_s",
+              "closure.tolerance_pH", "coupling.max_iterations", "geometry.core_radius_mm", "nosuch.key", "gel",
+              "effects.flow"]
+
+
+def _one_line_or_nothing(code: int, err: str, field: str) -> None:
+    """Exit 0, or exit 2 with one line naming ``field``; never a traceback."""
+    assert code in (0, 2), err
+    assert "Traceback" not in err
+    if code == 2:
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and field in lines[0], err
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(head=st.dictionaries(st.sampled_from(["name", "scene", "other"]), toml_value, max_size=2),
+       grid=st.dictionaries(st.sampled_from(SWEEP_KEYS), st.one_of(toml_value, st.lists(toml_scalar, max_size=3)),
+                            max_size=3),
+       fixed=st.dictionaries(st.sampled_from(SWEEP_KEYS), toml_value, max_size=3),
+       extra=st.sampled_from([None, "grid", "set", "sweep", "bogus"]))
+@example(head={"scene": 3}, grid={}, fixed={}, extra=None)
+@example(head={}, grid={}, fixed={"transient.until_s": 100.0}, extra=None)
+@example(head={}, grid={"gel.Nv": [10**400]}, fixed={}, extra=None)
+def test_fuzzed_sweep_files_load_or_exit_2(head, grid, fixed, extra, tmp_path_factory, capsys):
+    """A sweep file loads, or `cosim sweep` exits 2 in one line with nothing written (it never runs here)."""
+    import tomli_w
+
+    from cosim.errors import SceneError
+    from cosim.sweep import load_sweep
+
+    doc = {"sweep": head, "grid": grid, "set": fixed}
+    if extra is not None:
+        doc[extra] = 1  # a table that is no table, or an unknown one
+    d = tmp_path_factory.mktemp("sweep")
+    path = d / "sweep.toml"
+    path.write_text(tomli_w.dumps(doc), encoding="utf-8")
+    try:
+        load_sweep(path)
+        return  # a valid sweep: running it is another test's business
+    except SceneError as exc:
+        assert "\n" not in str(exc)
+    out = d / "out"
+    code, err = _run(["sweep", str(path), "--out", str(out)], capsys)
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+PROGRAMME_KEYS = list(DEFAULTS["closure"]) + ["bogus"]
+TRANSIENT_KEYS = ["initial_pH", "step_pH", "step_times_s", "until_s", "outputs", "resolve_um", "rtol",
+                  "without_fsi", "bogus"]
+plausible = {  # values in and around the ranges, so that the accepted side is explored too
+    "initial_pH": st.floats(-1.0, 15.0), "step_pH": st.lists(st.floats(-1.0, 15.0), min_size=1, max_size=3),
+    "step_times_s": st.lists(st.floats(-1.0, 1e4), min_size=1, max_size=3), "until_s": st.floats(-1.0, 1e10),
+    "outputs": st.integers(-2, 20000), "resolve_um": st.floats(-1.0, 2e4), "rtol": st.floats(0.0, 1.0),
+    "step_pH_closure": st.floats(0.0, 8.0), "tolerance_pH": st.floats(0.0, 2.0), "max_pH": st.floats(-1.0, 15.0),
+}
+
+
+def _table(keys: list[str], section: str):
+    def value(key: str):
+        name = "step_pH_closure" if (section, key) == ("closure", "step_pH") else key
+        return st.one_of(toml_value, plausible.get(name, st.booleans()))
+
+    return st.lists(st.sampled_from(keys), max_size=4, unique=True).flatmap(
+        lambda ks: st.fixed_dictionaries({k: value(k) for k in ks}))
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(section=st.sampled_from(["transient", "closure"]), data=st.data())
+@example(section="closure", data=None)  # tolerance_pH = 1e-300 (see the body)
+def test_fuzzed_transient_and_closure_tables_plan_or_exit_2(section, data, tmp_path_factory, capsys):
+    import tomli_w
+
+    if data is None:
+        table = {"tolerance_pH": 1e-300}
+    else:
+        table = data.draw(_table(TRANSIENT_KEYS if section == "transient" else PROGRAMME_KEYS, section))
+    d = tmp_path_factory.mktemp("table")
+    path = d / "scene.toml"
+    path.write_text(tomli_w.dumps({"mesh": {"level": "coarse"}, section: table}), encoding="utf-8")
+    code, err = _run(["plan", str(path)], capsys)
+    _one_line_or_nothing(code, err, section)
+    if data is None:
+        assert code == 2

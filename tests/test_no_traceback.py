@@ -361,7 +361,7 @@ def transient_run(tmp_path_factory) -> tuple[Path, dict]:
 @pytest.mark.parametrize("name, value", [
     ("outlines", np.zeros(6)),  # 1-D: used to end in IndexError
     ("segment", np.asarray(7)),  # past the programme's steps: used to resume silently to a wrong end
-])  # (more shapes and types: the checkpoint fuzzer in tests/test_cli_input.py)
+])  # (more shapes and types: test_fuzzed_checkpoints_are_used_or_start_over)
 def test_a_checkpoint_of_the_wrong_shapes_starts_over(name, value, transient_run, tmp_path):
     whole, expected = transient_run
     out = tmp_path / "out"
@@ -376,3 +376,65 @@ def test_a_checkpoint_of_the_wrong_shapes_starts_over(name, value, transient_run
     assert "starting over" in stream.getvalue() and name in stream.getvalue()
     tr = again.results["transient"]
     assert tr["resumed_from_s"] is None and tr["series"] == expected["series"]
+
+
+# ------------------------------------------------------------------------------------------------------
+# the checkpoint fuzzer: any array replaced by any other is either a valid checkpoint or "starting over"
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """A programme's checkpoint at its start (the gel's equilibrium at pH 4.15), written by the module's own
+    writer, with what ``_restore`` needs to read it back (private: no public call reads a checkpoint alone)."""
+    from cosim import transient
+    from cosim.bridge import gel_kinetics
+    from cosim.plan import make_plan
+    from solid.kinetics import KineticState
+
+    scene = parse_scene(TRANSIENT)
+    kin = gel_kinetics(scene)
+    u = kin.equilibrium(4.15)
+    state = KineticState(time_s=0.0, pH=4.15, u=u, m=np.zeros(kin.solver.mesh.nvertices), u_prev=u.copy(),
+                         dt_prev_s=0.0, next_step_s=0.0)
+    d = tmp_path_factory.mktemp("ck")
+    track = transient._Track(name="fsi", loaded=False, dir=d, key="k", state=state, gel_vtus=[0.0],
+                             outlines=[np.zeros((4, 3))])
+    for k in transient.SERIES_FIELDS:
+        track.series[k] = [0.0]
+    transient._checkpoint(track)
+    return SimpleNamespace(module=transient, kin=kin, dir=d, arrays=casedir.load_arrays(d / "checkpoint.npz"),
+                           ctx=lambda stream: transient._Context(scene, make_plan(scene).transient,
+                                                                 Reporter(stream, bar=False), None))
+
+
+def _arrays():
+    from hypothesis import strategies as st
+    from hypothesis.extra import numpy as hnp
+
+    dtypes = st.sampled_from([np.float64, np.int64, np.bool_, np.dtype("<U4")])
+    return dtypes.flatmap(lambda dt: hnp.arrays(dt, hnp.array_shapes(min_dims=0, max_dims=3, max_side=5)))
+
+
+def test_fuzzed_checkpoints_are_used_or_start_over(checkpoint):
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    names = sorted(checkpoint.arrays)
+
+    @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(changes=st.dictionaries(st.sampled_from(names + ["held_profile", "extra"]), _arrays(), min_size=1,
+                                   max_size=3),
+           drop=st.lists(st.sampled_from(names), max_size=1))
+    def check(changes, drop):
+        arrays = {k: v for k, v in checkpoint.arrays.items() if k not in drop}
+        arrays.update(changes)
+        casedir.save_arrays(checkpoint.dir / "checkpoint.npz", arrays)
+        stream = io.StringIO()
+        track = checkpoint.module._Track(name="fsi", loaded=False, dir=checkpoint.dir, key="k")
+        checkpoint.module._restore(checkpoint.ctx(stream), track, checkpoint.kin)  # never raises
+        said = stream.getvalue()
+        assert ("starting over" in said) != (track.state is not None), said
+        assert len(said.strip().splitlines()) == 1, said
+        if track.state is not None:  # used: what it holds has the shapes of the mesh and the programme
+            assert track.state.u.shape == checkpoint.arrays["gel_u"].shape
+            assert 0 <= track.segment <= 1 and min(track.flow_solves, track.gel_steps, track.newton) >= 0
+
+    check()
