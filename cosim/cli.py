@@ -149,7 +149,8 @@ def _print_table(results: dict) -> None:
     cols = [("pH", "pH", "{:.2f}"), ("r no-FSI mm", "radius_no_fsi_mm", "{:.4f}"),
             ("r FSI mm", "radius_fsi_mm", "{:.4f}"), ("FAR %", "far", "{:.1%}"),
             ("Q no-FSI m3/s", "flow_rate_no_fsi_m3s", "{:.3e}"), ("Q FSI m3/s", "flow_rate_fsi_m3s", "{:.3e}"),
-            ("Umax FSI m/s", "max_velocity_fsi_ms", "{:.3f}"), ("iters", "coupling_iterations", "{}"),
+            ("Umax FSI m/s", "max_velocity_fsi_ms", "{:.3f}"), ("Ub no-FSI m/s", "bulk_velocity_no_fsi_ms", "{:.3f}"),
+            ("Ub FSI m/s", "bulk_velocity_fsi_ms", "{:.3f}"), ("iters", "coupling_iterations", "{}"),
             ("outcome", "outcome", "{}"), ("time s", "wall_time_s", "{:.1f}")]
     from .report import figure_caption
 

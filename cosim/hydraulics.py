@@ -15,6 +15,7 @@ __all__ = [
     "pressure_drop",
     "jet_speed",
     "blocked_force",
+    "bulk_velocity",
     "wedge_fraction",
     "full_pipe_factor",
     "gap_reynolds",
@@ -45,6 +46,12 @@ def jet_speed(dp: float, density: float) -> float:
 def blocked_force(dp: float, pipe_radius: float) -> float:
     """Axial force on a gel that closes the pipe, N: the pressure drop on the pipe's cross-section."""
     return dp * (math.pi * pipe_radius**2)
+
+
+def bulk_velocity(flow_rate_m3s: float, pipe_radius: float) -> float:
+    """Bulk (mean) velocity Q / (pi R^2), m/s, of the full pipe's flow rate ``flow_rate_m3s`` (m^3/s) through
+    the pipe of radius ``pipe_radius`` (m): the velocity of the flow far up- and downstream of the valve."""
+    return flow_rate_m3s / (math.pi * pipe_radius**2)
 
 
 def wedge_fraction(wedge_angle_deg: float) -> float:

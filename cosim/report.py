@@ -39,7 +39,8 @@ _PAPER_CSV = """stage,pH,radius_no_fsi_mm,radius_fsi_mm,velocity_no_fsi,velocity
 
 
 def paper_table() -> list[dict]:
-    """The source paper's Table 1 (velocities are maximum flow speeds, m/s)."""
+    """The source paper's Table 1 (radii mm, FAR %; its "Velocity" column states neither unit nor location:
+    it matches the bulk velocity Q / (pi R^2) in m/s, not a peak speed, docs/paper_comparison.md)."""
     rows = list(csv.DictReader(_PAPER_CSV.splitlines()))
     return [{k: float(v) for k, v in r.items()} for r in rows]
 
@@ -304,7 +305,7 @@ def _mark_outcomes(ax, st: list[dict], key: str, *, fallback: str | None = None,
 
 
 def _flow_figures(f: _Figures) -> None:
-    """FAR (with the closure estimates), maximum speed and flow rate against pH."""
+    """FAR (with the closure pH), the speeds and the flow rate against pH."""
     st, paper, pH, p_pH, figs, c = f.st, f.paper, f.pH, f.p_pH, f.figs, COLOURS
     fig, ax = f.single("Flow-area reduction by FSI")
     ax.plot(pH, [None if s["far"] is None else 100 * s["far"] for s in st], "s-", color=c["fsi"], label="this work")
@@ -332,20 +333,7 @@ def _flow_figures(f: _Figures) -> None:
     ax.legend(fontsize=8, loc="upper left")
     figs["far"] = fig
 
-    fig, ax = f.single("Maximum flow speed")
-    ax.plot(pH, [s["max_velocity_no_fsi_ms"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
-    ax.plot(pH, [s["max_velocity_fsi_ms"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
-    f.paper_pair(ax, "velocity_no_fsi", "velocity_fsi")
-    dp = f.res.get("pressure_drop_pa")
-    if dp:  # why this work's speeds are about twice the paper's: the jet of the stated pressure drop
-        bernoulli = math.sqrt(2.0 * dp / f.res.get("density_kg_m3", 1000.0))
-        ax.axhline(bernoulli, color=c["wall"], lw=0.8, ls="--",
-                   label=f"Bernoulli jet sqrt(2 dp/rho) = {bernoulli:.1f} m/s at dp = {dp:g} Pa")
-        ax.text(0.02, 0.03, "the paper's speeds lie far below the jet that its stated 2000 Pa drive\n"
-                "(docs/paper_comparison.md, 'Maximum speeds')", transform=ax.transAxes, fontsize=7)
-    ax.set(xlabel="pH", ylabel="maximum speed (m/s)")
-    ax.legend(fontsize=8)
-    figs["max_velocity"] = fig
+    _speed_figure(f)
 
     fig, ax = f.single("Valve characteristic: flow rate against pH")
     ax.plot(pH, [_ml_min(s["flow_rate_no_fsi_m3s"]) for s in st], "o-", color=c["no_fsi"],
@@ -355,6 +343,33 @@ def _flow_figures(f: _Figures) -> None:
     ax.set(xlabel="pH", ylabel="flow rate (ml/min)")
     ax.legend(fontsize=8)
     figs["flow_rate"] = fig
+
+
+def _speed_figure(f: _Figures) -> None:
+    """Two panels: the peak speed in the domain, and the bulk velocity Q / (pi R^2) with the paper's velocity
+    column beside it (the column gives neither unit nor location; it behaves like the bulk velocity,
+    docs/paper_comparison.md)."""
+    st, pH, c = f.st, f.pH, COLOURS
+    fig, (peak, bulk) = f.plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
+    fig.suptitle(f"Flow speeds: peak and bulk\n{f.caption}", fontsize=9)
+    peak.plot(pH, [s.get("max_velocity_no_fsi_ms") for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
+    peak.plot(pH, [s.get("max_velocity_fsi_ms") for s in st], "s-", color=c["fsi"], label="this work, FSI")
+    dp = f.res.get("pressure_drop_pa")
+    if dp:  # the scale of the peak: the jet of the stated pressure drop
+        bernoulli = math.sqrt(2.0 * dp / f.res.get("density_kg_m3", 1000.0))
+        peak.axhline(bernoulli, color=c["wall"], lw=0.8, ls="--",
+                     label=f"Bernoulli jet sqrt(2 dp/rho) = {bernoulli:.1f} m/s at dp = {dp:g} Pa")
+    peak.set(title="peak speed max |U| (the gap jet)", xlabel="pH", ylabel="speed (m/s)")
+    bulk.plot(pH, [s.get("bulk_velocity_no_fsi_ms") for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
+    bulk.plot(pH, [s.get("bulk_velocity_fsi_ms") for s in st], "s-", color=c["fsi"], label="this work, FSI")
+    f.paper_pair(bulk, "velocity_no_fsi", "velocity_fsi")
+    bulk.set(title="bulk velocity Q / (\u03c0 R\u00b2) and the paper's 'Velocity' column", xlabel="pH",
+             ylabel="speed (m/s)")
+    for ax in (peak, bulk):
+        ax.title.set_fontsize(9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    f.figs["max_velocity"] = fig
 
 
 def _surface_pressure_figure(f: _Figures, pairs: list[tuple[dict, Path]]) -> None:

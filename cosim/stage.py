@@ -35,6 +35,7 @@ from .choices import StageOutcome
 from .coupling import Accelerator, InexactFluid, couple
 from .errors import ConvergenceError, MeshError
 from .export import export_fluid_vtu, write_pvd
+from .hydraulics import bulk_velocity
 from .participants import (
     FlowDriver,
     FlowLoad,
@@ -79,6 +80,9 @@ class StageResult:
     far: float | None = None
     max_velocity_no_fsi_ms: float | None = None
     max_velocity_fsi_ms: float | None = None
+    # Q / (pi R_pipe^2): the mean speed in the pipe (the paper's "Velocity" column behaves like it)
+    bulk_velocity_no_fsi_ms: float | None = None
+    bulk_velocity_fsi_ms: float | None = None
     flow_rate_no_fsi_m3s: float | None = None
     flow_rate_fsi_m3s: float | None = None
     drag_no_fsi_n: float | None = None
@@ -218,7 +222,7 @@ def _flow_without_fsi(run: StageRun, res: StageResult, profile: np.ndarray) -> t
     stage, fl, pipe = run.stage, run.scene.fluid, _pipe(run)
     if gap_of(profile, pipe) <= CLOSURE_GAP_FRACTION * pipe:
         res.valve_closed_no_fsi = res.valve_closed = True
-        res.flow_rate_no_fsi_m3s = res.max_velocity_no_fsi_ms = 0.0
+        res.flow_rate_no_fsi_m3s = res.max_velocity_no_fsi_ms = res.bulk_velocity_no_fsi_ms = 0.0
         run.reporter.line(f"stage {stage.index}: the swollen gel reaches the wall; valve closed, no CFD")
         load = FlowLoad.blocked(inlet_pressure_pa=fl.inlet_pressure_pa, outlet_pressure_pa=fl.outlet_pressure_pa,
                                 pipe_radius=pipe)
@@ -229,6 +233,7 @@ def _flow_without_fsi(run: StageRun, res: StageResult, profile: np.ndarray) -> t
     flow = driver.solve(resample_profile(profile), warm_start=True)
     res.flow_rate_no_fsi_m3s = flow.flow_rate_m3s
     res.max_velocity_no_fsi_ms = flow.max_velocity_ms
+    res.bulk_velocity_no_fsi_ms = bulk_velocity(flow.flow_rate_m3s, pipe)
     res.drag_no_fsi_n = flow.drag_n
     res.fluid_solves = 1
     res.fluid_iterations = res.fluid_iterations_no_fsi = int(flow.iterations)
@@ -240,7 +245,8 @@ def _flow_without_fsi(run: StageRun, res: StageResult, profile: np.ndarray) -> t
 
 def _coupled(run: StageRun, res: StageResult, profile: np.ndarray, first_load: FlowLoad,
              driver: FlowDriver | None) -> None:
-    """Step 4: gel and flow to a steady fixed point (one pass for one-way FSI); fills the FSI columns."""
+    """Step 4: gel and flow to a steady fixed point (for one-way FSI: the gel under the rigid gel's load, and the
+    flow past the deformed gel); fills the FSI columns."""
     scene, stage, fl, pipe = run.scene, run.stage, run.scene.fluid, _pipe(run)
     if scene.gel.core == "none" and not first_load.closed and abs(first_load.force) > 0.0:
         # a free gel sphere has nothing to react the flow's net axial force: no static equilibrium exists
@@ -283,8 +289,10 @@ def _couple(run: StageRun, res: StageResult, solid: GelSolid, fluid: FoamFluid, 
     """Step 4's loop and its ending in physics (closed, no steady state) or in a converged coupled state."""
     stage = run.stage
     try:
-        if stage.fsi == "one-way":
-            final_profile, load, iterations, converged = solid.solve(first_load), first_load, 1, True
+        if stage.fsi == "one-way":  # the rigid gel's load deforms the gel once; the flow past that shape is
+            # the FSI flow reported (the paper's one-way coupling), its load not passed back to the gel
+            final_profile = solid.solve(first_load)
+            load, iterations, converged = fluid.solve(np.asarray(final_profile, dtype=float)), 1, True
         else:
             final_profile, load, iterations, converged = _two_way(run, solid, fluid, profile, initial, log)
     except GelConvergenceError as exc:  # a load without an equilibrium ends in physics: closed, or no steady state
@@ -308,6 +316,7 @@ def _couple(run: StageRun, res: StageResult, solid: GelSolid, fluid: FoamFluid, 
         if res.outcome == "no_steady_state":  # a chattering valve: no FSI state to report, only its halves
             res.valve_closed = False
             res.radius_fsi_mm = res.far = res.flow_rate_fsi_m3s = res.max_velocity_fsi_ms = res.drag_fsi_n = None
+            res.bulk_velocity_fsi_ms = None
             final_profile = None
     res.fluid_solves = fluid.solves + res.fluid_solves
     res.fluid_iterations = fluid.iterations + res.fluid_iterations
@@ -521,12 +530,14 @@ def _record_coupled(run: StageRun, res: StageResult, final_profile: np.ndarray, 
     res.converged = converged
     if load.closed or gap_of(final_profile, pipe) <= CLOSURE_GAP_FRACTION * pipe:
         res.valve_closed, res.flow_rate_fsi_m3s, res.max_velocity_fsi_ms, res.far = True, 0.0, 0.0, 1.0
+        res.bulk_velocity_fsi_ms = 0.0
         res.drag_fsi_n = load.force
         return
     # open with FSI, even when the unloaded gel touched the wall (the load can push it off)
     flow = load.flow
     res.valve_closed = False
     res.flow_rate_fsi_m3s, res.max_velocity_fsi_ms = flow.flow_rate_m3s, flow.max_velocity_ms
+    res.bulk_velocity_fsi_ms = bulk_velocity(flow.flow_rate_m3s, pipe)
     res.drag_fsi_n = flow.drag_n
     res.fluid_numerics = flow_numerics(flow, run.stage, run.reporter, "with FSI")
     if res.valve_closed_no_fsi:

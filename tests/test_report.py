@@ -58,6 +58,7 @@ def _synthetic_run(out: Path, *, mesh=("coarse", "coarse"), reference="mean", cl
             "stage": i, "pH": p, "radius_no_fsi_mm": r_no, "radius_fsi_mm": r_fsi, "far": (a_no - a_fsi) / a_no,
             "max_velocity_no_fsi_ms": 1.3 - 0.2 * i, "max_velocity_fsi_ms": 1.2 - 0.2 * i,
             "flow_rate_no_fsi_m3s": 1e-6 / i, "flow_rate_fsi_m3s": 0.9e-6 / i,
+            "bulk_velocity_no_fsi_ms": 1.25 - 0.2 * i, "bulk_velocity_fsi_ms": 1.1 - 0.2 * i,
             "fsi": "two-way", "pressure_reference": reference,
         })
         d = out / f"stage-{i:02d}-pH{p:.2f}"
@@ -155,9 +156,22 @@ def test_a_closure_inside_the_axis_is_a_line(tmp_path):
 
 def test_paper_points_are_kept(figures):
     for stem, key in (("effective_radius", "radius_fsi_mm"), ("max_velocity", "velocity_fsi")):
-        lines = {line.get_label(): line for line in figures[stem].axes[0].get_lines()}
+        lines = {line.get_label(): line for ax in figures[stem].axes for line in ax.get_lines()}
         np.testing.assert_allclose(lines["paper, FSI"].get_xdata(), PAPER_PH)
         np.testing.assert_allclose(lines["paper, FSI"].get_ydata(), [r[key] for r in paper_table()])
+
+
+def test_paper_velocity_is_drawn_against_the_bulk_velocity(figures):
+    """The speed figure: peak speeds in one panel, the bulk velocities beside the paper's column in the other."""
+    peak, bulk = figures["max_velocity"].axes[:2]
+    peak_labels = [line.get_label() for line in peak.get_lines()]
+    assert not any(label.startswith("paper") for label in peak_labels)
+    lines = {line.get_label(): line for line in bulk.get_lines()}
+    assert {"paper, no FSI", "paper, FSI", "this work, no FSI", "this work, FSI"} <= set(lines)
+    np.testing.assert_allclose(lines["this work, no FSI"].get_ydata(), [1.25 - 0.2 * i for i in range(1, 7)])
+    np.testing.assert_allclose(lines["this work, FSI"].get_ydata(), [1.1 - 0.2 * i for i in range(1, 7)])
+    np.testing.assert_allclose(lines["paper, no FSI"].get_ydata(), [r["velocity_no_fsi"] for r in paper_table()])
+    assert "bulk velocity" in bulk.get_title()
 
 
 def test_figures_are_written_as_pdf_and_png_at_200_dpi(tmp_path):
