@@ -55,6 +55,8 @@ __all__ = [
     "load_scene",
     "parse_scene",
     "default_scene",
+    "shipped_scene_text",
+    "SHIPPED_SCENES",
     "scene_to_toml",
     "check_name",
     "NAME_PATTERN",
@@ -546,10 +548,28 @@ def _read_scene_text(path: str | Path) -> tuple[str, str]:
     return where, text.replace("\r\n", "\n").replace("\r", "\n")
 
 
+#: The scenes shipped with the package (cosim/scenes/NAME.toml), by name: ``cosim run NAME`` runs one when
+#: no file of that name exists.
+SHIPPED_SCENES: tuple[str, ...] = ("paper-valve", "paper-method")
+
+
+def shipped_scene_text(name: str) -> str | None:
+    """The TOML text of a scene shipped with the package, named ``name`` or ``name.toml``; None for another name."""
+    stem = name[: -len(".toml")] if name.endswith(".toml") else name
+    if stem not in SHIPPED_SCENES:
+        return None
+    return resources.files("cosim.scenes").joinpath(f"{stem}.toml").read_text(encoding="utf-8")
+
+
 def load_scene(path: str | Path | None = None) -> Scene:
-    """Read and validate a scene file (``-``: standard input); ``None`` gives the embedded paper scene."""
+    """Read and validate a scene file (``-``: standard input); ``None`` gives the embedded paper scene.
+
+    A ``path`` that is no file but the name of a shipped scene (``paper-method``, SHIPPED_SCENES) gives that
+    scene; a file of that name in the working directory comes first."""
     if path is None:
         return default_scene()
+    if str(path) != "-" and not Path(path).exists() and (shipped := shipped_scene_text(str(path))) is not None:
+        return parse_scene(tomllib.loads(shipped))
     where, text = _read_scene_text(path)
     try:
         data = tomllib.loads(text)
@@ -560,8 +580,7 @@ def load_scene(path: str | Path | None = None) -> Scene:
 
 def default_scene() -> Scene:
     """The paper's valve, from the scene file embedded in the package."""
-    text = resources.files("cosim.scenes").joinpath("paper-valve.toml").read_text(encoding="utf-8")
-    return parse_scene(tomllib.loads(text))
+    return parse_scene(tomllib.loads(shipped_scene_text("paper-valve") or ""))
 
 
 def scene_to_toml(scene: Scene) -> str:
