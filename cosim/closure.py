@@ -25,7 +25,8 @@ from .progress import Reporter
 from .scene import Scene
 from .stage import CLOSURE_GAP_FRACTION, StageResult, StageRun, run_stage
 
-__all__ = ["closure_estimate", "closure_no_fsi", "closure_summary", "closure_fsi", "ClosureSearchResult"]
+__all__ = ["closure_estimate", "closure_no_fsi", "closure_summary", "closure_fsi", "ClosureSearchResult",
+           "closure_marks"]
 
 
 def closure_estimate(pH: Sequence[float], radius_mm: Sequence[float | None], pipe_radius_mm: float) -> float | None:
@@ -93,7 +94,8 @@ def closure_summary(scene: Scene, results: Sequence[StageResult], state: Any, re
     info: dict[str, Any] = {
         "pH_fsi_extrapolated": closure_estimate(pH, [r.radius_fsi_mm for r in results], pipe_mm),
         "pH_no_fsi_extrapolated": closure_estimate(pH, [r.radius_no_fsi_mm for r in results], pipe_mm),
-        "method_fsi": "linear extrapolation of the FSI gap over the last two stages (an estimate, as in the paper)",
+        "method_fsi": ("extrapolated, not computed: the FSI gap of the last two stages continued linearly (the "
+                       "paper's kind of estimate; [closure] fsi = true computes it by coupled continuation)"),
     }
     closed = [r.pH for r in results if r.valve_closed]
     info["first_closed_stage_pH"] = closed[0] if closed else None
@@ -113,6 +115,23 @@ def closure_summary(scene: Scene, results: Sequence[StageResult], state: Any, re
     except (CosimError, GelConvergenceError):
         info["pH_no_fsi_blocked"] = None
     return info
+
+
+def closure_marks(closure: dict) -> list[tuple[str, float, str]]:
+    """The closure pH values a figure shows, as (key, pH, words): with FSI the coupled continuation's when it
+    ran (its extrapolation is then left out, whatever it says), otherwise the extrapolation, named so;
+    without FSI the gel alone's bisection. ``closure``: the ``closure`` entry of results.json."""
+    marks = []
+    searched = "method_fsi_search" in closure or closure.get("pH_fsi") is not None
+    if searched:
+        if closure.get("pH_fsi") is not None:
+            marks.append(("pH_fsi", closure["pH_fsi"], "closure with FSI (coupled continuation) at pH"))
+    elif closure.get("pH_fsi_extrapolated") is not None:
+        marks.append(("pH_fsi_extrapolated", closure["pH_fsi_extrapolated"],
+                      "closure with FSI extrapolated (linear, last two stages; not computed) ~ pH"))
+    if closure.get("pH_no_fsi") is not None:
+        marks.append(("pH_no_fsi", closure["pH_no_fsi"], "closure without FSI (gel alone) at pH"))
+    return marks
 
 
 @dataclass

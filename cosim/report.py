@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .closure import closure_marks
 from .export import latest_fluid_mesh, write_pvd
 
 __all__ = [
@@ -316,12 +317,8 @@ def _flow_figures(f: _Figures) -> None:
     ax.set_xlim(lo - pad, hi + pad)
     closure = f.res.get("closure") or {}
     beyond = []
-    for key, words, colour in (("pH_fsi", "closure with FSI (coupled search) at pH", c["closure_fsi"]),
-                               ("pH_fsi_extrapolated", "closure with FSI ~ pH", c["closure_fsi"]),
-                               ("pH_no_fsi", "closure without FSI at pH", c["closure_no_fsi"])):
-        at = closure.get(key)
-        if not at:
-            continue
+    for key, at, words in closure_marks(closure):
+        colour = c["closure_no_fsi"] if key == "pH_no_fsi" else c["closure_fsi"]
         if lo - pad <= at <= hi + pad:
             ax.axvline(at, color=colour, ls=":", label=f"{words} {at:.2f}")
         else:

@@ -149,9 +149,37 @@ def test_a_closure_inside_the_axis_is_a_line(tmp_path):
 
     figs = build_figures(_synthetic_run(tmp_path / "run", closure=(5.2, 6.83)))
     labels = [line.get_label() for line in figs["far"].axes[0].get_lines()]
-    assert "closure with FSI ~ pH 5.20" in labels
+    assert "closure with FSI extrapolated (linear, last two stages; not computed) ~ pH 5.20" in labels
     for fig in figs.values():
         plt.close(fig)
+
+
+def test_a_continuation_closure_replaces_the_extrapolation(tmp_path):
+    """With the coupled continuation's closure in results.json the figure shows it, and never the
+    extrapolation beside it (here 0.5 pH below it, as the paper valve's 5.93 against 6.416)."""
+    import matplotlib.pyplot as plt
+
+    out = _synthetic_run(tmp_path / "run", closure=(5.93, 6.83))
+    res = json.loads((out / "results.json").read_text())
+    res["closure"].update({"pH_fsi": 6.416, "method_fsi_search": "coupled stages"})
+    (out / "results.json").write_text(json.dumps(res))
+    figs = build_figures(out)
+    text = _texts(figs["far"])
+    assert "closure with FSI (coupled continuation) at pH 6.42" in text
+    assert "5.93" not in text and "extrapolated" not in text
+    for fig in figs.values():
+        plt.close(fig)
+
+
+def test_a_search_without_closure_shows_no_extrapolation():
+    from cosim.closure import closure_marks
+
+    marks = closure_marks({"pH_fsi": None, "method_fsi_search": "coupled stages", "pH_fsi_extrapolated": 5.9,
+                           "pH_no_fsi": 6.8})
+    assert [key for key, _, _ in marks] == ["pH_no_fsi"]
+    marks = closure_marks({"pH_fsi_extrapolated": 5.9, "pH_no_fsi": 6.8})
+    assert [key for key, _, _ in marks] == ["pH_fsi_extrapolated", "pH_no_fsi"]
+    assert "extrapolated" in marks[0][2]
 
 
 def test_paper_points_are_kept(figures):
