@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from cosim.cli import main
 from cosim.report import paper_table
@@ -25,24 +26,23 @@ pytestmark = [pytest.mark.foam, pytest.mark.slow]
 #: The largest relative error of a coarse FSI radius against its Richardson extrapolation
 #: (docs/accuracy.md, benchmarks/accuracy_vs_cost.csv: 0.95% at coarse, 0.32% at medium).
 COARSE_MESH_ERROR = 0.0095
-#: The bulk velocity against the paper's velocity column: ours is the steady kOmegaSST flow (a time-averaged
-#: laminar flow carries about 6% less at stage 1, docs/paper_comparison.md) past the bonded shell, which
-#: swells about 1-2% less than the paper's gel and so leaves a wider gap; measured on coarse: -2.1% at
-#: pH 4.15 (no FSI), +4% at pH 5.6 (no FSI). The FSI column at pH 5.6 is the paper's 0.00 (a closed valve,
-#: which its own FAR of 46% contradicts): compared in absolute terms there.
+#: The bulk velocity against the paper's velocity column: ours is the steady kOmegaSST flow past the bonded
+#: shell, which swells 0.8-1.7% less than the paper's gel and so leaves a wider gap, while a time-averaged
+#: laminar flow carries about 6% less (docs/paper_comparison.md). Measured on coarse over the six stages:
+#: -12% to +4% without FSI, 0% to +11% with FSI; at the two stages tested -2.1% / +7.3% (pH 4.15, no FSI /
+#: FSI). Where the paper's value is 0.20 or 0.00 (pH 5.6: 0.00 is a closed valve, which its own FAR of 46%
+#: contradicts) the difference is absolute, within 5% of the largest velocity of the column (1.30 m/s).
 VELOCITY_REL = 0.10
-VELOCITY_ABS = 0.15  # m/s, where the paper's value is 0.00 or 0.20
+VELOCITY_ABS = 0.065  # m/s
 
 
 def _scene_file(tmp: Path) -> Path:
     """The shipped paper-method scene, its stages cut to the first and the last (CI's budget)."""
     data = tomllib.loads(shipped_scene_text("paper-method"))
     data["stages"]["pH"] = [4.15, 5.6]
-    lines = Path(tmp / "paper-method-2.toml")
-    import tomli_w
-
-    lines.write_text(tomli_w.dumps(data))
-    return lines
+    path = tmp / "paper-method-2.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
 
 
 @pytest.fixture(scope="module")
