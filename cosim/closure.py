@@ -128,7 +128,7 @@ def closure_marks(closure: dict) -> list[tuple[str, float, str]]:
             marks.append(("pH_fsi", closure["pH_fsi"], "closure with FSI (coupled continuation) at pH"))
     elif closure.get("pH_fsi_extrapolated") is not None:
         marks.append(("pH_fsi_extrapolated", closure["pH_fsi_extrapolated"],
-                      "closure with FSI extrapolated (linear, last two stages; not computed) ~ pH"))
+                      "closure with FSI, extrapolated (not computed) ~ pH"))
     if closure.get("pH_no_fsi") is not None:
         marks.append(("pH_no_fsi", closure["pH_no_fsi"], "closure without FSI (gel alone) at pH"))
     return marks

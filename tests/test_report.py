@@ -149,7 +149,7 @@ def test_a_closure_inside_the_axis_is_a_line(tmp_path):
 
     figs = build_figures(_synthetic_run(tmp_path / "run", closure=(5.2, 6.83)))
     labels = [line.get_label() for line in figs["far"].axes[0].get_lines()]
-    assert "closure with FSI extrapolated (linear, last two stages; not computed) ~ pH 5.20" in labels
+    assert "closure with FSI, extrapolated (not computed) ~ pH 5.20" in labels
     for fig in figs.values():
         plt.close(fig)
 
