@@ -7,7 +7,7 @@ The first run is compared with every column of Table 1 (radius without and with 
 column against the bulk velocity Q / (pi R^2)), with the relative difference; each further run is one step
 towards the default study, shown with what it changes against the run before it. Also printed: the area-mean
 static pressure on the rigid gel per stage (what a gauge traction, ``outlet``, loads the gel with), with
-``--free-swelling`` the core-less gel's radii (no OpenFOAM; the bonded core's share of the difference), the
+``--free-swelling`` the core-less gel's radii beside the bonded shell's (the gel alone, no OpenFOAM), the
 closure pH of each run, and a cost table (stage wall time and gel time per stage, each run against the first).
 ``--csv PATH`` writes the comparison as rows (run, stage, pH, quantity, paper, value, relative difference);
 ``--figure STEM`` draws FAR against pH for every run beside the paper's points (STEM.png and STEM.pdf).
@@ -48,13 +48,18 @@ def _rel(value: float | None, ref: float) -> float | None:
     return None if value is None or ref == 0.0 else value / ref - 1.0
 
 
+def _paper_row(stage: dict) -> dict | None:
+    """Table 1's row of a stage, by stage number (a run may shift the pH, e.g. to the paper's no-FSI radii)."""
+    paper = paper_table()
+    return paper[stage["stage"] - 1] if 1 <= stage["stage"] <= len(paper) else None
+
+
 def comparison_rows(runs: dict[str, dict]) -> list[dict]:
     """One row per run, stage and Table 1 column: the paper's value, the run's, the relative difference."""
-    paper = {r["pH"]: r for r in paper_table()}
     rows = []
     for label, res in runs.items():
         for st in res["stages"]:
-            ref = paper.get(st["pH"])
+            ref = _paper_row(st)
             if ref is None:
                 continue
             for key, pkey, scale, _ in COLUMNS:
@@ -90,9 +95,8 @@ def steps_table(runs: dict[str, dict]) -> str:
     labels = list(runs)
     head = "| pH | paper r FSI / FAR / Ub FSI |" + "".join(f" {lb}: r FSI | FAR % | Ub FSI |" for lb in labels)
     lines = [head, "|" + " --- |" * (2 + 3 * len(labels))]
-    paper = {r["pH"]: r for r in paper_table()}
     for i, st0 in enumerate(runs[labels[0]]["stages"]):
-        ref = paper.get(st0["pH"], {})
+        ref = _paper_row(st0) or {}
         cells = [f"{st0['pH']:.2f}", f"{ref.get('radius_fsi_mm', math.nan):.3f} / "
                  f"{ref.get('far_percent', math.nan):.1f} / {ref.get('velocity_fsi', math.nan):.2f}"]
         prev = None
@@ -147,20 +151,13 @@ def free_swelling(res: dict) -> list[tuple[float, float, float]]:
     return [(p, r["outer_radius_mm"], st["radius_no_fsi_mm"]) for p, r, st in zip(pH, rows, res["stages"], strict=True)]
 
 
-def core_table(res: dict, pipe_mm: float) -> str:
-    """Markdown: the paper's no-FSI radius, the free and the bonded gel's, and the FSI radius and FAR with the
-    bonded core's restraint taken out (estimated: the free radius plus the run's own FSI increment)."""
-    paper = {r["pH"]: r for r in paper_table()}
-    lines = ["| pH | paper r no-FSI | free gel | diff | bonded shell | diff | est. r FSI, free | diff | est. FAR % |",
-             "|" + " --- |" * 9]
+def core_table(res: dict) -> str:
+    """Markdown: the paper's no-FSI radius beside the core-less (free) gel's and the bonded shell's."""
+    lines = ["| pH | paper r no-FSI | free gel (no core) | diff | bonded shell | diff |", "|" + " --- |" * 6]
     for (pH, free, bonded), st in zip(free_swelling(res), res["stages"], strict=True):
-        ref = paper[pH]
-        r_fsi = free + (st["radius_fsi_mm"] - bonded)
-        a_no, a_fsi = pipe_mm**2 - free**2, pipe_mm**2 - min(r_fsi, pipe_mm) ** 2
-        p_no = ref["radius_no_fsi_mm"]
+        p_no = _paper_row(st)["radius_no_fsi_mm"]
         lines.append(f"| {pH:.2f} | {p_no:.3f} | {free:.4f} | {100 * (free / p_no - 1):+.2f}% "
-                     f"| {bonded:.4f} | {100 * (bonded / p_no - 1):+.2f}% | {r_fsi:.4f} | "
-                     f"{100 * (r_fsi / ref['radius_fsi_mm'] - 1):+.2f}% | {100 * (a_no - a_fsi) / a_no:.1f} |")
+                     f"| {bonded:.4f} | {100 * (bonded / p_no - 1):+.2f}% |")
     return "\n".join(lines)
 
 
@@ -254,7 +251,7 @@ def main(argv=None) -> int:
         print(f"- {label}: " + ", ".join(f"pH {p:.2f}: {a:+.0f} / {b:+.0f}" for p, a, b in means))
     if args.free_swelling:
         print(f"\nThe bonded core ({first}):\n")
-        print(core_table(runs[first], runs[first]["pipe_radius_mm"]))
+        print(core_table(runs[first]))
     print()
     for label, res in runs.items():
         c = res.get("closure", {})
