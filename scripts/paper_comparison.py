@@ -255,8 +255,11 @@ def main(argv=None) -> int:
     print()
     for label, res in runs.items():
         c = res.get("closure", {})
-        print(f"- {label} ({figure_caption(res)}): closure without FSI at pH {c.get('pH_no_fsi')}, with FSI "
-              f"{c.get('pH_fsi')} (coupled continuation), {c.get('pH_fsi_extrapolated')} (extrapolated)")
+        found = "not computed" if c.get("pH_fsi") is None else f"pH {c['pH_fsi']:.3f} (coupled continuation)"
+        extra = "-" if c.get("pH_fsi_extrapolated") is None else f"{c['pH_fsi_extrapolated']:.2f}"
+        no_fsi = "-" if c.get("pH_no_fsi") is None else f"{c['pH_no_fsi']:.3f}"
+        print(f"- {label} ({figure_caption(res)}): closure without FSI at pH {no_fsi}; with FSI {found}, "
+              f"extrapolated {extra}")
     if len(runs) > 1:
         print()
         print(_cost_table(runs))
