@@ -64,7 +64,8 @@ def comparison_rows(runs: dict[str, dict]) -> list[dict]:
                 continue
             for key, pkey, scale, _ in COLUMNS:
                 v = _value(st, key, scale, res.get("pipe_radius_mm"))
-                rows.append({"run": label, "stage": st["stage"], "pH": st["pH"], "quantity": key,
+                rows.append({"run": label, "mesh": (res.get("mesh_level") or {}).get("fluid"),
+                             "stage": st["stage"], "pH": st["pH"], "quantity": key,
                              "paper": ref[pkey], "value": v, "relative_difference": _rel(v, ref[pkey])})
     return rows
 
