@@ -12,6 +12,7 @@ import difflib
 import hashlib
 import json
 import math
+import os
 import re
 import sys
 import tomllib
@@ -57,6 +58,8 @@ __all__ = [
     "read_input_text",
     "read_toml",
     "default_scene",
+    "shipped_scene_text",
+    "SHIPPED_SCENES",
     "scene_to_toml",
     "check_name",
     "NAME_PATTERN",
@@ -604,17 +607,35 @@ def read_toml(path: str | Path, field: str = "scene", what: str = "a scene file"
         raise SceneError(field, f"{show(where)} is not valid TOML: {show(str(exc))[1:-1]}") from None
 
 
+#: The scenes shipped with the package (cosim/scenes/NAME.toml), by name: ``cosim run NAME`` runs one when
+#: no file of that name exists.
+SHIPPED_SCENES: tuple[str, ...] = ("paper-valve", "paper-method")
+
+
+def shipped_scene_text(name: str) -> str | None:
+    """The TOML text of a scene shipped with the package, named ``name`` or ``name.toml``; None for another name."""
+    stem = name[: -len(".toml")] if name.endswith(".toml") else name
+    if stem not in SHIPPED_SCENES:
+        return None
+    return resources.files("cosim.scenes").joinpath(f"{stem}.toml").read_text(encoding="utf-8")
+
+
 def load_scene(path: str | Path | None = None) -> Scene:
-    """Read and validate a scene file (``-``: standard input); ``None`` gives the embedded paper scene."""
+    """Read and validate a scene file (``-``: standard input); ``None`` gives the embedded paper scene.
+
+    A ``path`` that is no file but the name of a shipped scene (``paper-method``, SHIPPED_SCENES) gives that
+    scene; a file of that name in the working directory comes first."""
     if path is None:
         return default_scene()
+    shipped = shipped_scene_text(str(path))
+    if shipped is not None and not os.path.lexists(path):
+        return parse_scene(tomllib.loads(shipped))
     return parse_scene(read_toml(path))
 
 
 def default_scene() -> Scene:
     """The paper's valve, from the scene file embedded in the package."""
-    text = resources.files("cosim.scenes").joinpath("paper-valve.toml").read_text(encoding="utf-8")
-    return parse_scene(tomllib.loads(text))
+    return parse_scene(tomllib.loads(shipped_scene_text("paper-valve") or ""))
 
 
 def scene_to_toml(scene: Scene) -> str:

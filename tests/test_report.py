@@ -58,6 +58,7 @@ def _synthetic_run(out: Path, *, mesh=("coarse", "coarse"), reference="mean", cl
             "stage": i, "pH": p, "radius_no_fsi_mm": r_no, "radius_fsi_mm": r_fsi, "far": (a_no - a_fsi) / a_no,
             "max_velocity_no_fsi_ms": 1.3 - 0.2 * i, "max_velocity_fsi_ms": 1.2 - 0.2 * i,
             "flow_rate_no_fsi_m3s": 1e-6 / i, "flow_rate_fsi_m3s": 0.9e-6 / i,
+            "bulk_velocity_no_fsi_ms": 1.25 - 0.2 * i, "bulk_velocity_fsi_ms": 1.1 - 0.2 * i,
             "fsi": "two-way", "pressure_reference": reference,
         })
         d = out / f"stage-{i:02d}-pH{p:.2f}"
@@ -148,16 +149,57 @@ def test_a_closure_inside_the_axis_is_a_line(tmp_path):
 
     figs = build_figures(_synthetic_run(tmp_path / "run", closure=(5.2, 6.83)))
     labels = [line.get_label() for line in figs["far"].axes[0].get_lines()]
-    assert "closure with FSI ~ pH 5.20" in labels
+    assert "closure with FSI, extrapolated (not computed) ~ pH 5.20" in labels
     for fig in figs.values():
         plt.close(fig)
 
 
+def test_a_continuation_closure_replaces_the_extrapolation(tmp_path):
+    """With the coupled continuation's closure in results.json the figure shows it, and never the
+    extrapolation beside it (here 0.5 pH below it, as the paper valve's 5.93 against 6.416)."""
+    import matplotlib.pyplot as plt
+
+    out = _synthetic_run(tmp_path / "run", closure=(5.93, 6.83))
+    res = json.loads((out / "results.json").read_text())
+    res["closure"].update({"pH_fsi": 6.416, "method_fsi_search": "coupled stages"})
+    (out / "results.json").write_text(json.dumps(res))
+    figs = build_figures(out)
+    text = _texts(figs["far"])
+    assert "closure with FSI (coupled continuation) at pH 6.42" in text
+    assert "5.93" not in text and "extrapolated" not in text
+    for fig in figs.values():
+        plt.close(fig)
+
+
+def test_a_search_without_closure_shows_no_extrapolation():
+    from cosim.closure import closure_marks
+
+    marks = closure_marks({"pH_fsi": None, "method_fsi_search": "coupled stages", "pH_fsi_extrapolated": 5.9,
+                           "pH_no_fsi": 6.8})
+    assert [key for key, _, _ in marks] == ["pH_no_fsi"]
+    marks = closure_marks({"pH_fsi_extrapolated": 5.9, "pH_no_fsi": 6.8})
+    assert [key for key, _, _ in marks] == ["pH_fsi_extrapolated", "pH_no_fsi"]
+    assert "extrapolated" in marks[0][2]
+
+
 def test_paper_points_are_kept(figures):
     for stem, key in (("effective_radius", "radius_fsi_mm"), ("max_velocity", "velocity_fsi")):
-        lines = {line.get_label(): line for line in figures[stem].axes[0].get_lines()}
+        lines = {line.get_label(): line for ax in figures[stem].axes for line in ax.get_lines()}
         np.testing.assert_allclose(lines["paper, FSI"].get_xdata(), PAPER_PH)
         np.testing.assert_allclose(lines["paper, FSI"].get_ydata(), [r[key] for r in paper_table()])
+
+
+def test_paper_velocity_is_drawn_against_the_bulk_velocity(figures):
+    """The speed figure: peak speeds in one panel, the bulk velocities beside the paper's column in the other."""
+    peak, bulk = figures["max_velocity"].axes[:2]
+    peak_labels = [line.get_label() for line in peak.get_lines()]
+    assert not any(label.startswith("paper") for label in peak_labels)
+    lines = {line.get_label(): line for line in bulk.get_lines()}
+    assert {"paper, no FSI", "paper, FSI", "this work, no FSI", "this work, FSI"} <= set(lines)
+    np.testing.assert_allclose(lines["this work, no FSI"].get_ydata(), [1.25 - 0.2 * i for i in range(1, 7)])
+    np.testing.assert_allclose(lines["this work, FSI"].get_ydata(), [1.1 - 0.2 * i for i in range(1, 7)])
+    np.testing.assert_allclose(lines["paper, no FSI"].get_ydata(), [r["velocity_no_fsi"] for r in paper_table()])
+    assert "bulk velocity" in bulk.get_title()
 
 
 def test_figures_are_written_as_pdf_and_png_at_200_dpi(tmp_path):
