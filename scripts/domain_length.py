@@ -1,0 +1,89 @@
+"""How far the answer depends on the pipe's length: flow rate and FAR against upstream and downstream length.
+
+The scene fixes 2000 Pa between the inlet (total pressure) and the outlet (static), so a longer pipe
+spends more of the drive on wall friction and less on the valve. This reruns the paper's first and last
+stages (two-way FSI, the default drained load, coarse mesh unless --mesh says otherwise) with one length
+changed at a time (halved and doubled), and reports the change of the FSI flow rate and the FAR against
+the default lengths; the defaults are adequate where doubling a length moves the answer less than the mesh
+error of the level (docs/accuracy.md).
+Prints a table and writes benchmarks/domain_length.csv.
+
+    python scripts/domain_length.py [--mesh coarse] [--stages 1 6] [--work DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+from cosim.accuracy import write_csv
+from cosim.progress import Reporter
+from cosim.runner import run_scene
+from cosim.scene import load_scene
+
+# (upstream, downstream) in mm: the default (6, 15), then each length halved and doubled with the other fixed
+VARIANTS = {"default": (6.0, 15.0), "up3": (3.0, 15.0), "up12": (12.0, 15.0), "down7.5": (6.0, 7.5),
+            "down30": (6.0, 30.0)}
+QUANTITIES = ("flow_rate_no_fsi_m3s", "flow_rate_fsi_m3s", "radius_fsi_mm", "far", "drag_fsi_n")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mesh", default="coarse", help="mesh level (default coarse)")
+    ap.add_argument("--stages", type=int, nargs="+", default=[1, 6], help="paper stages (1-6)")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--out", default="benchmarks/domain_length.csv")
+    ap.add_argument("--work", default=None, help="directory for the runs (default: a temporary one)")
+    args = ap.parse_args(argv)
+    base = load_scene(None)
+    work = Path(args.work or tempfile.mkdtemp(prefix="domain-length-"))
+    rep = Reporter()
+    rows = []
+    pH = [base.stages.pH[s - 1] for s in args.stages]
+    for name in args.variants:
+        up, down = VARIANTS[name]
+        scene = (base.replace("geometry", upstream_mm=up, downstream_mm=down)
+                 .replace("stages", pH=pH).replace("mesh", level=args.mesh))
+        scene = scene.replace("closure", fsi=False)
+        rep.line(f"{name}: upstream {up} mm, downstream {down} mm")
+        outcome = run_scene(scene, work / name, fresh=True, reporter=Reporter(quiet=True))
+        if outcome.error is not None:
+            rep.line(f"  failed: {str(outcome.error).splitlines()[0]}")
+        for stage, r in zip(args.stages, outcome.results["stages"], strict=False):
+            rows.append({"variant": name, "upstream_mm": up, "downstream_mm": down, "stage": stage, "pH": r["pH"],
+                         "outcome": r["outcome"], **{q: r.get(q) for q in QUANTITIES},
+                         "wall_time_s": r.get("wall_time_s")})
+            rep.line(f"  stage {stage}: Q_FSI {r.get('flow_rate_fsi_m3s')}, FAR {r.get('far')}")
+    _changes(rows)
+    if rows:
+        write_csv(rows, args.out)
+    print("| variant | up (mm) | down (mm) | stage | Q no-FSI (m^3/s) | Q FSI | FAR | dQ_FSI | dFAR |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(f"| {r['variant']} | {r['upstream_mm']:g} | {r['downstream_mm']:g} | {r['stage']} | "
+              f"{_g(r['flow_rate_no_fsi_m3s'])} | {_g(r['flow_rate_fsi_m3s'])} | {_g(r['far'])} | "
+              f"{_pct(r.get('flow_rate_fsi_change'))} | {_pct(r.get('far_change'))} |")
+    print(f"written {args.out}")
+    return 0
+
+
+def _changes(rows: list[dict]) -> None:
+    """Each row's relative change in Q_FSI and FAR against the default lengths' run of the same stage."""
+    for r in rows:
+        ref = next((o for o in rows if o["variant"] == "default" and o["stage"] == r["stage"]), None)
+        for q, key in (("flow_rate_fsi_m3s", "flow_rate_fsi_change"), ("far", "far_change")):
+            if ref is not None and r.get(q) is not None and ref.get(q):
+                r[key] = r[q] / ref[q] - 1.0
+
+
+def _g(v) -> str:
+    return "-" if v is None else f"{v:.5g}"
+
+
+def _pct(v) -> str:
+    return "-" if v is None else f"{100 * v:+.3f}%"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
