@@ -22,3 +22,17 @@ def pytest_runtest_setup(item):
     if os.environ.get("COSIM_REQUIRE_OPENFOAM") == "1":
         pytest.fail("OpenFOAM is required (COSIM_REQUIRE_OPENFOAM=1) but simpleFoam/blockMesh are not on PATH")
     pytest.skip("OpenFOAM not installed (apt-get install -y openfoam)")
+
+
+@pytest.fixture(scope="session")
+def exchange_library():
+    """cosim's built OpenFOAM function object (cosim.foam.native): held serial runs and live runs need it.
+    Skips where it is not built, and fails then under COSIM_REQUIRE_OPENFOAM=1 (scripts/install.sh builds it)."""
+    from cosim.foam import native
+
+    lib = native.find_library()
+    if lib is None:
+        if os.environ.get("COSIM_REQUIRE_OPENFOAM") == "1":
+            pytest.fail("cosim's function object is not built (scripts/install.sh builds it)")
+        pytest.skip("cosim's function object is not built")
+    return lib

@@ -189,24 +189,31 @@ def test_allrun_reruns_the_case_exactly_as_cosim_ran_it(tmp_path, monkeypatch):
 
 
 @pytest.mark.foam
-def test_a_run_in_a_limit_cycle_is_ended_where_its_part_would_be_accepted(tmp_path):
+def test_a_run_in_a_limit_cycle_is_ended_where_its_part_would_be_accepted(tmp_path, exchange_library):
     """A warm start on the same geometry asked for 1e-7 settles into a small limit cycle (spread about
-    1.6e-6, never within simpleFoam's own test): it is ended from outside (SIGWINCH, stopAtWriteNowSignal) as
-    soon as the judge would accept its part there, instead of running to the part's end (1000), and gives the
-    first solve's flow rate and drag within its spread; the Allrun ends the rerun there, byte for byte."""
+    1.6e-6, never within simpleFoam's own test): held every HOLD_EVERY iterations by the exchange, it is told
+    to end at the first hold where the judge would accept its part, instead of running to the part's end
+    (1000), and gives the first solve's flow rate and drag within its spread. The answer is kept in the
+    run's replies file; the Allrun replays it and the rerun ends there, byte for byte."""
     import subprocess
+
+    from cosim.foam.live import HOLD_EVERY
 
     fs = _solver(tmp_path, tolerance=1e-6)
     prof = sphere_profile(1.1e-3)
     first = fs.solve(prof)
     res = fs.solve(prof, tolerance=1e-7)
     assert res.converged and res.iterations < 300, res.attempts
-    assert "setting up write and stop" in (res.case_dir / "log.simpleFoam").read_text()
-    allrun = (res.case_dir / "Allrun").read_text()
-    assert f"cosim ended the run above at iteration {res.iterations}" in allrun
+    case, final = res.case_dir, str(res.iterations)
+    # ended at a hold: the iteration after a multiple of HOLD_EVERY, and the answer recorded for that hold
+    assert (res.iterations - 1) % HOLD_EVERY == 0
+    replies = sorted((case / "Allrun.d").glob("replies.*"))
+    assert replies and replies[-1].read_text() == f"{res.iterations - 1} end\n"
+    allrun = (case / "Allrun").read_text()
+    assert f"cp Allrun.d/exchange.{len(replies)} system/liveExchange" in allrun
+    assert not (case / "system" / "liveExchange").exists()  # simpleFoam run by hand does not wait for cosim
     assert abs(res.flow_rate_m3s / first.flow_rate_m3s - 1.0) < 1e-5
     assert abs(res.drag_n / first.drag_n - 1.0) < 1e-5
-    case, final = res.case_dir, str(res.iterations)
     before = {f: (case / final / f).read_bytes() for f in ("U", "p")}
     done = subprocess.run(["./Allrun"], cwd=case, env=find_openfoam().env(), capture_output=True, text=True,
                           timeout=600)
@@ -217,17 +224,48 @@ def test_a_run_in_a_limit_cycle_is_ended_where_its_part_would_be_accepted(tmp_pa
 
 
 @pytest.mark.foam
-def test_an_early_end_signal_outside_the_handler_is_harmless(tmp_path):
-    """The write-and-end signal sent before simpleFoam installs its handler (here a millisecond after the
-    start) is ignored (SIGWINCH's default action), not fatal: the run goes on to its own stop and exits 0."""
-    fs = _solver(tmp_path, tolerance=1e-4)
-    case = fs.prepare_case(sphere_profile(1.1e-3))
-    sent = []
-    log = run_app("simpleFoam", case=case, timeout_s=300, watch=lambda _: sent.append(1) or True,
-                  watch_every_s=0.001)
-    text = log.read_text()
-    assert sent and "upon signal 28" in text and text.rstrip().endswith("End")
-    assert any(p.name.isdigit() and p.name != "0" for p in case.iterdir())
+def test_a_held_run_ends_at_the_same_iteration_whatever_the_timing(tmp_path, exchange_library, monkeypatch):
+    """Where a held run ends is fixed by its monitors: the same solve with cosim answering each hold at once,
+    and again with every answer delayed (a busy machine), ends at the same iteration with the same loads,
+    bit for bit (it used to depend on when a watcher polling every 0.2 s read the log)."""
+    import time
+
+    from cosim.foam import live
+
+    prof = sphere_profile(1.1e-3)
+    fast = _solver(tmp_path / "fast", tolerance=1e-6).solve(prof)
+    answer = live.LiveRun.answer
+
+    def slow(self, text):
+        time.sleep(0.05)
+        answer(self, text)
+
+    monkeypatch.setattr(live.LiveRun, "answer", slow)
+    slowed = _solver(tmp_path / "slow", tolerance=1e-6).solve(prof)
+    assert fast.iterations == slowed.iterations and [a["iterations"] for a in fast.attempts] == [
+        a["iterations"] for a in slowed.attempts]
+    assert fast.flow_rate_m3s == slowed.flow_rate_m3s and fast.drag_n == slowed.drag_n
+    assert fast.max_velocity_ms == slowed.max_velocity_ms
+
+
+@pytest.mark.foam
+def test_no_application_is_ended_by_a_signal_from_a_watcher(tmp_path):
+    """The progress watch of ``run_app`` is display only: whatever it returns, the application is not
+    signalled (the template has no stopAtWriteNowSignal; nothing a run computes depends on timing)."""
+    import sys
+
+    from cosim.foam import run as run_mod
+
+    script = tmp_path / "sleeper"
+    script.write_text(f"#!{sys.executable}\nimport signal, sys, time\n"
+                      "signal.signal(signal.SIGWINCH, lambda *a: sys.exit(7))\n"
+                      "signal.signal(signal.SIGUSR1, lambda *a: sys.exit(8))\ntime.sleep(0.5)\n")
+    script.chmod(0o755)
+    calls = []
+    log = run_mod.run_app(str(script), case=tmp_path, log_name="log.sleeper", timeout_s=30,
+                          watch=lambda _: calls.append(1) or True, watch_every_s=0.01)
+    assert calls and log.is_file()  # watched many times, asked "True" every time, and it still ended with 0
+    assert not hasattr(run_mod, "WRITE_NOW_SIGNAL")
 
 
 def _synthetic_monitors(q, fx):

@@ -20,6 +20,7 @@ from typing import Any
 from .. import ownership
 from ..errors import MeshError, SceneError, SolverError
 from .foamdict import write_foam_dict
+from .live import LIVE_EXCHANGE, exchange_entry
 from .mesh import write_block_geometry
 from .run import log_tail, run_app
 from .settling import CHUNK_ITERATIONS, Numerics
@@ -28,6 +29,7 @@ __all__ = [
     "TEMPLATE",
     "FIELDS",
     "CASE_KIND",
+    "HELD_DIRECTORY",
     "MAX_NON_ORTHOGONALITY_DEG",
     "MAX_SKEWNESS",
     "FoamCase",
@@ -44,6 +46,8 @@ TEMPLATE = "simpleFoam_wedge"
 #: The fields a warm start copies from a converged solve.
 FIELDS = ("U", "p", "k", "omega", "nut", "phi")
 _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
+#: Where a held serial run (FoamCase.held_run) and cosim exchange the hold and the answers (in the case).
+HELD_DIRECTORY = "_held"
 #: The ownership kind of a fluid case (``cosim flow --case`` claims its directory with it).
 CASE_KIND = "fluid-case"
 # Never deleted when a case is refilled: the ownership marker and lock, the warm-start stash, the previous mesh
@@ -196,6 +200,7 @@ class FoamCase:
         self.end_time = 0
         self.steps: list[str] = []
         self._parameter_files = 0
+        self._held_runs = 0  # runs held by cosim since the case was filled (Allrun.d/replies.N)
 
     def record(self, *lines: str) -> None:
         """Shell lines of the Allrun for what was just done (OpenFOAM applications, file steps)."""
@@ -232,7 +237,7 @@ class FoamCase:
                 shutil.copytree(Path(src) / sub, case / sub)
             shutil.copytree(Path(src) / "0", case / "0.orig")  # the template's initial fields, for restarts
         (case / "Allrun.d").mkdir()
-        self.steps, self._parameter_files = [_FRESH_START], 0
+        self.steps, self._parameter_files, self._held_runs = [_FRESH_START], 0, 0
         self.write_parameters(params, numerics, cap)
         write_block_geometry(layout, case / "system" / "blockGeometry", thickness=_SLAB_THICKNESS)
         (case / "cosim-fluid.json").write_text(json.dumps(config, indent=2))
@@ -253,19 +258,23 @@ class FoamCase:
             shutil.copy2(target, self.path / copy)
             self.record(f"cp {copy} system/caseParameters   # {numerics.name} numerics, endTime {end}")
 
-    def end_last_run_at(self, iteration: int) -> None:
-        """The last run was ended at ``iteration`` from outside (its settling test held, cosim.foam.solver):
-        the parameter copy its Allrun step uses ends there too, so a rerun by hand stops at the same place."""
-        if not self._parameter_files:
-            return
-        name = f"Allrun.d/caseParameters.{self._parameter_files}"
-        copy = self.path / name
-        text = copy.read_text()
-        for key in ("endTime", "writeInterval"):
-            text = re.sub(rf"^{key}\s+\S+;", f"{key:<16}{int(iteration)};", text, flags=re.M)
-        copy.write_text(text)
-        self.record(f"# cosim ended the run above at iteration {int(iteration)} (its settling test held); {name} "
-                    "ends it there")
+    def held_run(self, library: Path) -> Path:
+        """Set up the next serial run to be held by cosim (cosim.foam.solver: the judge's test at fixed
+        iterations): ``system/LIVE_EXCHANGE`` with the exchange holding every HOLD_EVERY iterations in
+        ``HELD_DIRECTORY``, and for the Allrun the same entry answering from an (empty) replies file
+        ``Allrun.d/replies.N``, which cosim's answers are appended to. The Allrun copies that entry in for the
+        run and removes it after, so a rerun by hand ends where cosim ended it. Returns the replies file."""
+        self._held_runs += 1
+        replies = f"Allrun.d/replies.{self._held_runs}"
+        replay = f"Allrun.d/exchange.{self._held_runs}"
+        (self.path / replies).write_text("")
+        write_foam_dict(self.path / replay, {"exchange": exchange_entry(library, HELD_DIRECTORY, replies=replies)},
+                        header=False)
+        write_foam_dict(self.path / "system" / LIVE_EXCHANGE, {"exchange": exchange_entry(library, HELD_DIRECTORY)},
+                        header=False)
+        self.record(f"cp {replay} system/{LIVE_EXCHANGE}   # the run held as cosim held it, answered from {replies}",
+                    "simpleFoam > log.simpleFoam 2>&1", f"rm -f system/{LIVE_EXCHANGE}")
+        return self.path / replies
 
     def restart(self, params: dict[str, Any], numerics: Numerics, cap: int, *, keep_fields: bool,
                 settle_scale: float = 1.0, end_time: int | None = None) -> None:

@@ -92,7 +92,14 @@ class LiveRun:
 
     def hold(self) -> int:
         """Wait until the run holds at a new iteration; that iteration."""
-        deadline = time.monotonic() + self.timeout_s
+        i = self.next_hold(time.monotonic() + self.timeout_s)
+        if i is None:
+            raise self._failed("ended before it held")
+        return i
+
+    def next_hold(self, deadline: float, *, what: str = "did not hold") -> int | None:
+        """Wait until the run holds at a new iteration (that iteration) or exits (None; ``returncode`` says
+        how). Past ``deadline`` (``time.monotonic()``) the run is killed and SolverError names ``what``."""
         path = self.dir / "hold"
         while True:
             try:
@@ -103,12 +110,18 @@ class LiveRun:
                 self.at = i
                 return i
             if self._proc is None or self._proc.poll() is not None:
-                raise self._failed("ended before it held")
+                self.at = None
+                return None
             if time.monotonic() > deadline:
                 self.kill()
-                raise SolverError(f"the live simpleFoam in {self.case} did not hold within {self.timeout_s:g} s",
+                raise SolverError(f"the simpleFoam in {self.case} {what} within {self.timeout_s:g} s",
                                   log=str(self.log), tail=log_tail(self.log))
             time.sleep(_POLL_S)
+
+    @property
+    def returncode(self) -> int | None:
+        """The run's exit status once it has exited (None while it runs or before it started)."""
+        return None if self._proc is None else self._proc.poll()
 
     def answer(self, text: str) -> None:
         """Answer the hold the run is at (``go``, ``write``, ``move <file>``, ``end``)."""

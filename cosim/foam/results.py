@@ -174,7 +174,13 @@ class Monitors:
     def since(self, iteration: int) -> Monitors:
         """The per-iteration histories after ``iteration`` (a live run's current solve, cosim.foam.live); the
         write-time rows (the force split, the pipe force) are kept whole: their last row is the last write."""
-        keep = self.iteration > iteration
+        return self._keep(self.iteration > iteration)
+
+    def until(self, iteration: int) -> Monitors:
+        """The per-iteration histories up to ``iteration`` (a held run judged at a hold); write-time rows whole."""
+        return self._keep(self.iteration <= iteration)
+
+    def _keep(self, keep: np.ndarray) -> Monitors:
         return replace(
             self, iteration=self.iteration[keep], flow_rate=self.flow_rate[keep],
             flow_rate_in=self.flow_rate_in[keep], gel_force=self.gel_force[keep],

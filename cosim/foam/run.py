@@ -135,15 +135,6 @@ def _die_with_parent(parent_pid: int):
     return preexec
 
 
-#: The signal that asks a running OpenFOAM application to write its current iteration and end normally:
-#: system/controlDict of the case template sets OptimisationSwitches { stopAtWriteNowSignal 28; }, the
-#: number of SIGWINCH (``EARLY_STOP`` is off where the numbers differ). SIGWINCH, because its default action
-#: is to ignore it: a signal that arrives before OpenFOAM installs its handler or after it removes it (a run
-#: that ends on its own at that moment) is lost, where SIGUSR1's default action would kill the run.
-WRITE_NOW_SIGNAL = signal.SIGWINCH
-EARLY_STOP = int(WRITE_NOW_SIGNAL) == 28
-
-
 def run_app(
     app: str,
     *,
@@ -152,16 +143,15 @@ def run_app(
     log_name: str | None = None,
     timeout_s: float,
     env: Mapping[str, str] | None = None,
-    watch: Callable[[Path], bool | None] | None = None,
+    watch: Callable[[Path], object] | None = None,
     watch_every_s: float = 1.0,
 ) -> Path:
     """Run an OpenFOAM application in ``case`` (cwd), logging to ``case/log.<app>``; return the log path.
 
     Raises SolverError (with the log path and its tail) on a non-zero exit or after ``timeout_s``
     seconds, in which case the whole process group is killed. ``watch(log)`` is called about every
-    ``watch_every_s`` seconds while the application runs (live progress; an exception in it is ignored).
-    When it returns True the application is sent ``WRITE_NOW_SIGNAL`` once: the case template maps it to
-    OpenFOAM's stopAtWriteNowSignal, so the application writes the iteration it is in and ends normally.
+    ``watch_every_s`` seconds while the application runs, for live progress only: what it returns is ignored,
+    so nothing a run computes depends on when it is called (an exception in it is ignored too).
 
     The application runs in a session of its own (so a timeout or Ctrl-C kills its whole group, mpirun's
     ranks included) and gets SIGKILL when cosim dies, SIGKILL of cosim included (Linux PR_SET_PDEATHSIG).
@@ -217,7 +207,6 @@ def _wait(proc: subprocess.Popen, timeout_s: float, log: Path, watch, every: flo
     """
     done, expired = threading.Event(), threading.Event()
     deadline = time.monotonic() + timeout_s
-    asked: list[bool] = []  # the write-and-end signal was sent
 
     def guard() -> None:
         while True:
@@ -235,10 +224,8 @@ def _wait(proc: subprocess.Popen, timeout_s: float, log: Path, watch, every: flo
                         return
                 return
             try:
-                if watch(log) and not asked:
-                    asked.append(True)
-                    os.kill(proc.pid, WRITE_NOW_SIGNAL)
-            except Exception:  # progress display never costs the run (nor does a process that just ended)
+                watch(log)
+            except Exception:  # progress display never costs the run
                 pass
 
     thread = threading.Thread(target=guard, name=f"cosim-guard-{proc.pid}", daemon=True)

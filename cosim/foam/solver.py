@@ -23,14 +23,14 @@ from .. import ownership
 from ..choices import FlowModel, InletKind, MeshLevelName, MeshMotion, check_levels, options
 from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
-from .case import TEMPLATE, FoamCase, own_case, time_dirs
+from .case import HELD_DIRECTORY, TEMPLATE, FoamCase, own_case, time_dirs
 from .foamdict import write_foam_dict
 from .live import LIVE_EXCHANGE, REPLIES, LiveRun, exchange_entry, write_points
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
 from .motion import move_mesh, read_points
 from .native import find_library
 from .results import GelSurface, Monitors, execution_time, log_progress, read_gel_surface
-from .run import EARLY_STOP, run_app
+from .run import log_tail, run_app
 from .settling import (
     CHUNK_ITERATIONS,
     CONTINUATION_ITERATIONS,
@@ -46,8 +46,6 @@ from .settling import (
 
 __all__ = ["FluidSolver", "FlowResult", "flow_result", "TEMPLATE"]
 
-# how often a running simpleFoam's monitors are checked against the settling test (s)
-STOP_CHECK_S = 0.2
 # a run ends early in a settled limit cycle only after this many settling windows of its own (the decay of a
 # warm start's first disturbance is not a cycle)
 LIMIT_CYCLE_AFTER = 3
@@ -373,21 +371,63 @@ class FluidSolver:
                        wedge_angle_deg=self.wedge_angle_deg, tolerance=self.tolerance,
                        residual_tolerance=self.residual_tolerance, end_time=end_time)
 
-    def _settled_now(self, earlier) -> bool:
-        """Whether the running simpleFoam would be accepted if its part ended now (``settling.judge``): at
-        least two settling windows of iterations (with the earlier parts of the same run), then either the
-        window test (residuals, flow rate and gel force spreads below 10x the tolerance, sane fields) with
-        a window mean that moved by less than 2x the tolerance since the window before, or, after
-        ``LIMIT_CYCLE_AFTER`` windows of this run, a settled limit cycle (the same mean test, spreads below
-        LIMIT_CYCLE_SPREAD times the tolerance), whose loads are then the window means."""
-        mon = Monitors.read(self.case_dir, density=self.density)
+    def _settled_now(self, earlier, *, at: int) -> bool:
+        """Whether the held simpleFoam would be accepted if its part ended at iteration ``at`` (``settling.judge``,
+        on the monitors up to ``at``): at least two settling windows of iterations (with the earlier parts of the
+        same run), then either the window test (residuals, flow rate and gel force spreads below 10x the
+        tolerance, sane fields) with a window mean that moved by less than 2x the tolerance since the window
+        before, or, after ``LIMIT_CYCLE_AFTER`` windows of this run, a settled limit cycle (the same mean test,
+        spreads below LIMIT_CYCLE_SPREAD times the tolerance), whose loads are then the window means. Monitors
+        that cannot be read say no (the run goes on)."""
+        if at + (0 if earlier is None else len(earlier[0])) < 2 * SETTLE_WINDOW:
+            return False
+        try:
+            mon = Monitors.read(self.case_dir, density=self.density)
+        except (SolverError, OSError, ValueError, IndexError):
+            return False
+        mon = mon.until(at)
         n = len(mon.iteration)
-        if n + (0 if earlier is None else len(earlier[0])) < 2 * SETTLE_WINDOW:
+        if n == 0 or n + (0 if earlier is None else len(earlier[0])) < 2 * SETTLE_WINDOW:
             return False
         w = self._measure(mon, earlier, int(mon.iteration[-1]))
         if w.settled and w.mean_change < 2.0 * self.tolerance:
             return True
         return w.limit_cycle and n >= LIMIT_CYCLE_AFTER * SETTLE_WINDOW
+
+    def _run_held(self, library: Path, earlier) -> Path:
+        """A serial simpleFoam held by the exchange (cosim.foam.live) every HOLD_EVERY iterations. At each hold
+        the judge's test (``_settled_now``, on the monitors up to that iteration) answers "go" or "end"; on "end"
+        simpleFoam writes the next iteration and ends, and the run is judged as a part that ended there
+        (``_ended_at``). The answers are kept for the Allrun (``FoamCase.held_run``). The whole run stays within
+        the solver's timeout; the status line (display only) is shown about every second."""
+        case = self.case_dir
+        replies = self._case.held_run(library)
+        run = LiveRun(case, timeout_s=self.timeout_s, directory=HELD_DIRECTORY, replies=replies)
+        deadline = time.monotonic() + self.timeout_s
+        shown, ended = time.monotonic(), False
+        try:
+            run.start()
+            while (i := run.next_hold(deadline, what="did not end")) is not None:
+                if self.status is not None and time.monotonic() - shown >= 1.0:
+                    shown = time.monotonic()
+                    try:
+                        self._watch(run.log)
+                    except Exception:  # progress display never costs the run
+                        pass
+                end = not ended and self._settled_now(earlier, at=i)
+                ended = ended or end
+                run.answer("end" if end else "go")
+            rc = run.returncode
+        finally:
+            run.kill()
+            (case / "system" / LIVE_EXCHANGE).unlink(missing_ok=True)
+        if rc != 0:
+            raise SolverError(f"simpleFoam failed with exit code {rc} in {case}", log=str(run.log),
+                              tail=log_tail(run.log), returncode=rc)
+        times = time_dirs(case)
+        if ended and times and times[-1].name != "0":
+            self._ended_at = int(float(times[-1].name))
+        return run.log
 
     def _restart(self, verdict: Verdict, progress: Progress, params: dict[str, Any], fields_warm: bool) -> None:
         """Prepare the run after ``verdict``: another part, a short continuation, or a new start."""
@@ -444,36 +484,21 @@ class FluidSolver:
     def _run_simplefoam(self, earlier=None) -> Path:
         """simpleFoam in serial, or decomposePar + mpirun -np N simpleFoam -parallel + reconstructPar.
 
-        A serial run is watched: as soon as its monitors pass the test the judge applies at a part's end
-        (``_settled_now``) it is asked to write and end there (``run.WRITE_NOW_SIGNAL``) instead of running
-        on to simpleFoam's own test, which a flow in a small limit cycle never meets, and it is then
-        judged as a part that ended there (``_ended_at``). ``earlier``: the flow rate and gel force of the
-        run's earlier parts, judged together with this one's.
+        A serial run with cosim's function object built is held (``_run_held``): at fixed iterations the
+        judge's test decides whether it ends there. Without the library, and in parallel, a run goes on to
+        simpleFoam's own stop (its runTimeControl test, or its part's endTime). Either way where a run ends
+        is fixed by its input, never by timing. ``earlier``: the flow rate and gel force of the run's
+        earlier parts, judged together with this one's.
         """
         case = self.case_dir
         self._ended_at = None
         watch = self._watch if self.status is not None else None
         if self.processes == 1:
+            library = find_library()
+            if library is not None:
+                return self._run_held(library, earlier)
             self._case.record("simpleFoam > log.simpleFoam 2>&1")
-            if not EARLY_STOP:
-                return run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch)
-            shown, asked = [0.0], []
-
-            def watch_and_stop(log: Path) -> bool:
-                if watch is not None and time.monotonic() - shown[0] >= 1.0:
-                    shown[0] = time.monotonic()
-                    watch(log)
-                if not asked and self._settled_now(earlier):
-                    asked.append(True)
-                return bool(asked)
-
-            log = run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch_and_stop,
-                          watch_every_s=STOP_CHECK_S)
-            times = time_dirs(case)
-            if asked and times and times[-1].name != "0":
-                self._ended_at = int(float(times[-1].name))
-                self._case.end_last_run_at(self._ended_at)
-            return log
+            return run_app("simpleFoam", case=case, timeout_s=self.timeout_s, watch=watch)
         self._case.remove_processor_dirs()
         self._case.write_decomposition(self.processes)
         run_app("decomposePar", case=case, args=["-force"], timeout_s=self.timeout_s)
