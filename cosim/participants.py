@@ -251,6 +251,19 @@ class FoamFluid:
         self._last = (profile.copy(), load)
         return load
 
+    def warm_state(self) -> dict | None:
+        """The flow driver's warm start for a checkpoint (FluidSolver.warm_state), None if it keeps none."""
+        get = getattr(self._driver, "warm_state", None)
+        return None if get is None else get()
+
+    def restore_warm(self, state: dict) -> None:
+        """Give a checkpoint's warm start back to the flow driver (built now if it is not yet)."""
+        if self._driver is None:
+            self._driver = self._build()
+        restore = getattr(self._driver, "restore_warm", None)
+        if restore is not None:
+            restore(state)
+
     def finish(self) -> None:
         """End what the flow driver keeps running between solves (a live simpleFoam), if it keeps anything."""
         finish = getattr(self._driver, "finish", None)

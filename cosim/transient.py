@@ -59,7 +59,7 @@ TRACKS = {"fsi": ("", "transient.csv"), "no_fsi": ("no_fsi", "transient_no_fsi.c
 EQUILIBRIUM_TOLERANCE_M = 0.5e-6
 _CHECKPOINT = "checkpoint.npz"
 _KIND = "transient-checkpoint"
-_FORMAT = 1
+_FORMAT = 2  # 2: the gel march's own history and the flow's warm start
 
 
 @dataclass
@@ -166,6 +166,7 @@ class _Track:
     resumed_from_s: float | None = None
     targets: dict[float, tuple[float, float]] = field(default_factory=dict)  # pH -> (radius mm, flow m^3/s)
     target_solves: int = 0
+    fluid: FoamFluid | None = None  # the track's flow (not checkpointed itself: its warm start is)
 
 
 @dataclass
@@ -217,7 +218,7 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
     scene, pr, rep = ctx.scene, ctx.scene.transient, ctx.reporter
     track.dir.mkdir(parents=True, exist_ok=True)
     kin = gel_kinetics(scene, load=lambda t: _load_at(track, t))
-    fluid = _fluid(ctx, track.dir / "fluid") if ctx.plan.flow else None
+    fluid = track.fluid = _fluid(ctx, track.dir / "fluid") if ctx.plan.flow else None
     if resume:
         _restore(ctx, track, kin)
     label = "with the flow's load" if track.loaded else ("without FSI" if track.name == "no_fsi" else "")
@@ -234,10 +235,8 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
                 rep.line(f"t = {track.state.time_s:g} s: bath pH {steps[k][1]:g}")
             if track.state.time_s < t_end * (1.0 - 1e-14):
                 pH_from = pr.initial_pH if k == 0 else steps[k - 1][1]
-                tr = kin.run(track.state, t_end, pH_from=pH_from,
-                             on_state=lambda st: _after_step(ctx, track, kin, fluid, st))
-                track.rejected += tr.rejected
-                track.newton += tr.newton_iterations
+                kin.run(track.state, t_end, pH_from=pH_from, on_work=lambda r, n: _count(track, r, n),
+                        on_state=lambda st: _after_step(ctx, track, kin, fluid, st))
             if fluid is not None:
                 _end_of_segment(ctx, track, kin, fluid)
             track.segment = k + 1
@@ -252,6 +251,13 @@ def _run_track(ctx: _Context, track: _Track, *, resume: bool) -> TrackResult:
                        fluid_iterations=track.fluid_iterations,
                        fluid_time_s=track.fluid_time_s, wall_time_s=time.monotonic() - t0,
                        resumed_from_s=track.resumed_from_s)
+
+
+def _count(track: _Track, rejected: int, newton: int) -> None:
+    """The work of one accepted gel step (its rejected tries and Newton iterations), counted before the step's
+    checkpoint, so that the counts of a resumed run are those of the uninterrupted one."""
+    track.rejected += rejected
+    track.newton += newton
 
 
 def _fluid(ctx: _Context, case: Path) -> FoamFluid:
@@ -506,6 +512,13 @@ def _checkpoint(track: _Track) -> None:
                            f"{prefix}_pressure_pa": h.load.pressure_pa, f"{prefix}_shear_pa": h.load.shear_pa,
                            f"{prefix}_values": np.array([h.flow_rate_m3s, h.max_velocity_ms, float(h.closed),
                                                          h.time_s])})
+    warm = None if track.fluid is None else track.fluid.warm_state()
+    if warm is not None:  # the flow's next warm start, so that a resumed run's next solve is the same solve
+        arrays["fluid_record"] = np.asarray(warm["record"])
+        if warm["profile"] is not None:
+            arrays["fluid_profile"] = np.asarray(warm["profile"], dtype=float)
+        for name, data in warm["fields"].items():
+            arrays[f"fluid_field_{name}"] = np.frombuffer(data, dtype=np.uint8)
     casedir.save_arrays(track.dir / _CHECKPOINT, arrays)
 
 
@@ -518,7 +531,7 @@ def _restore(ctx: _Context, track: _Track, kin: SwellingKinetics) -> None:
         _read_checkpoint(track, casedir.load_arrays(path), kin)
     except (casedir.StateFileError, ValueError, KeyError) as exc:
         ctx.reporter.line(f"transient {track.name}: checkpoint {path} not used ({exc}); starting over")
-        fresh = _Track(name=track.name, loaded=track.loaded, dir=track.dir, key=track.key)
+        fresh = _Track(name=track.name, loaded=track.loaded, dir=track.dir, key=track.key, fluid=track.fluid)
         track.__dict__.update(fresh.__dict__)
         return
     track.resumed_from_s = track.state.time_s
@@ -563,6 +576,10 @@ def _read_checkpoint(track: _Track, a: dict[str, np.ndarray], kin: SwellingKinet
     track.target_solves = int(a["target_solves"])
     outlines = a["outlines"]
     track.outlines = [outlines[outlines[:, 0] == t] for t in track.gel_vtus] if len(outlines) else []
+    if track.fluid is not None and "fluid_record" in a:
+        fields = {k[len("fluid_field_"):]: a[k].astype(np.uint8).tobytes() for k in a if k.startswith("fluid_field_")}
+        track.fluid.restore_warm({"record": str(a["fluid_record"]), "fields": fields,
+                                  "profile": a["fluid_profile"] if "fluid_profile" in a else None})
 
 
 # ------------------------------------------------------------------------------------------------------

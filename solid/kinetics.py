@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -128,6 +128,12 @@ class KineticState:
     """A resumable state of the transient: time (s), bath pH, u (P2 DOFs, gel radii), m = mu / kT (P1
     vertex values), and the previous step (u_prev, m_prev at time_s - dt_prev_s) for BDF2; next_step_s is
     the step the controller proposes next. dt_prev_s = 0 means no history (the next step is backward Euler).
+
+    ``march`` (dimensionless time, last step, next step) and ``levels`` (time, radius / L, solvent content of
+    the accepted levels the error estimate looks back on, the last one this state's) are the march's own
+    numbers, kept exactly, so that a march resumed from a state written in the middle of it takes the very
+    steps the uninterrupted march takes; empty for a state that starts a march (``initial_state``,
+    ``step_pH``).
     """
 
     time_s: float
@@ -137,9 +143,12 @@ class KineticState:
     u_prev: NDArray
     dt_prev_s: float
     next_step_s: float
+    m_prev: NDArray | None = None  # None: m (no history of m)
+    march: NDArray = field(default_factory=lambda: np.zeros(0))
+    levels: NDArray = field(default_factory=lambda: np.zeros((0, 3)))
 
     KIND = "gel-kinetic-state"
-    FORMAT = 1
+    FORMAT = 2  # 2: the march's own history (m_prev, march, levels)
 
     def to_arrays(self) -> dict[str, NDArray]:
         """The state as named numeric arrays (npz); ``from_arrays`` reads them back exactly."""
@@ -149,13 +158,16 @@ class KineticState:
             "u": np.array(self.u, dtype=float), "m": np.array(self.m, dtype=float),
             "u_prev": np.array(self.u_prev, dtype=float), "dt_prev_s": np.asarray(float(self.dt_prev_s)),
             "next_step_s": np.asarray(float(self.next_step_s)),
+            "m_prev": np.array(self.m if self.m_prev is None else self.m_prev, dtype=float),
+            "march": np.array(self.march, dtype=float), "levels": np.array(self.levels, dtype=float).reshape(-1, 3),
         }
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, NDArray]) -> KineticState:
         """A state from ``to_arrays`` output, checked: kind, format, names, finite float data."""
         arrays = {name: np.asarray(a) for name, a in arrays.items()}
-        expected = {"kind", "format", "time_s", "pH", "u", "m", "u_prev", "dt_prev_s", "next_step_s"}
+        expected = {"kind", "format", "time_s", "pH", "u", "m", "u_prev", "dt_prev_s", "next_step_s", "m_prev",
+                    "march", "levels"}
         if set(arrays) != expected:
             raise ValueError(f"is not a kinetic gel state: arrays {sorted(arrays)}, expected {sorted(expected)}")
         if str(arrays["kind"]) != cls.KIND or arrays["kind"].dtype.kind != "U":
@@ -171,9 +183,15 @@ class KineticState:
                 raise ValueError(f"has {name} of shape {arrays[name].shape}, expected a scalar")
         if arrays["u"].ndim != 1 or arrays["u_prev"].shape != arrays["u"].shape or arrays["m"].ndim != 1:
             raise ValueError("has u, u_prev or m of the wrong shape (1D, u_prev like u)")
+        levels, march = arrays["levels"], arrays["march"]
+        if (arrays["m_prev"].shape != arrays["m"].shape or march.shape not in ((0,), (3,)) or levels.ndim != 2
+                or levels.shape[1] != 3 or len(levels) > 3 or (len(levels) > 0) != (march.size > 0)):
+            raise ValueError("has m_prev, march or levels of the wrong shape (m_prev like m, march 3 numbers, "
+                             "levels up to 3 rows of 3, both or neither)")
         return cls(time_s=float(arrays["time_s"]), pH=float(_check_pH(arrays["pH"])), u=arrays["u"].copy(),
                    m=arrays["m"].copy(), u_prev=arrays["u_prev"].copy(), dt_prev_s=float(arrays["dt_prev_s"]),
-                   next_step_s=float(arrays["next_step_s"]))
+                   next_step_s=float(arrays["next_step_s"]), m_prev=arrays["m_prev"].copy(), march=march.copy(),
+                   levels=levels.copy())
 
 
 @dataclass(frozen=True)
@@ -438,11 +456,44 @@ class SwellingKinetics:
         """1 / (D_c / D) at the free-swollen state at pH: the consolidation time of a unit radius in tau."""
         return 1.0 / cooperative_diffusivity(self.material, pH, 1.0)
 
+    def _resume_march(self, state: KineticState) -> tuple[float, float, float, list]:
+        """The march's time, last and next step (dimensionless) and its history of accepted levels (tau, r / L,
+        content, z) at ``state``: its own numbers when it carries them (a state written in a march), else
+        rebuilt from its fields (a state that starts a march)."""
+        T, pH = self._time_unit, state.pH
+        z = np.concatenate([state.u, state.m])
+        m_prev = state.m if state.m_prev is None else state.m_prev
+        if state.march.size:
+            tau, h_prev, h = (float(x) for x in state.march)
+            hist = [(float(t), float(r), float(c), None) for t, r, c in state.levels]
+            hist[-1] = (*hist[-1][:3], z.copy())
+            if len(hist) >= 2:
+                hist[-2] = (*hist[-2][:3], np.concatenate([state.u_prev, m_prev]))
+            return tau, h_prev, h, hist
+        tau, h_prev = state.time_s / T, state.dt_prev_s / T
+        hist = [(tau, self.outer_radius(state.u, pH) / self._L, self.solvent_content(state.u), z.copy())]
+        if h_prev > 0.0:
+            hist.insert(0, (tau - h_prev, self.outer_radius(state.u_prev, pH) / self._L,
+                            self.solvent_content(state.u_prev), np.concatenate([state.u_prev, m_prev])))
+        return tau, h_prev, state.next_step_s / T, hist
+
+    def _state_of(self, tau: float, h_prev: float, h: float, pH: float, hist: list) -> KineticState:
+        """The resumable state of the march at its last accepted level, with the march's own numbers."""
+        T, nu = self._time_unit, self._nu
+        z = hist[-1][3]
+        prev = hist[-2][3] if len(hist) >= 2 else z
+        return KineticState(time_s=tau * T, pH=pH, u=z[:nu].copy(), m=z[nu:].copy(), u_prev=prev[:nu].copy(),
+                            dt_prev_s=h_prev * T, next_step_s=h * T, m_prev=prev[nu:].copy(),
+                            march=np.array([tau, h_prev, h]), levels=np.array([x[:3] for x in hist]))
+
     def run(self, state: KineticState, until_s: float, *, pH_from: float, on_step=None,
-            on_state: Callable[[KineticState], None] | None = None) -> Transient:
+            on_state: Callable[[KineticState], None] | None = None,
+            on_work: Callable[[int, int], None] | None = None) -> Transient:
         """March from ``state`` to ``until_s`` (s). pH_from only fixes the equilibrium the change is
-        measured from (t50, t90). ``on_step(t_s, u, m)`` is called after each accepted step, ``on_state``
-        then with the resumable state there (a checkpoint; it does not change the march)."""
+        measured from (t50, t90). ``on_step(t_s, u, m)`` is called after each accepted step, ``on_work(rejected,
+        newton)`` then with the rejected steps and Newton iterations it took since the step before, and
+        ``on_state`` with the resumable state there (a checkpoint; it does not change the march: a march
+        resumed from it takes the same steps)."""
         if not until_s > state.time_s:
             raise ValueError(f"until_s must exceed the state's time {state.time_s} s, got {until_s!r}")
         pH = state.pH
@@ -452,20 +503,16 @@ class SwellingKinetics:
         scale_r = max(abs(r_to - r_from), 1e-9 * self._L) / self._L
         scale_s = max(abs(s_to - s_from), 1e-9 * abs(s_to))
         T = self._time_unit
-        tau, tau_end = state.time_s / T, until_s / T
+        tau_end = until_s / T
         u, m, u_prev = state.u.copy(), state.m.copy(), state.u_prev.copy()
-        h_prev = state.dt_prev_s / T
-        h = min(state.next_step_s / T, self._max_dtau)
+        tau, h_prev, h, hist = self._resume_march(state)
+        h = min(h, self._max_dtau)
         z = np.concatenate([u, m])
-        # history of accepted levels for the predictor: (tau, r / L, content, z)
-        hist = [(tau, self.outer_radius(u, pH) / self._L, self.solvent_content(u), z.copy())]
-        if h_prev > 0.0:
-            hist.insert(0, (tau - h_prev, self.outer_radius(u_prev, pH) / self._L, self.solvent_content(u_prev),
-                            np.concatenate([u_prev, m])))
         times, radii, contents, inflows = [tau * T], [hist[-1][1] * self._L], [hist[-1][2]], [0.0]
         J_n = self.det_f(u)
         J_nm1 = self.det_f(u_prev)
         steps = rejected = newton = 0
+        counted = (0, 0)  # the rejected steps and Newton iterations on_work was told of
         h_floor = 1e-14 * max(tau_end, 1.0)
         while tau < tau_end * (1.0 - 1e-14):
             h = min(h, self._max_dtau)
@@ -515,11 +562,12 @@ class SwellingKinetics:
                 on_step(tau * T, z[: self._nu], z[self._nu:])
             grow = 2.0 if err == 0.0 else min(2.0, max(0.2, 0.9 * err ** (-1.0 / (order + 1))))
             h *= grow
+            if on_work is not None:
+                on_work(rejected - counted[0], newton - counted[1])
+                counted = (rejected, newton)
             if on_state is not None:
-                on_state(KineticState(time_s=tau * T, pH=pH, u=z[: self._nu].copy(), m=z[self._nu:].copy(),
-                                      u_prev=u_prev.copy(), dt_prev_s=h_prev * T, next_step_s=h * T))
-        final = KineticState(time_s=tau * T, pH=pH, u=z[: self._nu].copy(), m=z[self._nu:].copy(),
-                             u_prev=u_prev, dt_prev_s=h_prev * T, next_step_s=h * T)
+                on_state(self._state_of(tau, h_prev, h, pH, hist))
+        final = self._state_of(tau, h_prev, h, pH, hist)
         return self._transient(times, radii, contents, inflows, pH_from, pH, (r_from, r_to), (s_from, s_to),
                                (steps, rejected, newton), final)
 

@@ -300,3 +300,27 @@ def test_the_scene_default_diffusivity_is_the_kinetics_default():
     assert Scene().gel.diffusivity == default_scene().gel.diffusivity == DEFAULT_DIFFUSIVITY
     with pytest.raises(Exception, match="gel.diffusivity"):
         parse_scene({"gel": {"diffusivity": 0.0}})
+
+
+def test_a_march_resumed_from_a_state_it_wrote_takes_the_same_steps():
+    """A state handed to ``on_state`` in the middle of a march (through to_arrays / from_arrays, as a
+    checkpoint) carries the march's own history: resumed from it, the march takes the very steps of the
+    uninterrupted one, to the last bit, and the work ``on_work`` reports (rejected steps, Newton
+    iterations) adds up to the uninterrupted march's, so counters kept through a checkpoint survive."""
+    from solid.kinetics import SwellingKinetics
+
+    kin = SwellingKinetics(MAT, level="coarse", rtol=1e-3)
+    start = kin.initial_state(4.15, 5.6)
+    states, work = [], []
+    whole = kin.run(start, 3.0e4, pH_from=4.15, on_state=states.append, on_work=lambda r, n: work.append((r, n)))
+    assert len(states) == whole.steps == len(work) > 20 and whole.rejected > 0
+    assert sum(r for r, _ in work) == whole.rejected and sum(n for _, n in work) == whole.newton_iterations
+    k = len(states) // 2
+    middle = KineticState.from_arrays(states[k].to_arrays())
+    rest_work = []
+    rest = kin.run(middle, 3.0e4, pH_from=4.15, on_work=lambda r, n: rest_work.append((r, n)))
+    np.testing.assert_array_equal(rest.times_s[1:], whole.times_s[k + 2:])
+    np.testing.assert_array_equal(rest.outer_radius_m[1:], whole.outer_radius_m[k + 2:])
+    for name, value in rest.state.to_arrays().items():
+        np.testing.assert_array_equal(value, whole.state.to_arrays()[name], err_msg=name)
+    assert rest_work == work[k + 1:]

@@ -252,6 +252,27 @@ def test_a_killed_programme_resumes_to_the_uninterrupted_result(tmp_path):
     assert "not used" in stream.getvalue() and over.results["transient"]["series"] == a["series"]
 
 
+def test_a_killed_programme_resumes_to_the_uninterrupted_result_exactly(tmp_path):
+    """Killed in the middle of a pH segment and resumed, the programme takes the uninterrupted run's gel steps
+    (the checkpoint carries the march's own history) and reports the same series and the same counters:
+    rejected steps and Newton iterations survive the resume (they were counted per segment, so a resume in
+    the middle of one lost those of its first part)."""
+    table = {"step_pH": [5.6, 4.15], "step_times_s": [0.0, 1500.0], "until_s": 3000.0, "resolve_um": 20.0,
+             "outputs": 8}
+    scene = parse_scene(_scene("exact", table))
+    whole = run_scene(scene, tmp_path / "whole", fluid_factory=_factory())
+    solves = whole.results["transient"]["flow_solves"]
+    killed = run_scene(scene, tmp_path / "run", fluid_factory=_factory(fail_at=solves - 1))
+    assert isinstance(killed.error, SolverError)
+    again = run_scene(scene, tmp_path / "run", resume=True, fluid_factory=_factory())
+    a, b = whole.results["transient"], again.results["transient"]
+    assert 1500.0 < b["resumed_from_s"] < 3000.0 and a["rejected_steps"] > 0
+    assert b["series"] == a["series"]
+    for key in ("gel_steps", "rejected_steps", "newton_iterations", "flow_solves", "fluid_iterations"):
+        assert b[key] == a[key], key
+    assert b["responses"] == a["responses"]
+
+
 # ------------------------------------------------------------------------------------------------------
 # closure
 def test_a_closing_gap_takes_the_blocked_valve_load_and_the_wall_stops_the_run(tmp_path):

@@ -23,7 +23,7 @@ from .. import ownership
 from ..choices import FlowModel, InletKind, MeshLevelName, MeshMotion, check_levels, options
 from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
-from .case import HELD_DIRECTORY, TEMPLATE, FoamCase, own_case, time_dirs
+from .case import FIELDS, HELD_DIRECTORY, TEMPLATE, FoamCase, own_case, time_dirs
 from .foamdict import write_foam_dict
 from .live import LIVE_EXCHANGE, REPLIES, LiveRun, exchange_entry, write_points
 from .mesh import MESH_LEVELS, block_layout, normalise_profile
@@ -271,7 +271,7 @@ class FluidSolver:
         if self._last is not None:
             if self._last["signature"] != signature:
                 return False
-            self._case.stash_fields(self.case_dir / self._last["time"])
+            self._case.stash_fields(Path(self._last.get("fields") or self.case_dir / self._last["time"]))
             return True
         if self._seed is not None:
             seed = self._seed_fields(signature)
@@ -632,6 +632,37 @@ class FluidSolver:
         live = self._live = LiveRun(case, timeout_s=self.timeout_s, replies=case / REPLIES)
         live.start()
         return live
+
+    def warm_state(self) -> dict[str, Any] | None:
+        """What the next solve warm-starts from, as plain data for a checkpoint (None before the first solve):
+        the last solve's record (``record``, JSON text), its final fields (``fields``: file name -> bytes) and
+        its profile (m, None for the empty pipe). ``restore_warm`` takes it back, so that a resumed run's next
+        solve starts exactly where the uninterrupted run's would have."""
+        last = self._last
+        if last is None:
+            return None
+        src = Path(last.get("fields") or self.case_dir / last["time"])
+        fields = {f: (src / f).read_bytes() for f in FIELDS if (src / f).is_file()}
+        record = json.dumps({k: v for k, v in last.items() if k not in ("profile", "fields")})
+        return {"record": record, "fields": fields, "profile": last["profile"]}
+
+    def restore_warm(self, state: dict[str, Any]) -> None:
+        """The warm start of ``warm_state`` (a checkpoint's): its fields are put in ``<case>/_resumed`` for the
+        next solve, which is then the solve the uninterrupted run made. ValueError for a record that is not
+        one."""
+        record = json.loads(state["record"])
+        if not isinstance(record, dict) or not {"signature", "time", "flow_rate", "numerics"} <= set(record):
+            raise ValueError("is not a fluid warm-start record")
+        own_case(self.case_dir)
+        dest = _fresh_dir(self.case_dir / "_resumed")
+        for name, data in state["fields"].items():
+            if name not in FIELDS:
+                raise ValueError(f"holds a field {name!r} a warm start does not copy")
+            (dest / name).write_bytes(data)
+        profile = state.get("profile")
+        self._last = {**record, "profile": None if profile is None else np.asarray(profile, dtype=float),
+                      "fields": str(dest)}
+        self._numerics = int(record["numerics"])
 
     def warm_start_from(self, other_case: str | Path) -> None:
         """Start the next solve from the converged fields of another case with the same block topology.
