@@ -73,6 +73,7 @@ class LiveRun:
         self.log = self.case / "log.simpleFoam"
         self.timeout_s = float(timeout_s)
         self.at: int | None = None  # the iteration the run holds at (None: running)
+        self._announced: tuple[int, int] | None = None  # the hold file answered last (inode, mtime)
         self._proc: subprocess.Popen | None = None
         self._log_file = None
 
@@ -88,7 +89,7 @@ class LiveRun:
             old.unlink()
         self._log_file = open(self.log, "w", encoding="utf-8")
         self._proc = start_app(["simpleFoam"], case=self.case, out=self._log_file)
-        self.at = None
+        self.at, self._announced = None, None
 
     def hold(self) -> int:
         """Wait until the run holds at a new iteration; that iteration."""
@@ -103,11 +104,15 @@ class LiveRun:
         path = self.dir / "hold"
         while True:
             try:
+                st = os.stat(path)
                 i = int(path.read_text())
             except (OSError, ValueError):
                 i = None
-            if i is not None and i != self.at and not (self.dir / f"reply.{i}").exists():
-                self.at = i
+            # a new announcement is a new file (the exchange renames it into place), also for the iteration
+            # held before: at its end a run executes its function objects once more at its last iteration
+            if i is not None and (st.st_ino, st.st_mtime_ns) != self._announced \
+                    and not (self.dir / f"reply.{i}").exists():
+                self.at, self._announced = i, (st.st_ino, st.st_mtime_ns)
                 return i
             if self._proc is None or self._proc.poll() is not None:
                 self.at = None
