@@ -372,3 +372,36 @@ def test_the_ladder_after_each_outcome():
     assert next_progress(crashed(8, "SIGFPE", p, {}), p).rung == 1
     assert [n.name for n in LADDER] == ["default", "relaxed", "upwind"]
     assert rerun.record()["iterations"] == 10 and not rerun.record()["converged"]
+
+
+def test_a_hold_announced_again_at_the_same_iteration_is_a_new_hold(tmp_path):
+    """The exchange's protocol against a stand-in process (no OpenFOAM): a run that simpleFoam's own test ends
+    at a hold executes its function objects once more at that iteration, so it announces the same iteration
+    again (a new hold file). That is a new hold, answered like any other; the run's exit is then seen
+    (before, cosim took it for the hold it had answered and the run waited 120 s for a reply and failed)."""
+    import subprocess
+    import sys
+    import time
+
+    from cosim.foam.live import LiveRun
+
+    case = tmp_path / "case"
+    (case / "_held").mkdir(parents=True)
+    stand_in = (
+        "import os, sys, time\n"
+        "d = sys.argv[1]\n"
+        "for i in (10, 20, 20):\n"
+        "    open(d + '/hold.tmp', 'w').write(str(i) + '\\n'); os.replace(d + '/hold.tmp', d + '/hold')\n"
+        "    r = d + '/reply.' + str(i)\n"
+        "    while not os.path.exists(r): time.sleep(0.001)\n"
+        "    open(d + '/answers', 'a').write(str(i) + ' ' + open(r).read()); os.remove(r)\n")
+    run = LiveRun(case, timeout_s=20, directory="_held", replies=case / "replies")
+    run._proc = subprocess.Popen([sys.executable, "-c", stand_in, str(case / "_held")])
+    deadline = time.monotonic() + 20
+    seen = []
+    while (i := run.next_hold(deadline)) is not None:
+        seen.append(i)
+        run.answer("end" if i == 20 and seen.count(20) == 1 else "go")
+    assert seen == [10, 20, 20] and run.returncode == 0
+    assert (case / "_held" / "answers").read_text() == "10 go\n20 end\n20 go\n"
+    assert (case / "replies").read_text() == "20 end\n"
