@@ -404,7 +404,7 @@ class FluidSolver:
         replies = self._case.held_run(library)
         run = LiveRun(case, timeout_s=self.timeout_s, directory=HELD_DIRECTORY, replies=replies)
         deadline = time.monotonic() + self.timeout_s
-        shown, ended = time.monotonic(), False
+        shown, ended_at, held = time.monotonic(), None, None
         try:
             run.start()
             while (i := run.next_hold(deadline, what="did not end")) is not None:
@@ -414,9 +414,11 @@ class FluidSolver:
                         self._watch(run.log)
                     except Exception:  # progress display never costs the run
                         pass
-                end = not ended and self._settled_now(earlier, at=i)
-                ended = ended or end
-                run.answer("end" if end else "go")
+                # (the same iteration held again: the run is ending on its own, its function objects' last call)
+                if ended_at is None and i != held and self._settled_now(earlier, at=i):
+                    ended_at = i
+                held = i
+                run.answer("end" if ended_at == i else "go")
             rc = run.returncode
         finally:
             run.kill()
@@ -425,8 +427,10 @@ class FluidSolver:
             raise SolverError(f"simpleFoam failed with exit code {rc} in {case}", log=str(run.log),
                               tail=log_tail(run.log), returncode=rc)
         times = time_dirs(case)
-        if ended and times and times[-1].name != "0":
-            self._ended_at = int(float(times[-1].name))
+        # ended by cosim: it wrote the iteration after the hold (one that simpleFoam's own test ended at that
+        # hold is judged as such)
+        if ended_at is not None and times and int(float(times[-1].name)) == ended_at + 1:
+            self._ended_at = ended_at + 1
         return run.log
 
     def _restart(self, verdict: Verdict, progress: Progress, params: dict[str, Any], fields_warm: bool) -> None:
