@@ -414,11 +414,11 @@ class FluidSolver:
                         self._watch(run.log)
                     except Exception:  # progress display never costs the run
                         pass
-                # (the same iteration held again: the run is ending on its own, its function objects' last call)
-                if ended_at is None and i != held and self._settled_now(earlier, at=i):
+                # (the same iteration held again: the run is ending, its function objects' last call)
+                first, held = i != held, i
+                if ended_at is None and first and self._settled_now(earlier, at=i):
                     ended_at = i
-                held = i
-                run.answer("end" if ended_at == i else "go")
+                run.answer("end" if first and ended_at == i else "go")
             rc = run.returncode
         finally:
             run.kill()
