@@ -40,9 +40,9 @@ level = "coarse"
 initial_pH = 4.15
 step_pH = [5.6]
 step_times_s = [0.0]
-until_s = 900.0
+until_s = 300.0
 outputs = 3
-resolve_um = 10.0
+resolve_um = 5.0
 """
 
 
@@ -134,19 +134,31 @@ def test_a_run_killed_in_stage_2_and_resumed_equals_the_uninterrupted_one(stage_
 
 
 def test_a_killed_and_resumed_programme_with_the_flow_equals_the_uninterrupted_one(tmp_path, exchange_library):
-    """A [transient] programme with the flow (coarse, 900 s of the 4.15 -> 5.6 step, a flow solve every 10 um),
-    SIGKILLed after its third flow solve and resumed: results.json equals the uninterrupted run's, timing
-    fields and resumed_from_s aside, the counters included (rejected_steps and newton_iterations were
-    counted per pH segment and lost the first part of the segment a resume fell in)."""
+    """A [transient] programme with the flow (coarse, 300 s of the 4.15 -> 5.6 step, a flow solve every 5 um),
+    SIGKILLed two flow solves after its first checkpoint (the coupled start, itself a few flow solves, comes
+    before it) and resumed: results.json equals the uninterrupted run's, timing fields and resumed_from_s
+    aside, the counters included (rejected_steps and newton_iterations were counted per pH segment and lost
+    the first part of the segment a resume fell in)."""
     scene = tmp_path / "transient.toml"
     scene.write_text(TRANSIENT)
     _run(scene, tmp_path / "whole")
     whole = json.loads((tmp_path / "whole" / "results.json").read_text())["transient"]
-    assert whole["flow_solves"] >= 5, whole["flow_solves"]
     killed = tmp_path / "killed"
-    _kill_when(scene, killed, lambda: (killed / "transient" / "fluid_0002.vtu").is_file())
+    at_checkpoint: list[int] = []
+
+    def two_solves_past_the_checkpoint() -> bool:
+        solves = len(list((killed / "transient").glob("fluid_*.vtu")))
+        if not at_checkpoint:
+            if (killed / "transient" / "checkpoint.npz").is_file():
+                at_checkpoint.append(solves)
+            return False
+        return solves >= at_checkpoint[0] + 2
+
+    _kill_when(scene, killed, two_solves_past_the_checkpoint)
     _run(scene, killed, "--resume")
-    assert json.loads((killed / "results.json").read_text())["transient"]["resumed_from_s"] > 0
+    again = json.loads((killed / "results.json").read_text())["transient"]
+    assert again["resumed_from_s"] > 0 and whole["resumed_from_s"] is None
+    assert again["flow_solves"] == whole["flow_solves"] > at_checkpoint[0] + 2
     assert _results(killed) == _results(tmp_path / "whole")
 
 
