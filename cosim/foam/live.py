@@ -73,6 +73,7 @@ class LiveRun:
         self.log = self.case / "log.simpleFoam"
         self.timeout_s = float(timeout_s)
         self.at: int | None = None  # the iteration the run holds at (None: running)
+        self._announced: tuple[int, int] | None = None  # the hold file answered last (inode, mtime)
         self._proc: subprocess.Popen | None = None
         self._log_file = None
 
@@ -88,27 +89,44 @@ class LiveRun:
             old.unlink()
         self._log_file = open(self.log, "w", encoding="utf-8")
         self._proc = start_app(["simpleFoam"], case=self.case, out=self._log_file)
-        self.at = None
+        self.at, self._announced = None, None
 
     def hold(self) -> int:
         """Wait until the run holds at a new iteration; that iteration."""
-        deadline = time.monotonic() + self.timeout_s
+        i = self.next_hold(time.monotonic() + self.timeout_s)
+        if i is None:
+            raise self._failed("ended before it held")
+        return i
+
+    def next_hold(self, deadline: float, *, what: str = "did not hold") -> int | None:
+        """Wait until the run holds at a new iteration (that iteration) or exits (None; ``returncode`` says
+        how). Past ``deadline`` (``time.monotonic()``) the run is killed and SolverError names ``what``."""
         path = self.dir / "hold"
         while True:
             try:
+                st = os.stat(path)
                 i = int(path.read_text())
             except (OSError, ValueError):
                 i = None
-            if i is not None and i != self.at and not (self.dir / f"reply.{i}").exists():
-                self.at = i
+            # a new announcement is a new file (the exchange renames it into place), also for the iteration
+            # held before: at its end a run executes its function objects once more at its last iteration
+            if i is not None and (st.st_ino, st.st_mtime_ns) != self._announced \
+                    and not (self.dir / f"reply.{i}").exists():
+                self.at, self._announced = i, (st.st_ino, st.st_mtime_ns)
                 return i
             if self._proc is None or self._proc.poll() is not None:
-                raise self._failed("ended before it held")
+                self.at = None
+                return None
             if time.monotonic() > deadline:
                 self.kill()
-                raise SolverError(f"the live simpleFoam in {self.case} did not hold within {self.timeout_s:g} s",
+                raise SolverError(f"the simpleFoam in {self.case} {what} within {self.timeout_s:g} s",
                                   log=str(self.log), tail=log_tail(self.log))
             time.sleep(_POLL_S)
+
+    @property
+    def returncode(self) -> int | None:
+        """The run's exit status once it has exited (None while it runs or before it started)."""
+        return None if self._proc is None else self._proc.poll()
 
     def answer(self, text: str) -> None:
         """Answer the hold the run is at (``go``, ``write``, ``move <file>``, ``end``)."""
