@@ -111,7 +111,9 @@ def test_fresh_does_not_follow_a_symlink_inside_the_run_directory(tmp_path, swel
     before = _snapshot(victim)
     assert _run(["run", swell_scene(), "--out", out, "--fresh", "--quiet"], capsys)[0] == 0
     assert _snapshot(victim) == before
-    assert not (out / "stage-01-pH3.00" / "escape").exists()
+    # the link is the user's, not cosim's: kept as it was (the manifest records no such entry)
+    assert (out / "stage-01-pH3.00" / "escape").is_symlink()
+    assert os.readlink(out / "stage-01-pH3.00" / "escape") == str(victim)
 
 
 def test_dangling_symlink_and_path_under_a_file_are_input_errors(tmp_path, swell_scene, capsys):
