@@ -260,7 +260,6 @@ def _cmd_swell_transient(args) -> int:
 def _cmd_flow(args) -> int:
     """One flow solve past a rigid sphere. ``--case`` is claimed (cosim.ownership) and kept; without it the
     case is a temporary directory, removed at the end (after an error or Ctrl-C too)."""
-    import shutil
     import tempfile
 
     scene = _scene_with_overrides(args)
@@ -299,7 +298,9 @@ def _cmd_flow(args) -> int:
             lock.release()
         else:  # ours (mkdtemp); a failure to remove it is reported, it does not replace the result
             try:
-                shutil.rmtree(case)
+                from .ownership import remove_entry
+
+                remove_entry(case)  # never across a mount, never through a link
             except OSError as exc:
                 print(f"cosim: warning: could not remove the temporary case {case}: {exc.strerror or exc}",
                       file=sys.stderr)

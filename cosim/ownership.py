@@ -223,12 +223,14 @@ def _check_deletable(path: Path, field: str) -> None:
         raise SceneError(field, f"{_short(path)} is not a cosim directory; --fresh deletes nothing else")
 
 
-def remove_entry(path: Path) -> None:
+def remove_entry(path: Path, *, missing_ok: bool = False) -> None:
     """Delete one entry of a directory cosim owns: a real directory with its tree, anything else (a file, a
     symlink, even one to a directory) by unlinking it, so a user's link is never followed into a delete.
     A tree is never left for another file system mounted inside it: such a mount (and the directories
-    above it) is kept, OSError EXDEV naming it."""
+    above it) is kept, OSError EXDEV naming it. ``missing_ok``: an entry that is not there is no error."""
     path = Path(path)
+    if missing_ok and not os.path.lexists(path):
+        return
     if path.is_dir() and not path.is_symlink():
         _remove_tree(path, os.lstat(path).st_dev)
     else:

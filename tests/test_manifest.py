@@ -194,3 +194,27 @@ def test_removal_never_goes_through_a_symlinked_directory(tmp_path):
     lock.release()
     assert (victim / "b.txt").read_text() == "mine"
     assert not (root / "a").is_symlink() or (root / "a").resolve() == victim.resolve()
+
+
+def test_removing_a_tree_never_crosses_into_a_mounted_file_system(tmp_path):
+    import errno
+
+    from cosim.ownership import remove_entry
+
+    tree = tmp_path / "case"
+    (tree / "0").mkdir(parents=True)
+    (tree / "0" / "U").write_text("cosim's")
+    mnt = tree / "mnt"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "none", str(mnt)], capture_output=True).returncode != 0:
+        pytest.fail("this test needs to mount a tmpfs (root in CI)") if os.environ.get("CI") else pytest.skip(
+            "cannot mount a tmpfs here")
+    try:
+        (mnt / "data.bin").write_bytes(b"on another file system")
+        with pytest.raises(OSError) as info:
+            remove_entry(tree)
+        assert info.value.errno == errno.EXDEV and "mnt" in str(info.value)
+        assert (mnt / "data.bin").read_bytes() == b"on another file system"
+    finally:
+        subprocess.run(["umount", str(mnt)], check=True)
+    remove_entry(tree / "missing", missing_ok=True)

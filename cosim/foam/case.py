@@ -288,18 +288,18 @@ class FoamCase:
             self.stash_fields(last, retry)
             self.record(_KEEP_FIELDS)
         else:
-            shutil.rmtree(retry, ignore_errors=True)
+            ownership.remove_entry(retry, missing_ok=True)
         self.record(_FRESH_START + ("; cp _retry/* 0/; rm -rf _retry" if retry.is_dir() else ""))
         for t in times:
-            shutil.rmtree(t)
-        shutil.rmtree(case / "postProcessing", ignore_errors=True)
+            ownership.remove_entry(t)
+        ownership.remove_entry(case / "postProcessing", missing_ok=True)
         template = resources.files("foam_templates").joinpath(TEMPLATE)
         with resources.as_file(template) as src:
             shutil.copytree(Path(src) / "0", case / "0")
         if retry.is_dir():
             for f in retry.iterdir():
                 shutil.copy2(f, case / "0" / f.name)
-            shutil.rmtree(retry)
+            ownership.remove_entry(retry)
         params = dict(params, settleFlowRate=params["settleFlowRate"] * settle_scale,
                       settleDrag=params["settleDrag"] * settle_scale)
         self.write_parameters(params, numerics, cap, end_time=end_time)
@@ -307,7 +307,7 @@ class FoamCase:
     def stash_fields(self, src: Path, stash: Path | None = None) -> None:
         """Copy the warm-start fields of time directory ``src`` into ``stash`` (default: the case's _warm)."""
         stash = self.stash if stash is None else stash
-        shutil.rmtree(stash, ignore_errors=True)
+        ownership.remove_entry(stash, missing_ok=True)
         stash.mkdir()
         for name in FIELDS:
             if (src / name).is_file():
@@ -344,4 +344,4 @@ class FoamCase:
 
     def remove_processor_dirs(self) -> None:
         for old in self.path.glob("processor*"):
-            shutil.rmtree(old)
+            ownership.remove_entry(old)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import ownership
 from ..errors import MeshError, SolverError
 from . import polymesh
 from .case import MAX_NON_ORTHOGONALITY_DEG, MAX_SKEWNESS, MeshQuality, check_owned, mesh_quality
@@ -119,7 +120,7 @@ def move_mesh(case: str | Path, old_profile: np.ndarray, new_profile: np.ndarray
         raise MeshError(f"moveMesh wrote no moved points in {case} (expected {moved})",
                         log=str(case / "log.moveMesh"))
     shutil.copy2(moved, case / "constant" / "polyMesh" / "points")
-    shutil.rmtree(case / "1")
+    ownership.remove_entry(case / "1")
     (case / "0" / "pointDisplacement").unlink(missing_ok=True)
     (case / "constant" / "dynamicMeshDict").unlink(missing_ok=True)
     log = run_app("checkMesh", case=case, timeout_s=timeout_s)

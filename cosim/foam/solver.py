@@ -285,7 +285,7 @@ class FluidSolver:
         """Fill the case and mesh it: move the previous mesh (mesh_motion "moveMesh") or run blockMesh."""
         case = self.case_dir
         old_mesh = case / "_mesh"
-        shutil.rmtree(old_mesh, ignore_errors=True)
+        ownership.remove_entry(old_mesh, missing_ok=True)
         move_from = None
         if (warm and self.mesh_motion == "moveMesh" and self._last is not None and prof is not None
                 and self._last.get("profile") is not None and np.shape(self._last["profile"]) == prof.shape
@@ -312,11 +312,11 @@ class FluidSolver:
                                   "(cosim.foam.motion); it is used as it is")
             if not ok:
                 self._say(f"moved mesh rejected ({why}); regenerating it with blockMesh")
-                shutil.rmtree(case / "constant" / "polyMesh")
+                ownership.remove_entry(case / "constant" / "polyMesh")
         if not mesh_kind.startswith("moveMesh"):
             self._say(f"meshing ({layout.cells()} cells, level {self.level})")
             self.mesh_case(case)
-        shutil.rmtree(old_mesh, ignore_errors=True)
+        ownership.remove_entry(old_mesh, missing_ok=True)
         return mesh_kind, time.perf_counter() - t_mesh
 
     def _settle(self, params, layout, model: str, reason: str, t0: float, warm: bool, rung: int
@@ -479,7 +479,7 @@ class FluidSolver:
             "profile": prof,
         }
         self._numerics = rung
-        shutil.rmtree(self._case.stash, ignore_errors=True)
+        ownership.remove_entry(self._case.stash, missing_ok=True)
         self._case.write_allrun()
         (case / "cosim-fluid-result.json").write_text(json.dumps(result.summary(), indent=2, default=str))
         (case / "cosim-fluid-warm.json").write_text(
