@@ -98,17 +98,23 @@ def single_stages(tmp_path_factory):
 
 
 def test_drained_transfer_is_invariant_to_the_bath_pressure(single_stages):
-    """Raising inlet and outlet pressure together by 5000 Pa leaves the drained FSI state unchanged (radius to
-    1e-6 relative): the flow is the same, the drained transfer hands the gel the gauge pressure itself (5000 Pa
-    more everywhere), and a uniform solvent pressure changes a permeable gel's state not at all.
+    """Raising inlet and outlet pressure together by 5000 Pa leaves the drained FSI state unchanged (to the
+    flow's settling and the coupling tolerance): the flow is the same, the drained transfer hands the gel the
+    gauge pressure itself (5000 Pa more everywhere), and a uniform solvent pressure changes a permeable gel's
+    state not at all.
 
     The 'outlet' transfer would be unchanged here only because its reference moves with the outlet; the same
     uniform 5000 Pa applied as a traction shrinks the gel by 12.8% (tests/test_solid_drained.py, docs/drained.md).
     """
     base, raised = single_stages["drained", 4.15, 0.0], single_stages["drained", 4.15, 5000.0]
     assert base["converged"] and raised["converged"] and raised["pressure_reference"] == "drained"
-    assert raised["flow_rate_no_fsi_m3s"] == pytest.approx(base["flow_rate_no_fsi_m3s"], rel=1e-6)
-    assert raised["radius_fsi_mm"] == pytest.approx(base["radius_fsi_mm"], rel=1e-6)
+    # Two settled solves of one flow are not bit-identical here: the raised pressure changes the round-off,
+    # so the judge may accept each at another hold. A settled flow lies within 1.6e-5 of its steady state
+    # (docs/fluid.md, "How far a settled flow is from the steady state"), so two of them within 5e-5; the
+    # radius, within the coupling tolerance (1e-4 of the 17 um FSI displacement: 2e-6 of the radius), to 1e-5.
+    # The 'outlet' transfer's response to the same 5000 Pa is 12.8% of the radius.
+    assert raised["flow_rate_no_fsi_m3s"] == pytest.approx(base["flow_rate_no_fsi_m3s"], rel=5e-5)
+    assert raised["radius_fsi_mm"] == pytest.approx(base["radius_fsi_mm"], rel=1e-5)
     assert base["radius_fsi_mm"] > base["radius_no_fsi_mm"]  # the gap's suction pulls the gel out
 
 
