@@ -32,6 +32,13 @@ def _run(argv, capsys, env=None, monkeypatch=None):
     return code, cap.out, cap.err
 
 
+def _mount_tmpfs(mnt: Path) -> None:
+    """A tmpfs mounted at ``mnt`` (another file system); CI (root) must be able to, elsewhere the test skips."""
+    if subprocess.run(["mount", "-t", "tmpfs", "none", str(mnt)], capture_output=True).returncode != 0:
+        pytest.fail("this test needs to mount a tmpfs (root in CI)") if os.environ.get("CI") else pytest.skip(
+            "cannot mount a tmpfs here")
+
+
 @pytest.fixture
 def scene(tmp_path):
     p = tmp_path / "swell.toml"
@@ -122,9 +129,7 @@ def test_fresh_refuses_a_directory_holding_the_home_directory(run_dir, scene, ca
 def test_fresh_never_deletes_on_a_file_system_mounted_inside(run_dir, scene, capsys):
     mnt = run_dir / "mnt"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "none", str(mnt)], capture_output=True).returncode != 0:
-        pytest.fail("this test needs to mount a tmpfs (root in CI)") if os.environ.get("CI") else pytest.skip(
-            "cannot mount a tmpfs here")
+    _mount_tmpfs(mnt)
     try:
         (mnt / "data.bin").write_bytes(b"on another file system")
         # even recorded by mistake, an entry on another file system is kept
@@ -206,9 +211,7 @@ def test_removing_a_tree_never_crosses_into_a_mounted_file_system(tmp_path):
     (tree / "0" / "U").write_text("cosim's")
     mnt = tree / "mnt"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "none", str(mnt)], capture_output=True).returncode != 0:
-        pytest.fail("this test needs to mount a tmpfs (root in CI)") if os.environ.get("CI") else pytest.skip(
-            "cannot mount a tmpfs here")
+    _mount_tmpfs(mnt)
     try:
         (mnt / "data.bin").write_bytes(b"on another file system")
         with pytest.raises(OSError) as info:
