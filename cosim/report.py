@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import casedir
+from .accuracy import accuracy_band
 from .closure import closure_marks
 from .export import latest_fluid_mesh, write_pvd
 
@@ -185,23 +186,6 @@ def distinct_colours(n: int) -> list[str]:
     if n <= 20:
         return [to_hex(colormaps["tab20"](i)) for i in range(n)]
     return [to_hex(colormaps["turbo"](x)) for x in np.linspace(0.0, 1.0, n)]
-
-
-#: The accuracy study's table (docs/accuracy.md); absent in an installed package without the repository.
-ACCURACY_CSV = Path(__file__).resolve().parents[1] / "benchmarks" / "accuracy_vs_cost.csv"
-
-
-def accuracy_band(level: str | None, path: Path = ACCURACY_CSV) -> float | None:
-    """The largest relative error of the FSI radius against its Richardson extrapolation that the accuracy
-    study measured at mesh ``level`` (both sides refined together), or None where it has none."""
-    try:
-        with open(path, newline="") as fh:
-            errs = [abs(float(r["radius_fsi_mm_err_extrapolated"])) for r in csv.DictReader(fh)
-                    if r.get("study") == "both" and r.get("fluid_level") == level and r.get("solid_level") == level
-                    and r.get("radius_fsi_mm_err_extrapolated")]
-    except (OSError, ValueError, KeyError):
-        return None
-    return max(errs) if errs else None
 
 
 def figure_caption(res: dict) -> str:

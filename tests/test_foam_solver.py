@@ -316,6 +316,22 @@ def test_judge_accepts_a_settled_limit_cycle_and_not_a_drift():
     assert not _measure(q[-3:], fx[-3:], earlier=(q[:-3], fx[:-3])).settled
 
 
+def test_the_radial_residual_is_judged_only_where_there_is_a_radial_flow():
+    """A settled flow whose Ur residual is 0.02 (round-off over round-off: the radial velocity of the empty
+    pipe vanishes) is settled without a gel (radial=False) and not with one, where that residual is real."""
+    from cosim.foam.settling import measure
+
+    n = 100
+    q, fx = np.full(n, 6.6e-8), np.full(n, 6.9e-8)
+    mon = _synthetic_monitors(q, fx)
+    mon.residuals["Uy_initial"] = np.full(n, 0.02)
+    kw = dict(earlier=None, dp=2000.0, density=1000.0, pipe_radius=R, wedge_angle_deg=2.0, tolerance=1e-6,
+              residual_tolerance=1e-3, end_time=400)
+    with_gel, empty = measure(mon, **kw), measure(mon, **kw, radial=False)
+    assert not with_gel.settled and "Uy 0.02" in with_gel.why
+    assert empty.settled and empty.why == "ok" and empty.residuals["Uy"] == 0.02
+
+
 def test_a_wider_limit_cycle_is_accepted_by_its_settled_mean_and_a_drift_is_not():
     """A period-2 wobble of 1.6e-5 relative (16x the 1e-6 tolerance: over the window test's 10x) with a
     constant window mean is a settled limit cycle, which the solver accepts at a part's end; a drift whose

@@ -173,11 +173,13 @@ class Verdict:
 
 def measure(mon: Monitors, *, earlier: tuple[np.ndarray, np.ndarray] | None, dp: float, density: float,
             pipe_radius: float, wedge_angle_deg: float, tolerance: float, residual_tolerance: float,
-            end_time: int) -> Window:
+            end_time: int, radial: bool = True) -> Window:
     """The window test on a run's monitors: residuals small, flow rate and gel force settled, fields sane.
 
     ``earlier``: the flow rate and gel force of the earlier parts of the same run (a restart from their
-    fields), judged together with this part's.
+    fields), judged together with this part's. ``radial``: whether the flow has a radial velocity to settle
+    (a gel on the axis); in the empty pipe it vanishes, and the normalised residual of a field that is zero
+    is round-off over round-off (0.01-0.03 in a settled Hagen-Poiseuille flow), so Ur is not judged there.
     """
     it = int(mon.iteration[-1])
     u_limit = 5.0 * jet_speed(dp, density)
@@ -204,7 +206,7 @@ def measure(mon: Monitors, *, earlier: tuple[np.ndarray, np.ndarray] | None, dp:
                           abs(float(fx.mean() - fx_all[-2 * window: -window].mean())) / f_scale)
     else:
         mean_change = math.inf
-    res_ok = max(res.values()) < residual_tolerance
+    res_ok = max(v for k, v in res.items() if radial or k != "Uy") < residual_tolerance
     settle = max(10.0 * tolerance, 1e-12)
     settled = q_spread < settle and f_spread < settle
     # a wider wobble whose window mean has settled (accepted only at a part's end, see LIMIT_CYCLE_SPREAD)
@@ -218,7 +220,8 @@ def measure(mon: Monitors, *, earlier: tuple[np.ndarray, np.ndarray] | None, dp:
     elif float(mon.flow_rate[-1]) <= 0:
         why.append(f"outlet flow rate {mon.flow_rate[-1]:.3g} m^3/s is not positive")
     if not res_ok:
-        why.append("residuals " + ", ".join(f"{k} {v:.2g}" for k, v in res.items()) + f" above {residual_tolerance:g}")
+        why.append("residuals " + ", ".join(f"{k} {v:.2g}" for k, v in res.items() if radial or k != "Uy")
+                   + f" above {residual_tolerance:g}")
     if not settled:
         why.append(f"flow rate / gel force still changing by {q_spread:.2g} / {f_spread:.2g} over {window} iterations")
     return Window(sane=sane, settled=sane and res_ok and settled, iterations=it, stopped_early=it < end_time,

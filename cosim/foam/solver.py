@@ -176,6 +176,7 @@ class FluidSolver:
         self._solver_wall_s = 0.0  # wall time of the last simpleFoam run, s
         self._ended_at: int | None = None  # the iteration the last run was ended at from outside (None: itself)
         self._case = FoamCase(self.case_dir)
+        self._empty = False  # whether the current solve is the empty pipe's (no gel patch, no radial flow)
         #: live progress of a running simpleFoam (iteration, residuals, the settling window), about every second
         self.status = status
         #: the settling judge's verdict on every simpleFoam run (cosim -v)
@@ -208,6 +209,7 @@ class FluidSolver:
             self.tolerance = float(tolerance)
         t0 = time.perf_counter()
         prof = None if profile is None else normalise_profile(profile, self.pipe_radius)
+        self._empty = prof is None
         layout = block_layout(prof, pipe_radius=self.pipe_radius, upstream=self.upstream,
                               downstream=self.downstream, level=MESH_LEVELS[self.level])
         model, reason, _ = choose_model(self.model, gap_m=layout.gap_min, pressure_drop_pa=self._dp(),
@@ -369,7 +371,7 @@ class FluidSolver:
         """The judge's window test (``settling.measure``) on monitors of this solver's case and settings."""
         return measure(mon, earlier=earlier, dp=self._dp(), density=self.density, pipe_radius=self.pipe_radius,
                        wedge_angle_deg=self.wedge_angle_deg, tolerance=self.tolerance,
-                       residual_tolerance=self.residual_tolerance, end_time=end_time)
+                       residual_tolerance=self.residual_tolerance, end_time=end_time, radial=not self._empty)
 
     def _settled_now(self, earlier, *, at: int) -> bool:
         """Whether the held simpleFoam would be accepted if its part ended at iteration ``at`` (``settling.judge``,
