@@ -51,7 +51,7 @@ def _solve_pair(scene, case: Path, gel_mm: float) -> list[dict]:
     pipe_mm = scene.geometry.pipe_radius_mm
     cold = sphere_profile(gel_mm * 1e-3)
     step = 1.0 + 0.01 * (pipe_mm - gel_mm) / gel_mm
-    fs = fluid_solver(scene, case)
+    fs = fluid_solver(scene, case, model=scene.fluid.model)
     rows = []
     for start, prof in (("cold", cold), ("warm-1%-gap", cold * step)):
         r = fs.solve(prof, warm_start=start != "cold")

@@ -23,7 +23,7 @@ from ..errors import MeshError, SceneError, SolverError
 from .foamdict import write_foam_dict
 from .live import LIVE_EXCHANGE, exchange_entry
 from .mesh import write_block_geometry
-from .run import log_tail, run_app
+from .run import MALLOC_TUNABLES, log_tail, run_app
 from .settling import CHUNK_ITERATIONS, Numerics
 
 __all__ = [
@@ -164,13 +164,15 @@ def check_mesh(case: str | Path, *, timeout_s: float = 300) -> Path:
 _ALLRUN_HEAD = """#!/bin/sh
 # The OpenFOAM steps cosim ran for this case's last solve, in order ({version}). Rerun them by hand with
 #   ./Allrun
-# (Debian's OpenFOAM needs WM_PROJECT_DIR=/usr/share/openfoam; it is set below when missing). The case's
+# (Debian's OpenFOAM needs WM_PROJECT_DIR=/usr/share/openfoam; it is set below when missing, as is the
+# allocator setting cosim runs OpenFOAM with, cosim.foam.run.MALLOC_TUNABLES: the same answers, faster). The case's
 # parameters of each run are in Allrun.d/caseParameters.N, the initial fields of a warm start in
 # Allrun.d/warm/. Open the case in ParaView with case.foam.
 cd "${{0%/*}}" || exit 1
 set -e
 : "${{WM_PROJECT_DIR:=/usr/share/openfoam}}"
-export WM_PROJECT_DIR
+: "${{GLIBC_TUNABLES:={tunables}}}"
+export WM_PROJECT_DIR GLIBC_TUNABLES
 time_dirs() {{ for d in [0-9]*; do case "$d" in *[!0-9.e+-]*) ;; 0) ;; *) echo "$d" ;; esac; done; }}
 """
 # one run restarts from the fields of the last one (cosim.foam.case.FoamCase.restart)
@@ -206,7 +208,8 @@ class FoamCase:
         from .. import __version__
 
         path = self.path / "Allrun"
-        path.write_text(_ALLRUN_HEAD.format(version=f"cosim {__version__}") + "\n".join(self.steps) + "\n")
+        path.write_text(_ALLRUN_HEAD.format(version=f"cosim {__version__}", tunables=MALLOC_TUNABLES)
+                        + "\n".join(self.steps) + "\n")
         path.chmod(0o755)
         (self.path / "case.foam").touch()
         return path

@@ -31,7 +31,10 @@ __all__ = ["HOLD_EVERY", "LIVE_EXCHANGE", "REPLIES", "LiveRun", "exchange_entry"
 HOLD_EVERY = 10
 #: seconds the run waits for an answer at a hold before it ends with an error (cosim died or hung)
 REPLY_TIMEOUT_S = 120.0
-_POLL_S = 0.0005
+#: how often cosim looks for a hold: first after _POLL_S, then 1.5 times later each time up to _POLL_MAX_S. A hold
+#: comes every HOLD_EVERY iterations (0.1-0.5 s on the medium mesh), so the wait costs at most 5 ms a hold
+#: where a fixed 0.5 ms poll kept a Python process busy beside simpleFoam (3-5 s of CPU in a 20 s solve).
+_POLL_S, _POLL_MAX_S = 0.0005, 0.005
 #: the case's system/<this>: the exchange's ``functions`` entry, which the template's controlDict includes if present
 LIVE_EXCHANGE = "liveExchange"
 #: where a live case keeps cosim's replies (relative to the case), for its Allrun to replay the run
@@ -102,6 +105,7 @@ class LiveRun:
         """Wait until the run holds at a new iteration (that iteration) or exits (None; ``returncode`` says
         how). Past ``deadline`` (``time.monotonic()``) the run is killed and SolverError names ``what``."""
         path = self.dir / "hold"
+        delay = _POLL_S
         while True:
             try:
                 st = os.stat(path)
@@ -121,7 +125,8 @@ class LiveRun:
                 self.kill()
                 raise SolverError(f"the simpleFoam in {self.case} {what} within {self.timeout_s:g} s",
                                   log=str(self.log), tail=log_tail(self.log))
-            time.sleep(_POLL_S)
+            time.sleep(delay)
+            delay = min(1.5 * delay, _POLL_MAX_S)
 
     @property
     def returncode(self) -> int | None:

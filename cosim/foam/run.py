@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..errors import FoamNotFoundError, SolverError
 
-__all__ = ["FoamInstall", "find_openfoam", "forget_openfoam", "run_app", "start_app", "log_tail"]
+__all__ = ["FoamInstall", "find_openfoam", "forget_openfoam", "run_app", "start_app", "log_tail", "MALLOC_TUNABLES"]
 
 # Debian/Ubuntu package layout (apt-get install openfoam): etc/ lives here.
 _DEBIAN_PROJECT_DIR = Path("/usr/share/openfoam")
@@ -33,12 +33,14 @@ class FoamInstall:
     bin_dir: Path
 
     def env(self, extra: Mapping[str, str] | None = None) -> dict[str, str]:
-        """The environment every OpenFOAM application needs (WM_PROJECT_DIR set, apps on PATH)."""
+        """The environment every OpenFOAM application needs (WM_PROJECT_DIR set, apps on PATH), with glibc's
+        allocator kept from returning memory to the kernel (``MALLOC_TUNABLES``) unless the caller set it."""
         env = dict(os.environ)
         env["WM_PROJECT_DIR"] = str(self.project_dir)
         env["PATH"] = f"{self.bin_dir}{os.pathsep}{env.get('PATH', '')}"
         # one job at a time on a shared machine: no hidden threading in MPI/BLAS helpers
         env.setdefault("OMP_NUM_THREADS", "1")
+        env.setdefault("GLIBC_TUNABLES", MALLOC_TUNABLES)
         if extra:
             env.update(extra)
         return env
@@ -56,6 +58,14 @@ def _version_of(project_dir: Path) -> str:
     m = re.search(r"v?\d{3,4}", project_dir.name)
     return m.group(0) if m else "unknown"
 
+
+#: glibc's allocator for OpenFOAM's processes. By default every temporary field above 128 kB (a tensor field of
+#: the medium wedge's 3744 cells is 270 kB) is a fresh mmap, unmapped when freed, so each SIMPLE iteration
+#: faults in and zeroes its temporaries again: 0.8 s of system time in 100 medium iterations, 15-25% of the
+#: wall time. With a fixed high mmap threshold they come from the heap and are reused; the answers are the
+#: same bit for bit (the written fields compared with diff), the applications' peak memory a few MB higher.
+MALLOC_TUNABLES = ("glibc.malloc.mmap_threshold=268435456:glibc.malloc.trim_threshold=536870912:"
+                   "glibc.malloc.top_pad=67108864")
 
 _CACHE: dict[str, FoamInstall] = {}
 
