@@ -37,13 +37,15 @@ VARIANTS: dict[str, dict[str, object]] = {
     "GaussSeidel, 1 corrector": {"pSmoother": "GaussSeidel", "nNonOrthCorr": 1},
     "DICGaussSeidel, 1 corrector": {"pSmoother": "DICGaussSeidel", "nNonOrthCorr": 1},
     "DICGaussSeidel, 0 correctors": {"pSmoother": "DICGaussSeidel", "nNonOrthCorr": 0},
+    "DICGaussSeidel, U 0.95, k omega 0.9": {"pSmoother": "DICGaussSeidel", "nNonOrthCorr": 1, "relaxU": 0.95,
+                                            "relaxTurb": 0.9},
 }
 
 
-def _with_numerics(overrides: dict[str, object]) -> tuple[settling.Numerics, ...]:
-    """The fallback ladder with its first rung's entries replaced by ``overrides`` (the later rungs as they are)."""
-    first = settling.Numerics("default", {**settling.LADDER[0].overrides, **overrides})
-    return (first, *settling.LADDER[1:])
+def _with_numerics(ladder: tuple[settling.Numerics, ...], overrides: dict[str, object]
+                   ) -> tuple[settling.Numerics, ...]:
+    """``ladder`` with its first rung's entries replaced by ``overrides`` (the later rungs as they are)."""
+    return (settling.Numerics("default", {**ladder[0].overrides, **overrides}), *ladder[1:])
 
 
 def _solve_pair(scene, case: Path, gel_mm: float) -> list[dict]:
@@ -72,7 +74,7 @@ def run(levels: list[str], repeats: int, variants: list[str], work: Path) -> lis
                 for rep in range(repeats):
                     order = variants[rep % len(variants):] + variants[:rep % len(variants)]
                     for name in order:
-                        settling.LADDER = foam_solver.LADDER = _with_numerics(VARIANTS[name])
+                        settling.LADDER = foam_solver.LADDER = _with_numerics(saved, VARIANTS[name])
                         base = {"level": level, "gel": gel, "gel_radius_mm": gel_mm, "variant": name, "repeat": rep}
                         try:
                             pair = _solve_pair(scene, work / f"{level}-{gel}-{rep}-{variants.index(name)}", gel_mm)

@@ -107,6 +107,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per command")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/versions.csv"))
+    ap.add_argument("--append", action="store_true", help="add the rows to those --out already has")
     args = ap.parse_args(argv)
     base = args.baseline.resolve()
     if not (base / "cosim" / "__init__.py").is_file():
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
         return 2
     with tempfile.TemporaryDirectory(prefix="bench-versions-") as tmp:
         rows = run(base, args.cases, args.repeats, Path(tmp), args.timeout)
-    write_csv(rows, args.out)
+    write_csv(rows, args.out, append=args.append)
     for case in dict.fromkeys(r["case"] for r in rows):
         ratios = [r["ratio"] for r in rows if r["case"] == case]
         print(f"{case}: this / baseline wall time, median of {len(ratios)}: {statistics.median(ratios):.3f}")
