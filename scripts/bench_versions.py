@@ -5,10 +5,12 @@ PYTHONPATH, each in a new directory), baseline and this one in turn, the order a
 repeat to the next, so a drift of the machine's speed falls on both. For every pair it records the wall
 times and their ratio, and the largest change of the answers against the baseline's, beside the accuracy
 budget of the case's mesh level (a tenth of the mesh error the accuracy study measured there,
-``cosim.accuracy.numerics_budget``). Writes benchmarks/versions.csv and prints the median ratio per case:
+``cosim.accuracy.numerics_budget``). CPU time (user + system of the command and every process it waited
+for) is recorded beside the wall time: a second job on the machine stretches the wall times of both much
+more than their CPU times. Writes benchmarks/versions.csv and prints the median ratios per case:
 
     git worktree add ../cosim-before <commit>
-    python scripts/bench_versions.py --baseline ../cosim-before --cases rigid-medium paper-coarse paper-medium
+    python scripts/bench_versions.py --baseline ../cosim-before --cases rigid-medium-stage1 paper-coarse paper-medium
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -50,18 +53,24 @@ def _answers(case: str, stdout: str, out: Path) -> dict[str, float]:
             if s.get(k) is not None}
 
 
-def _run(checkout: Path, case: str, work: Path, timeout_s: float) -> tuple[float, dict[str, float]]:
+def _cpu_of_children() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _run(checkout: Path, case: str, work: Path, timeout_s: float) -> tuple[float, float, dict[str, float]]:
+    """Wall and CPU seconds (user + system of the command and every process it waited for) and the answers."""
     work.mkdir(parents=True)
     out = work / "out"
     args = [a.replace("{out}", str(out)) for a in CASES[case][1]]
     env = dict(os.environ, PYTHONPATH=str(checkout))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_of_children()
     proc = subprocess.run([sys.executable, "-m", "cosim", *args], cwd=work, env=env, capture_output=True,
                           text=True, timeout=timeout_s)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu_of_children() - c0
     if proc.returncode != 0:
         raise RuntimeError(f"{case} with {checkout} exited {proc.returncode}: {proc.stderr.strip()[-400:]}")
-    return wall, _answers(case, proc.stdout, out)
+    return wall, cpu, _answers(case, proc.stdout, out)
 
 
 def _change(key: str, new: float, old: float) -> float:
@@ -85,16 +94,18 @@ def run(baseline: Path, cases: list[str], repeats: int, work: Path, timeout_s: f
             if rep % 2:
                 order.reverse()
             got = {name: _run(path, case, work / f"{case}-{rep}-{name}", timeout_s) for name, path in order}
-            (t_old, a_old), (t_new, a_new) = got["baseline"], got["this"]
+            (t_old, c_old, a_old), (t_new, c_new, a_new) = got["baseline"], got["this"]
             changes = {k: _change(k, a_new[k], a_old[k]) for k in a_old if k in a_new}
             worst = max(changes, key=lambda k: abs(changes[k]) / budget.get(_budget_key(k), float("inf")))
             row = {"case": case, "level": level, "repeat": rep, "first": order[0][0],
                    "baseline_wall_s": round(t_old, 2), "this_wall_s": round(t_new, 2),
-                   "ratio": round(t_new / t_old, 4), "worst_output": worst, "worst_change": changes[worst],
+                   "ratio": round(t_new / t_old, 4), "baseline_cpu_s": round(c_old, 2), "this_cpu_s": round(c_new, 2),
+                   "cpu_ratio": round(c_new / c_old, 4), "worst_output": worst, "worst_change": changes[worst],
                    "worst_budget": budget.get(_budget_key(worst)),
                    **{f"change.{k}": v for k, v in changes.items()}}
             rows.append(row)
-            print(f"{case:<22} repeat {rep}: baseline {t_old:7.1f} s, this {t_new:7.1f} s, ratio {row['ratio']:.3f}; "
+            print(f"{case:<22} repeat {rep}: baseline {t_old:7.1f} s, this {t_new:7.1f} s, ratio {row['ratio']:.3f} "
+                  f"(CPU {c_old:.1f} s, {c_new:.1f} s, ratio {row['cpu_ratio']:.3f}); "
                   f"largest change against its budget: {worst} {changes[worst]:+.2e} "
                   f"(budget {row['worst_budget'] or float('nan'):.1e})", flush=True)
     return rows
@@ -117,8 +128,9 @@ def main(argv=None) -> int:
         rows = run(base, args.cases, args.repeats, Path(tmp), args.timeout)
     write_csv(rows, args.out, append=args.append)
     for case in dict.fromkeys(r["case"] for r in rows):
-        ratios = [r["ratio"] for r in rows if r["case"] == case]
-        print(f"{case}: this / baseline wall time, median of {len(ratios)}: {statistics.median(ratios):.3f}")
+        mine = [r for r in rows if r["case"] == case]
+        print(f"{case}: this / baseline, median of {len(mine)}: wall {statistics.median(r['ratio'] for r in mine):.3f}, "
+              f"CPU {statistics.median(r['cpu_ratio'] for r in mine):.3f}")
     print(f"written {args.out}")
     return 0
 
