@@ -129,8 +129,8 @@ def main(argv=None) -> int:
     write_csv(rows, args.out, append=args.append)
     for case in dict.fromkeys(r["case"] for r in rows):
         mine = [r for r in rows if r["case"] == case]
-        print(f"{case}: this / baseline, median of {len(mine)}: wall {statistics.median(r['ratio'] for r in mine):.3f}, "
-              f"CPU {statistics.median(r['cpu_ratio'] for r in mine):.3f}")
+        wall, cpu = (statistics.median(r[k] for r in mine) for k in ("ratio", "cpu_ratio"))
+        print(f"{case}: this / baseline, median of {len(mine)}: wall {wall:.3f}, CPU {cpu:.3f}")
     print(f"written {args.out}")
     return 0
 

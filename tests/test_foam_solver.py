@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,6 +185,37 @@ def test_allrun_reruns_the_case_exactly_as_cosim_ran_it(tmp_path, monkeypatch):
     done = subprocess.run(["./Allrun"], cwd=case, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert (case / final).is_dir()
+    for f, data in before.items():
+        assert (case / final / f).read_bytes() == data, f
+
+
+def test_openfoam_runs_with_the_allocator_setting_unless_the_environment_has_one(monkeypatch):
+    """FoamInstall.env: GLIBC_TUNABLES is cosim's MALLOC_TUNABLES by default, the caller's or the user's where set."""
+    from cosim.foam.run import MALLOC_TUNABLES, FoamInstall
+
+    inst = FoamInstall(project_dir=Path("/nowhere"), version="v1912", bin_dir=Path("/nowhere/bin"))
+    monkeypatch.delenv("GLIBC_TUNABLES", raising=False)
+    assert inst.env()["GLIBC_TUNABLES"] == MALLOC_TUNABLES
+    assert inst.env({"GLIBC_TUNABLES": "glibc.malloc.perturb=0"})["GLIBC_TUNABLES"] == "glibc.malloc.perturb=0"
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.check=0")
+    assert inst.env()["GLIBC_TUNABLES"] == "glibc.malloc.check=0"
+
+
+@pytest.mark.foam
+def test_the_allocator_setting_does_not_change_the_answer(tmp_path, exchange_library):
+    """A coarse solve run with cosim's allocator setting, replayed by its Allrun with glibc's default
+    allocation (a tunable that changes nothing): the written fields are the same byte for byte."""
+    import subprocess
+
+    from cosim.foam.run import MALLOC_TUNABLES
+
+    res = _solver(tmp_path, tolerance=1e-5).solve(sphere_profile(1.1e-3))
+    case, final = res.case_dir, str(res.iterations)
+    assert f'GLIBC_TUNABLES:={MALLOC_TUNABLES}' in (case / "Allrun").read_text()
+    before = {f: (case / final / f).read_bytes() for f in ("U", "p", "k", "omega")}
+    env = find_openfoam().env({"GLIBC_TUNABLES": "glibc.malloc.perturb=0"})
+    done = subprocess.run(["./Allrun"], cwd=case, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
     for f, data in before.items():
         assert (case / final / f).read_bytes() == data, f
 
