@@ -166,3 +166,29 @@ def test_gel_surface_rejects_raw_output_of_another_mesh(case):
     _write_moved_points(case, "204", (1.2, 1.0, 1.0))
     with pytest.raises(SolverError, match="does not match the polyMesh"):
         read_gel_surface(case, time=204.0, density=1000.0, wedge_angle_deg=2.0)
+
+
+def test_monitor_files_read_again_give_the_rows_of_a_whole_parse(tmp_path):
+    """read_columns and read_solver_info reuse the lines parsed by an earlier read only while the file still
+    begins with them: a file that grew (a partial last line, later completed), one rewritten with other
+    values of the same length, and one cut shorter all read as a parse of the whole file would."""
+    from cosim.foam.results import read_columns, read_solver_info
+
+    dat = tmp_path / "surfaceFieldValue.dat"
+    dat.write_text("# Time sum(phi)\n1 (1.5 2.5)\n2 (3.5 4.5)\n3 (5.5")
+    np.testing.assert_array_equal(read_columns(dat), [[1, 1.5], [2, 3.5], [3, 5.5]])  # the partial line sets the width
+    with open(dat, "a") as fh:
+        fh.write(" 6.5)\n4 (7.5 8.5)\n")
+    np.testing.assert_array_equal(read_columns(dat), [[1, 1.5, 2.5], [2, 3.5, 4.5], [3, 5.5, 6.5], [4, 7.5, 8.5]])
+    dat.write_text("# Time sum(phi)\n1 (9.5 2.5)\n2 (3.5 4.5)\n3 (5.5 6.5)\n4 (7.5 8.5)\n")  # same size
+    assert read_columns(dat)[0, 1] == 9.5
+    dat.write_text("# Time sum(phi)\n1 (1.5 2.5)\n")
+    np.testing.assert_array_equal(read_columns(dat), [[1, 1.5, 2.5]])
+    info = tmp_path / "solverInfo.dat"
+    info.write_text("# Solver information\n# Time U_solver Ux_initial converged\n1 smoothSolver 0.5 false\n")
+    assert set(read_solver_info(info)) == {"Time", "Ux_initial"}
+    with open(info, "a") as fh:
+        fh.write("2 smoothSolver 0.25 true\n")
+    out = read_solver_info(info)
+    np.testing.assert_array_equal(out["Ux_initial"], [0.5, 0.25])
+    np.testing.assert_array_equal(out["Time"], [1, 2])

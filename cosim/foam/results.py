@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -70,34 +71,80 @@ def execution_time(log: str | Path, tail_bytes: int = 16384) -> float:
     return float(found[-1]) if found else 0.0
 
 
+#: Lines of the function objects' files already parsed, by path: (the bytes of those whole lines, their rows).
+#: A held run's judge reads the monitors at every hold; parsing each file whole again made the reads grow with
+#: the run (29 ms per read of the 8 files at 470 iterations, 2-3 s of a 750-iteration coarse solve, during
+#: which simpleFoam waits). A file's parsed lines are reused only while the file still begins with exactly
+#: those bytes, so the rows are those of a parse of the whole file.
+_PARSED: OrderedDict[tuple[str, Path], tuple[bytes, list]] = OrderedDict()
+_PARSED_FILES = 64
+
+
+def _rows(path: Path, kind: str, parse) -> list:
+    """The rows of ``path``, ``parse`` applied to each of its lines (None: no row), with the whole lines
+    parsed by an earlier call reused when the file has only grown since. OSError when it cannot be read."""
+    raw = path.read_bytes()
+    key = (kind, path)
+    done, rows = _PARSED.pop(key, (b"", []))
+    if not raw.startswith(done):
+        done, rows = b"", []
+    end = raw.rfind(b"\n") + 1
+    if end > len(done):
+        rows = rows + [r for line in raw[len(done):end].decode("utf-8", errors="replace").splitlines()
+                       if (r := parse(line)) is not None]
+        done = raw[:end]
+    _PARSED[key] = (done, rows)
+    while len(_PARSED) > _PARSED_FILES:
+        _PARSED.popitem(last=False)
+    tail = [r for line in raw[end:].decode("utf-8", errors="replace").splitlines() if (r := parse(line)) is not None]
+    return rows + tail
+
+
+def _value(token: str) -> float | str:
+    try:
+        return float(token)
+    except ValueError:
+        return token
+
+
+def _column_row(line: str) -> tuple[float | str, ...] | None:
+    r = line.replace("(", " ").replace(")", " ").split()
+    return tuple(map(_value, r)) if r and not r[0].startswith("#") else None
+
+
+def _info_row(line: str) -> tuple[float | str, ...] | None:
+    r = line.split()
+    if not r:
+        return None
+    return tuple(r) if r[0].startswith("#") else tuple(map(_value, r))
+
+
 def read_columns(path: str | Path) -> np.ndarray:
     """A function object's ``.dat`` file as a float array (vector parentheses dropped, ``#`` comments skipped)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        rows = _rows(path, "columns", _column_row)
     except OSError as exc:
         raise SolverError(f"missing function-object output {path}: {exc}") from None
-    rows = [line.replace("(", " ").replace(")", " ").split() for line in text.splitlines()]
-    rows = [r for r in rows if r and not r[0].startswith("#")]
     if not rows:
         return np.empty((0, 0))
     width = min(len(r) for r in rows)
-    return np.array([[float(v) for v in r[:width]] for r in rows])
+    return np.array([r[:width] for r in rows], dtype=float)
 
 
 def read_solver_info(path: str | Path) -> dict[str, np.ndarray]:
     """The solverInfo columns by name (``Time``, ``p_initial``, ``Ux_initial``, ...), numeric ones only."""
     path = Path(path)
-    lines = path.read_text().splitlines()
-    header = next((ln for ln in lines if ln.startswith("# Time")), None)
+    lines = _rows(path, "solverInfo", _info_row)
+    header = next((ln for ln in lines if ln[:2] == ("#", "Time")), None)
     if header is None:
         raise SolverError(f"no header line in {path}")
-    names = header[1:].split()
-    data = [ln.split() for ln in lines if ln and not ln.startswith("#")]
+    names = header[1:]
+    data = [ln for ln in lines if not (isinstance(ln[0], str) and ln[0].startswith("#"))]
     out: dict[str, np.ndarray] = {}
     for j, name in enumerate(names):
         try:
-            out[name] = np.array([float(row[j]) for row in data])
+            out[name] = np.array([row[j] for row in data], dtype=float)
         except (ValueError, IndexError):
             continue
     return out
