@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -188,6 +189,37 @@ def test_allrun_reruns_the_case_exactly_as_cosim_ran_it(tmp_path, monkeypatch):
         assert (case / final / f).read_bytes() == data, f
 
 
+def test_openfoam_runs_with_the_allocator_setting_unless_the_environment_has_one(monkeypatch):
+    """FoamInstall.env: GLIBC_TUNABLES is cosim's MALLOC_TUNABLES by default, the caller's or the user's where set."""
+    from cosim.foam.run import MALLOC_TUNABLES, FoamInstall
+
+    inst = FoamInstall(project_dir=Path("/nowhere"), version="v1912", bin_dir=Path("/nowhere/bin"))
+    monkeypatch.delenv("GLIBC_TUNABLES", raising=False)
+    assert inst.env()["GLIBC_TUNABLES"] == MALLOC_TUNABLES
+    assert inst.env({"GLIBC_TUNABLES": "glibc.malloc.perturb=0"})["GLIBC_TUNABLES"] == "glibc.malloc.perturb=0"
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.check=0")
+    assert inst.env()["GLIBC_TUNABLES"] == "glibc.malloc.check=0"
+
+
+@pytest.mark.foam
+def test_the_allocator_setting_does_not_change_the_answer(tmp_path, exchange_library):
+    """A coarse solve run with cosim's allocator setting, replayed by its Allrun with glibc's default
+    allocation (a tunable that changes nothing): the written fields are the same byte for byte."""
+    import subprocess
+
+    from cosim.foam.run import MALLOC_TUNABLES
+
+    res = _solver(tmp_path, tolerance=1e-5).solve(sphere_profile(1.1e-3))
+    case, final = res.case_dir, str(res.iterations)
+    assert f'GLIBC_TUNABLES:={MALLOC_TUNABLES}' in (case / "Allrun").read_text()
+    before = {f: (case / final / f).read_bytes() for f in ("U", "p", "k", "omega")}
+    env = find_openfoam().env({"GLIBC_TUNABLES": "glibc.malloc.perturb=0"})
+    done = subprocess.run(["./Allrun"], cwd=case, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for f, data in before.items():
+        assert (case / final / f).read_bytes() == data, f
+
+
 @pytest.mark.foam
 def test_a_run_in_a_limit_cycle_is_ended_where_its_part_would_be_accepted(tmp_path, exchange_library):
     """A warm start on the same geometry asked for 1e-7 settles into a small limit cycle (spread about
@@ -314,6 +346,22 @@ def test_judge_accepts_a_settled_limit_cycle_and_not_a_drift():
     q, fx = cases["drift"]
     assert _measure(q[-3:], fx[-3:]).settled
     assert not _measure(q[-3:], fx[-3:], earlier=(q[:-3], fx[:-3])).settled
+
+
+def test_the_radial_residual_is_judged_only_where_there_is_a_radial_flow():
+    """A settled flow whose Ur residual is 0.02 (round-off over round-off: the radial velocity of the empty
+    pipe vanishes) is settled without a gel (radial=False) and not with one, where that residual is real."""
+    from cosim.foam.settling import measure
+
+    n = 100
+    q, fx = np.full(n, 6.6e-8), np.full(n, 6.9e-8)
+    mon = _synthetic_monitors(q, fx)
+    mon.residuals["Uy_initial"] = np.full(n, 0.02)
+    kw = dict(earlier=None, dp=2000.0, density=1000.0, pipe_radius=R, wedge_angle_deg=2.0, tolerance=1e-6,
+              residual_tolerance=1e-3, end_time=400)
+    with_gel, empty = measure(mon, **kw), measure(mon, **kw, radial=False)
+    assert not with_gel.settled and "Uy 0.02" in with_gel.why
+    assert empty.settled and empty.why == "ok" and empty.residuals["Uy"] == 0.02
 
 
 def test_a_wider_limit_cycle_is_accepted_by_its_settled_mean_and_a_drift_is_not():
