@@ -95,7 +95,8 @@ def run(levels: list[str], repeats: int, variants: list[str], work: Path) -> lis
 
 def _compare(rows: list[dict], reference: str) -> None:
     """Each row's wall-time ratio and answer changes against the reference variant's row of the same case."""
-    ref = {(r["level"], r["gel"], r["repeat"], r["start"]): r for r in rows if r["variant"] == reference and "error" not in r}
+    ref = {(r["level"], r["gel"], r["repeat"], r["start"]): r
+           for r in rows if r["variant"] == reference and "error" not in r}
     for r in rows:
         b = ref.get((r["level"], r["gel"], r["repeat"], r.get("start")))
         if b is None or "error" in r:
