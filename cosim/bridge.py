@@ -116,6 +116,8 @@ def fluid_solver(scene: Scene, case_dir: Path, *, model: str, progress: Reporter
         viscosity=fl.viscosity_pa_s,
         model=model,
         inlet=fl.inlet,
+        inlet_turbulence_intensity=fl.inlet_turbulence_intensity,
+        inlet_viscosity_ratio=fl.inlet_viscosity_ratio,
         level=scene.mesh.fluid,
         tolerance=fluid_tolerance(scene.coupling.tolerance),
         progress=progress,

@@ -27,7 +27,9 @@ __all__ = [
 ]
 
 MeshLevelName = Literal["coarse", "medium", "fine", "xfine"]
-FlowModel = Literal["auto", "laminar", "kOmegaSST"]
+#: The steady flow model: "auto" (cosim.hydraulics.choose_model), steady laminar, RANS kOmegaSST, or kOmegaSST with
+#: the Langtry-Menter gamma-ReTheta transition model (OpenFOAM's kOmegaSSTLM; docs/fluid.md)
+FlowModel = Literal["auto", "laminar", "kOmegaSST", "kOmegaSSTLM"]
 InletKind = Literal["total", "static"]
 MeshMotion = Literal["regenerate", "moveMesh", "live"]
 FsiMode = Literal["none", "one-way", "two-way", "auto"]

@@ -530,7 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--inlet-pa", type=_finite_float("--inlet-pa"), metavar="PA",
                    help="inlet gauge pressure in Pa, above the outlet's (default: the scene's)")
     f.add_argument("--model", choices=options(FlowModel),
-                   help="flow model; auto picks from the gap Reynolds number (default: the scene's)")
+                   help="flow model: laminar, RANS kOmegaSST, or kOmegaSSTLM (kOmegaSST with the Langtry-Menter "
+                   "transition model); auto picks laminar or kOmegaSST from the gap Reynolds number (default: the "
+                   "scene's)")
     f.add_argument("--case", metavar="DIR", help="keep the OpenFOAM case in DIR (new, empty or made by cosim); "
                    "default: a temporary case, removed at the end")
     f.add_argument("--np", type=_positive_int("--np"), metavar="N",

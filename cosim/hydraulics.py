@@ -1,4 +1,4 @@
-"""Closed-form flow scales of the valve and the flow-model choice that rests on them.
+"""Closed-form flow scales of the valve, the flow-model choice that rests on them, and the inlet turbulence.
 
 Plain arithmetic, no OpenFOAM: the planner imports it to resolve ``model = "auto"`` without importing
 ``cosim.foam``, and the fluid driver uses the same functions, so plan and run agree.
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from .choices import FlowModel, options
 from .errors import SolverError
 
 __all__ = [
@@ -20,6 +21,10 @@ __all__ = [
     "full_pipe_factor",
     "gap_reynolds",
     "choose_model",
+    "TURBULENCE_CMU",
+    "inlet_turbulent_energy",
+    "inlet_specific_dissipation",
+    "transition_onset_reynolds",
 ]
 
 # Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter)
@@ -72,19 +77,18 @@ def gap_reynolds(*, gap_m: float, pressure_drop_pa: float, density: float, visco
 def choose_model(
     model: str, *, gap_m: float, pressure_drop_pa: float, density: float, viscosity: float
 ) -> tuple[str, str, float]:
-    """Resolve ``model`` ('auto', 'laminar', 'kOmegaSST') to (model, reason, estimated gap Re)."""
+    """Resolve ``model`` (cosim.choices.FlowModel: 'auto' or a model) to (model, reason, estimated gap Re)."""
     u_jet = jet_speed(pressure_drop_pa, density)
     re = gap_reynolds(gap_m=gap_m, pressure_drop_pa=pressure_drop_pa, density=density, viscosity=viscosity)
     basis = (
         f"Re_gap = sqrt(2 dp/rho) * 2 gap / nu = {u_jet:.3g} m/s * {2e3 * gap_m:.3g} mm / "
         f"{viscosity / density:.3g} m^2/s = {re:.0f}"
     )
-    if model == "laminar":
-        return "laminar", f"requested by the scene ({basis})", re
-    if model == "kOmegaSST":
-        return "kOmegaSST", f"requested by the scene ({basis})", re
+    if model not in options(FlowModel):
+        allowed = ", ".join(f"'{m}'" for m in options(FlowModel))
+        raise SolverError(f"unknown flow model {model!r}; use one of {allowed}")
     if model != "auto":
-        raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
+        return model, f"requested by the scene ({basis})", re
     if re <= LAMINAR_RE_MAX:
         return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}: creeping flow, steady laminar converges", re
     return (
@@ -93,3 +97,38 @@ def choose_model(
         "(unsteady jet); steady RANS kOmegaSST models the time-averaged flow",
         re,
     )
+
+
+#: C_mu of the k-omega models (beta* = 0.09): omega = sqrt(k) / (C_mu^(1/4) l) for a mixing length l.
+TURBULENCE_CMU = 0.09
+
+
+def inlet_turbulent_energy(intensity: float, speed: float) -> float:
+    """Turbulent kinetic energy k = 3/2 (I U)^2, m^2/s^2, of intensity ``intensity`` (a fraction) at ``speed`` m/s."""
+    return 1.5 * (intensity * speed) ** 2
+
+
+def inlet_specific_dissipation(k: float, *, mixing_length: float | None = None, viscosity_ratio: float | None = None,
+                               nu: float) -> float:
+    """Specific dissipation omega, 1/s, of turbulence with energy ``k`` (m^2/s^2): from a mixing length (m),
+    omega = sqrt(k) / (C_mu^(1/4) l), or from an eddy-viscosity ratio nu_t / nu, omega = k / (ratio nu)
+    (``nu`` m^2/s). Exactly one of the two is given."""
+    if (mixing_length is None) == (viscosity_ratio is None):
+        raise ValueError("give exactly one of mixing_length and viscosity_ratio")
+    if viscosity_ratio is not None:
+        return k / (viscosity_ratio * nu)
+    return math.sqrt(k) / (TURBULENCE_CMU**0.25 * mixing_length)
+
+
+def transition_onset_reynolds(intensity: float) -> float:
+    """The transition-onset momentum-thickness Reynolds number Re_theta_t of free-stream turbulence of intensity
+    ``intensity`` (a fraction) without a pressure gradient: Langtry & Menter's correlation (AIAA J. 47(12),
+    2894-2906, 2009; F(lambda) = 1), Tu = 100 ``intensity`` (percent):
+    1173.51 - 589.428 Tu + 0.2196 / Tu^2 for Tu <= 1.3, 331.50 (Tu - 0.5658)^-0.671 above; at least 20.
+    The kOmegaSSTLM inlet's ReThetat."""
+    tu = 100.0 * intensity
+    if tu <= 1.3:
+        value = 1173.51 - 589.428 * tu + 0.2196 / tu**2
+    else:
+        value = 331.50 * (tu - 0.5658) ** -0.671
+    return max(value, 20.0)

@@ -111,6 +111,12 @@ class Fluid:
     #: How a coupling iteration's mesh follows the gel: "regenerate" (blockMesh again, same topology) or
     #: "moveMesh" (displacementLaplacian motion of the previous mesh, regenerated when its quality drops).
     mesh_motion: str = "regenerate"
+    #: The inlet's turbulence intensity I (a fraction): k = 3/2 (I U)^2 there (RANS models; docs/fluid.md). 0.05:
+    #: fully developed pipe flow, I = 0.16 Re^(-1/8), gives 0.056 at the paper valve's pipe Reynolds number 4300.
+    inlet_turbulence_intensity: float = 0.05
+    #: The inlet's eddy-viscosity ratio nu_t / nu, which fixes the inlet omega = k / (ratio nu). Unset (the
+    #: default): omega from the mixing length 0.1 x pipe radius, the usual estimate for a pipe.
+    inlet_viscosity_ratio: float | None = None
 
 
 @dataclass(frozen=True)
@@ -242,6 +248,9 @@ class Scene:
         data = json.loads(json.dumps(dataclasses.asdict(self)))
         if data["transient"] is None:
             del data["transient"]
+        for section, key in _OPTIONAL:  # an unset optional number has no TOML value: it is left out
+            if data.get(section, {}).get(key, ...) is None:
+                del data[section][key]
         return data
 
     def digest(self) -> str:
@@ -266,6 +275,9 @@ _SECTIONS: dict[str, type] = {
     "closure": ClosureSearch,
     "transient": Programme,
 }
+
+#: number fields that may be left unset (default None, left out of ``Scene.to_dict``)
+_OPTIONAL = {("fluid", "inlet_viscosity_ratio")}
 
 # list fields whose items are pH values (checked in [0, 14]); other lists are checked against _RANGES
 _PH_LISTS = {("stages", "pH"), ("transient", "step_pH")}
@@ -303,6 +315,8 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("fluid", "viscosity_pa_s"): (0.0, math.inf, False, False),
     ("fluid", "processes"): (1, 256, True, True),
     ("fluid", "timeout_s"): (0.0, 1e6, False, True),
+    ("fluid", "inlet_turbulence_intensity"): (0.0, 1.0, False, False),
+    ("fluid", "inlet_viscosity_ratio"): (0.0, math.inf, False, False),
     ("coupling", "relaxation"): (0.0, 1.0, False, True),
     ("coupling", "first_step"): (0.0, 1.0, False, True),
     ("coupling", "tolerance"): (0.0, 1.0, False, False),
@@ -385,7 +399,10 @@ def _parse_section(section: str, cls: type, raw: Any) -> Any:
         if key not in known:
             raise SceneError(where, f"unknown key {show(key)} in [{section}]" + _suggest(key[:200], list(known)))
         default = getattr(cls(), key)
-        if isinstance(default, bool):
+        if (section, key) in _OPTIONAL:  # an optional number: set, it is checked like any other
+            value = _check_number(where, value, False)
+            _check_range(section, key, value)
+        elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise SceneError(where, f"expected true or false, got {show(value)}")
         elif isinstance(default, str):
@@ -554,8 +571,13 @@ def _check_flow_scales(scene: Scene) -> None:
             ("fluid.viscosity_pa_s", "gap Reynolds number", u_jet * 2.0 * pipe / nu, True),
             ("geometry.pipe_radius_mm", "Hagen-Poiseuille flow rate pi R^4 dp / (8 mu L) (m^3/s)",
              np.pi * pipe**4 * dp / (8 * f64(fl.viscosity_pa_s) * length), True),
-            ("fluid.density", "turbulence inlet k (m^2/s^2)", 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2, True),
+            ("fluid.density", "turbulence inlet k (m^2/s^2)",
+             1.5 * (f64(fl.inlet_turbulence_intensity) * max(u_jet, 1e-3)) ** 2, True),
         ]
+        if fl.inlet_viscosity_ratio is not None:
+            k = 1.5 * (f64(fl.inlet_turbulence_intensity) * max(u_jet, 1e-3)) ** 2
+            checks.append(("fluid.inlet_viscosity_ratio", "turbulence inlet omega k / (ratio nu) (1/s)",
+                           k / (f64(fl.inlet_viscosity_ratio) * nu), True))
     for field_name, what, value, positive in checks:
         value = float(value)
         if not math.isfinite(value) or (positive and value < sys.float_info.min) or (

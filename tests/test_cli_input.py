@@ -23,6 +23,7 @@ NUMERIC_POSITIVE = [
     ("geometry", "core_radius_mm"), ("geometry", "gel_radius_mm"), ("geometry", "pipe_radius_mm"),
     ("geometry", "upstream_mm"), ("geometry", "downstream_mm"), ("gel", "Nv"), ("gel", "salt_vc"),
     ("gel", "kT_over_v_pa"), ("fluid", "density"), ("fluid", "viscosity_pa_s"), ("coupling", "tolerance"),
+    ("fluid", "inlet_turbulence_intensity"), ("fluid", "inlet_viscosity_ratio"),
 ]
 WORDS = [("gel", "core"), ("fluid", "model"), ("fluid", "inlet"), ("effects", "fsi"),
          ("effects", "pressure_reference"), ("coupling", "acceleration"), ("mesh", "level")]
@@ -73,9 +74,9 @@ bad_mutation = st.one_of(
     st.tuples(st.sampled_from(NUMERIC_POSITIVE), not_a_number),
     st.tuples(st.sampled_from(NUMERIC_POSITIVE), st.floats(max_value=0.0, allow_nan=False, allow_infinity=False)),
     st.tuples(st.sampled_from(WORDS), st.text(alphabet=string.ascii_letters + "-", min_size=1, max_size=10)
-              .filter(lambda w: w not in {"bonded", "none", "auto", "laminar", "kOmegaSST", "total", "static",
-                                          "one-way", "two-way", "outlet", "mean", "drained", "constant", "aitken",
-                                          "iqn-ils",
+              .filter(lambda w: w not in {"bonded", "none", "auto", "laminar", "kOmegaSST", "kOmegaSSTLM", "total",
+                                          "static", "one-way", "two-way", "outlet", "mean", "drained", "constant",
+                                          "aitken", "iqn-ils",
                                           "coarse", "medium", "fine", "xfine"})),
     st.tuples(st.sampled_from(BOOLS), st.one_of(st.integers(), st.text(max_size=5), st.floats(allow_nan=False))),
     st.tuples(st.just(("stages", "pH")),
@@ -148,6 +149,31 @@ def test_bad_arguments_exit_2(argv, field, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, err = _run(argv, capsys)
     _assert_clean_input_error(code, err, field, tmp_path / "runs")
+
+
+@pytest.mark.parametrize("line, field, words", [
+    ("inlet_turbulence_intensity = 0.0", "fluid.inlet_turbulence_intensity", "outside (0, 1)"),
+    ("inlet_turbulence_intensity = 1.0", "fluid.inlet_turbulence_intensity", "outside (0, 1)"),
+    ("inlet_turbulence_intensity = 5", "fluid.inlet_turbulence_intensity", "outside (0, 1)"),
+    ('inlet_turbulence_intensity = "5%"', "fluid.inlet_turbulence_intensity", "expected a number"),
+    ("inlet_viscosity_ratio = 0", "fluid.inlet_viscosity_ratio", "outside (0, inf)"),
+    ("inlet_viscosity_ratio = -10.0", "fluid.inlet_viscosity_ratio", "outside (0, inf)"),
+    ("inlet_viscosity_ratio = true", "fluid.inlet_viscosity_ratio", "expected a number"),
+    ('model = "kOmegaSSTLX"', "fluid.model", "did you mean 'kOmegaSSTLM'"),
+    ('model = "transition"', "fluid.model", "not allowed"),
+])
+@pytest.mark.parametrize("command", ["run", "flow", "plan"])
+def test_bad_inlet_turbulence_and_flow_model_exit_2(line, field, words, command, tmp_path, capsys, monkeypatch):
+    """The turbulence choices of [fluid]: one line naming the field, nothing written (no run, no fluid case)."""
+    monkeypatch.chdir(tmp_path)
+    scene = tmp_path / "s.toml"
+    scene.write_text(f"[fluid]\n{line}\n")
+    out = tmp_path / "out"
+    where = {"run": ["--out", str(out)], "flow": ["--case", str(out)], "plan": []}[command]
+    code, err = _run([command, str(scene), *where], capsys)
+    _assert_clean_input_error(code, err, field, out)
+    assert words in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
 
 
 def test_inconsistent_geometry_from_file(tmp_path, capsys):

@@ -9,12 +9,14 @@ means to alter the default case.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 from cosim.bridge import fluid_solver, mm
 from cosim.foam import FluidSolver, sphere_profile
+from cosim.hydraulics import transition_onset_reynolds
 from cosim.scene import Scene, default_scene
 
 DATA = Path(__file__).parent / "data" / "default_case"
@@ -44,3 +46,136 @@ def test_the_default_cases_are_written_as_before(name, model, gel, tmp_path):
     for f in (ref / "0").iterdir():
         assert (case / "0" / f.name).read_bytes() == f.read_bytes(), f.name
         assert (case / "0.orig" / f.name).read_bytes() == f.read_bytes(), f.name
+
+
+def _parameters(case: Path) -> dict[str, str]:
+    """The entries of a written caseParameters (key -> value text)."""
+    lines = (case / "system" / "caseParameters").read_text().splitlines()
+    return dict(line.rstrip(";").split(None, 1) for line in lines if line.endswith(";") and not line[0].isspace())
+
+
+def _gel_scene(**fluid) -> Scene:
+    return default_scene().replace("fluid", **fluid)
+
+
+def test_the_transition_model_gets_its_fields_and_inlet_reynolds_number(tmp_path):
+    case = _written_case(_gel_scene(inlet_turbulence_intensity=0.05), tmp_path / "lm", model="kOmegaSSTLM")
+    params = _parameters(case)
+    assert params["simulationType"] == "RAS" and params["RASModel"] == "kOmegaSSTLM"
+    assert float(params["ReThetatInlet"]) == pytest.approx(transition_onset_reynolds(0.05)) == pytest.approx(122.03,
+                                                                                                           abs=0.01)
+    ref = DATA / "kOmegaSST"
+    for directory in ("0", "0.orig"):
+        names = sorted(p.name for p in (case / directory).iterdir())
+        assert names == sorted([p.name for p in (ref / "0").iterdir()] + ["ReThetat", "gammaInt"])
+        for f in (ref / "0").iterdir():  # the kOmegaSST fields are the same files
+            assert (case / directory / f.name).read_bytes() == f.read_bytes()
+    assert "$ReThetatInlet" in (case / "0" / "ReThetat").read_text()
+    # only the entries a kOmegaSSTLM run reads differ from the kOmegaSST case of the same scene
+    sst = _parameters(_written_case(_gel_scene(), tmp_path / "sst", model="kOmegaSST"))
+    assert {k for k in params.keys() | sst.keys() if params.get(k) != sst.get(k)} == {"RASModel", "ReThetatInlet"}
+
+
+def test_the_model_fields_are_warm_start_fields_only_where_the_case_has_them(tmp_path):
+    from cosim.foam.case import case_fields
+
+    lm = _parameters(_written_case(_gel_scene(), tmp_path / "lm", model="kOmegaSSTLM"))
+    sst = _parameters(_written_case(_gel_scene(), tmp_path / "sst", model="kOmegaSST"))
+    lam = _parameters(_written_case(_gel_scene(), tmp_path / "lam", model="laminar"))
+    assert case_fields(sst) == case_fields(lam) == ("U", "p", "k", "omega", "nut", "phi")
+    assert case_fields(lm) == ("U", "p", "k", "omega", "nut", "phi", "ReThetat", "gammaInt")
+
+
+def test_a_restart_keeps_the_transition_fields_of_the_last_run(tmp_path):
+    """A restart from the last run's fields (FoamCase.restart) copies ReThetat and gammaInt too, by hand as well."""
+    from cosim.foam import FoamCase
+    from cosim.foam.settling import LADDER
+
+    case = _written_case(_gel_scene(), tmp_path / "lm", model="kOmegaSSTLM")
+    last = case / "100"
+    last.mkdir()
+    for name in ("U", "p", "k", "omega", "nut", "phi", "ReThetat", "gammaInt"):
+        (last / name).write_text(f"{name} of iteration 100\n")
+    params = json.loads((case / "cosim-fluid.json").read_text())["caseParameters"]  # as the driver wrote them
+    foam_case = FoamCase(case)
+    foam_case.restart(params, LADDER[0], 1000, keep_fields=True)
+    for name in ("ReThetat", "gammaInt", "omega"):
+        assert (case / "0" / name).read_text() == f"{name} of iteration 100\n"
+    assert any("for f in U p k omega nut phi ReThetat gammaInt;" in step for step in foam_case.steps)
+    # a fresh start takes the case's own initial fields
+    foam_case.restart(params, LADDER[0], 1000, keep_fields=False)
+    assert (case / "0" / "ReThetat").read_bytes() == (case / "0.orig" / "ReThetat").read_bytes()
+
+
+def test_the_inlet_intensity_reaches_k_omega_and_the_transition_inlet(tmp_path):
+    base = _parameters(_written_case(_gel_scene(), tmp_path / "base", model="kOmegaSST"))
+    for intensity in (0.01, 0.1):
+        case = _written_case(_gel_scene(inlet_turbulence_intensity=intensity), tmp_path / f"i{intensity}",
+                             model="kOmegaSSTLM")
+        params = _parameters(case)
+        assert float(params["turbIntensity"]) == intensity
+        scale = (intensity / 0.05) ** 2  # k = 3/2 (I U)^2; omega = sqrt(k) / (C_mu^1/4 l)
+        assert float(params["kInit"]) == pytest.approx(scale * float(base["kInit"]), rel=1e-12)
+        assert float(params["omegaInit"]) == pytest.approx(scale**0.5 * float(base["omegaInit"]), rel=1e-12)
+        assert params["mixingLength"] == base["mixingLength"]
+        assert float(params["ReThetatInlet"]) == pytest.approx(transition_onset_reynolds(intensity))
+        # the template reads them: the inlet k from the intensity, the omega from the mixing length
+        assert "intensity       $turbIntensity;" in (case / "0" / "k").read_text()
+        assert (case / "0" / "omega").read_bytes() == (DATA / "kOmegaSST" / "0" / "omega").read_bytes()
+
+
+def test_the_inlet_viscosity_ratio_fixes_the_inlet_omega(tmp_path):
+    case = _written_case(_gel_scene(inlet_viscosity_ratio=100.0), tmp_path / "ratio", model="kOmegaSST")
+    params = _parameters(case)
+    nu = float(params["nu"])
+    assert float(params["inletViscosityRatio"]) == 100.0
+    assert float(params["omegaInit"]) == pytest.approx(float(params["kInit"]) / (100.0 * nu), rel=1e-12)
+    omega = (case / "0" / "omega").read_text()
+    inlet = omega[omega.index("    inlet\n"):omega.index("    outlet\n")]
+    assert "fixedValue" in inlet and "uniform $omegaInit" in inlet and "MixingLength" not in inlet
+    assert (case / "0.orig" / "omega").read_text() == omega
+    for f in (DATA / "kOmegaSST" / "0").iterdir():  # the other fields are the template's
+        if f.name != "omega":
+            assert (case / "0" / f.name).read_bytes() == f.read_bytes()
+    # and with the transition model too
+    lm = _written_case(_gel_scene(inlet_viscosity_ratio=1.0), tmp_path / "lm", model="kOmegaSSTLM")
+    assert {"ReThetat", "gammaInt", "omega"} <= {p.name for p in (lm / "0").iterdir()}
+    assert (lm / "0" / "omega").read_text() == omega
+
+
+def test_the_solver_refuses_inlet_turbulence_out_of_range(tmp_path):
+    from cosim.errors import SolverError
+
+    common = dict(pipe_radius=1.7e-3, upstream=6e-3, downstream=15e-3)
+    for bad, words in (({"inlet_turbulence_intensity": 0.0}, "intensity must be in"),
+                       ({"inlet_turbulence_intensity": 1.0}, "intensity must be in"),
+                       ({"inlet_viscosity_ratio": 0.0}, "viscosity ratio must be"),
+                       ({"inlet_viscosity_ratio": -1.0}, "viscosity ratio must be"),
+                       ({"model": "kOmegaSSTLX"}, "unknown flow model")):
+        with pytest.raises(SolverError, match=words):
+            FluidSolver(tmp_path / "c", **common, **bad)
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("intensity, expected", [(0.001, 1136.53), (0.01, 584.30), (0.013, 407.38), (0.05, 122.03),
+                                                 (0.1, 73.53), (0.99, 20.0)])
+def test_the_transition_onset_correlation(intensity, expected):
+    """Langtry & Menter's Re_theta_t(Tu) at zero pressure gradient, by hand from its two branches (limit 20)."""
+    assert transition_onset_reynolds(intensity) == pytest.approx(expected, abs=0.01)
+
+
+def test_the_transition_model_is_chosen_only_when_asked():
+    from cosim.hydraulics import choose_model
+
+    args = dict(gap_m=0.5e-3, pressure_drop_pa=2000.0, density=1000.0, viscosity=1e-3)
+    assert choose_model("kOmegaSSTLM", **args)[0] == "kOmegaSSTLM"
+    assert choose_model("auto", **args)[0] == "kOmegaSST"
+    assert choose_model("auto", **dict(args, pressure_drop_pa=1e-4))[0] == "laminar"
+
+
+def test_the_plan_and_the_stage_results_name_the_transition_model():
+    from cosim.plan import make_plan
+
+    plan = make_plan(_gel_scene(model="kOmegaSSTLM"))
+    assert {s.flow_model for s in plan.stages} == {"kOmegaSSTLM"}
+    assert {s.flow_model for s in make_plan(default_scene()).stages} == {"kOmegaSST"}

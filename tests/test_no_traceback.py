@@ -110,6 +110,7 @@ def test_swell_core_option_is_validated_like_the_scene(tmp_path, capsys):
 # numbers
 NUMBER_FIELDS = [(sec, key) for sec, table in Scene().to_dict().items() if isinstance(table, dict)
                  for key, v in table.items() if isinstance(v, int | float) and not isinstance(v, bool)]
+NUMBER_FIELDS += [("fluid", "inlet_viscosity_ratio")]  # a number left unset by default (not in to_dict)
 
 
 @pytest.mark.parametrize("section, key", NUMBER_FIELDS, ids=[f"{s}.{k}" for s, k in NUMBER_FIELDS])
@@ -126,6 +127,19 @@ def test_a_400_digit_integer_in_a_sweep_exits_2(table, tmp_path, capsys):
     out = tmp_path / "out"
     code, _, err = _run(["sweep", sweep, "--out", out], capsys)
     assert "too large" in _one_line(err, code, 2, "coupling.max_iterations")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("key, values, words", [
+    ("fluid.inlet_turbulence_intensity", "[0.05, 1.5]", "outside (0, 1)"),
+    ("fluid.inlet_viscosity_ratio", "[10.0, 0.0]", "outside (0, inf)"),
+    ("fluid.model", '["kOmegaSST", "kOmegaSSTLX"]', "did you mean 'kOmegaSSTLM'"),
+])
+def test_a_sweep_over_bad_inlet_turbulence_exits_2_naming_the_field(key, values, words, tmp_path, capsys):
+    sweep = _write(tmp_path / "sw.toml", f'[sweep]\nname = "turb"\n[grid]\n"{key}" = {values}\n')
+    out = tmp_path / "out"
+    code, _, err = _run(["sweep", sweep, "--out", out], capsys)
+    assert words in _one_line(err, code, 2, key)
     assert not out.exists()
 
 

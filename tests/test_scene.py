@@ -28,6 +28,24 @@ def test_resolved_scene_round_trips_through_toml(tmp_path):
     assert s.digest() == load_scene(path).digest()
 
 
+def test_the_inlet_turbulence_is_part_of_the_resolved_scene(tmp_path):
+    """Defaults 5% and no viscosity ratio (left out: TOML has no null); a set value is kept, round trips and
+    changes the digest (hence every stage key built from the resolved scene)."""
+    s = default_scene()
+    assert s.fluid.inlet_turbulence_intensity == 0.05 and s.fluid.inlet_viscosity_ratio is None
+    assert s.to_dict()["fluid"]["inlet_turbulence_intensity"] == 0.05
+    assert "inlet_viscosity_ratio" not in s.to_dict()["fluid"]
+    digests = {s.digest()}
+    for changes in ({"inlet_turbulence_intensity": 0.1}, {"inlet_viscosity_ratio": 10.0}, {"model": "kOmegaSSTLM"}):
+        t = s.replace("fluid", **changes)
+        assert all(t.to_dict()["fluid"][k] == v for k, v in changes.items())
+        path = tmp_path / "t.toml"
+        path.write_text(scene_to_toml(t))
+        assert load_scene(path) == t
+        digests.add(t.digest())
+    assert len(digests) == 4
+
+
 @pytest.mark.parametrize(
     "data, field, words",
     [
@@ -46,6 +64,13 @@ def test_resolved_scene_round_trips_through_toml(tmp_path):
         ({"gel": {"salt_vc": -1e-5}}, "gel.salt_vc", "outside"),
         ({"fluid": {"inlet_pressure_pa": -5.0}}, "fluid.inlet_pressure_pa", "must exceed outlet"),
         ({"fluid": {"model": "turbulent"}}, "fluid.model", "not allowed"),
+        ({"fluid": {"model": "kOmegaSSTLX"}}, "fluid.model", "did you mean 'kOmegaSSTLM'"),
+        ({"fluid": {"inlet_turbulence_intensity": 0.0}}, "fluid.inlet_turbulence_intensity", "outside (0, 1)"),
+        ({"fluid": {"inlet_turbulence_intensity": 1.0}}, "fluid.inlet_turbulence_intensity", "outside (0, 1)"),
+        ({"fluid": {"inlet_viscosity_ratio": 0.0}}, "fluid.inlet_viscosity_ratio", "outside (0, inf)"),
+        ({"fluid": {"inlet_viscosity_ratio": "10"}}, "fluid.inlet_viscosity_ratio", "expected a number"),
+        ({"fluid": {"inlet_viscosity_ratio": 1e-300, "viscosity_pa_s": 1e-10}}, "fluid.inlet_viscosity_ratio",
+         "cannot hold"),
         ({"mesh": {"level": "ultra"}}, "mesh.level", "not allowed"),
         ({"meshh": {}}, "meshh", "did you mean 'mesh'"),
         ({"effects": {"flow": False}}, "effects.fsi", "needs flow"),
@@ -124,8 +149,10 @@ def valid_scenes(draw) -> Scene:
                 "f": draw(st.floats(0.0, 1.0)),
                 "pKa": draw(st.floats(0.0, 14.0)), "core": draw(st.sampled_from(["bonded", "none"]))},
         "fluid": {"inlet_pressure_pa": draw(st.floats(0.0, 1e7)), "outlet_pressure_pa": draw(st.floats(-1e7, -0.0)),
-                  "model": draw(st.sampled_from(["auto", "laminar", "kOmegaSST"])),
-                  "processes": draw(st.integers(1, 256)), "timeout_s": draw(_finite(0.0, 1e6))},
+                  "model": draw(st.sampled_from(["auto", "laminar", "kOmegaSST", "kOmegaSSTLM"])),
+                  "processes": draw(st.integers(1, 256)), "timeout_s": draw(_finite(0.0, 1e6)),
+                  "inlet_turbulence_intensity": draw(st.floats(0.0, 1.0, exclude_min=True, exclude_max=True)),
+                  **draw(st.one_of(st.just({}), st.fixed_dictionaries({"inlet_viscosity_ratio": _finite(0.0, 1e6)})))},
         "stages": {"pH": draw(st.lists(st.floats(0.0, 14.0), min_size=1, max_size=8))},
         "effects": {"swelling": swelling, "flow": flow, "fsi": fsi,
                     "pressure_reference": draw(st.sampled_from(["outlet", "mean", "drained"])),

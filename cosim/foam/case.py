@@ -29,6 +29,8 @@ from .settling import CHUNK_ITERATIONS, Numerics
 __all__ = [
     "TEMPLATE",
     "FIELDS",
+    "case_fields",
+    "initial_fields",
     "CASE_KIND",
     "HELD_DIRECTORY",
     "MAX_NON_ORTHOGONALITY_DEG",
@@ -44,8 +46,17 @@ __all__ = [
 ]
 
 TEMPLATE = "simpleFoam_wedge"
-#: The fields a warm start copies from a converged solve.
-FIELDS = ("U", "p", "k", "omega", "nut", "phi")
+#: The fields a warm start copies from a converged solve (those its case has: ``case_fields``).
+FIELDS = ("U", "p", "k", "omega", "nut", "phi", "ReThetat", "gammaInt")
+#: Initial fields of the template's 0/ that only one RAS model reads: a case gets them only when it runs that model
+#: (the Langtry-Menter transition model's), so the other models' cases are what they were without them.
+_MODEL_FIELDS = {"ReThetat": "kOmegaSSTLM", "gammaInt": "kOmegaSSTLM"}
+#: Template directories of initial fields that replace 0/'s in a case whose parameters hold the entry named:
+#: the inlet omega fixed by the viscosity ratio instead of the mixing length.
+_FIELD_VARIANTS = {"inletViscosityRatio": "0.viscosityRatio"}
+#: Entries of the template's caseParameters (defaults for a run by hand) that a case gets only when its parameters
+#: give them (the transition model's), so the other models' caseParameters are what they were without them.
+_GIVEN_ONLY = frozenset({"ReThetatInlet"})
 _SLAB_THICKNESS = 1e-4  # m, z extent of the blockMesh slab (only the z = 0 face survives the extrusion)
 #: Where a held serial run (FoamCase.held_run) and cosim exchange the hold and the answers (in the case).
 HELD_DIRECTORY = "_held"
@@ -139,6 +150,33 @@ def template_parameters() -> dict[str, str]:
     return entries
 
 
+def initial_fields(params: dict[str, Any]) -> dict[str, str]:
+    """The initial fields (0/) of a case with caseParameters ``params``: file name -> the template directory it is
+    copied from ("0", or a variant's directory, _FIELD_VARIANTS), in name order."""
+    template = resources.files("foam_templates").joinpath(TEMPLATE)
+    model = params.get("RASModel") if params.get("simulationType") == "RAS" else None
+    chosen = {f.name: "0" for f in template.joinpath("0").iterdir()
+              if f.is_file() and (f.name not in _MODEL_FIELDS or _MODEL_FIELDS[f.name] == model)}
+    for entry, directory in _FIELD_VARIANTS.items():
+        if entry in params:
+            chosen.update({f.name: directory for f in template.joinpath(directory).iterdir() if f.is_file()})
+    return dict(sorted(chosen.items()))
+
+
+def case_fields(params: dict[str, Any]) -> tuple[str, ...]:
+    """The warm-start fields (FIELDS) a case with caseParameters ``params`` has: its initial fields and phi."""
+    names = set(initial_fields(params)) | {"phi"}
+    return tuple(f for f in FIELDS if f in names)
+
+
+def _copy_initial_fields(params: dict[str, Any], dest: Path) -> None:
+    """Create ``dest`` holding the case's initial fields (``initial_fields``) from the template."""
+    dest.mkdir()
+    template = resources.files("foam_templates").joinpath(TEMPLATE)
+    for name, directory in initial_fields(params).items():
+        dest.joinpath(name).write_bytes(template.joinpath(directory, name).read_bytes())
+
+
 def time_dirs(case: Path) -> list[Path]:
     """The case's time directories (0, 100, ...), in time order."""
     out = []
@@ -175,9 +213,14 @@ set -e
 export WM_PROJECT_DIR GLIBC_TUNABLES
 time_dirs() {{ for d in [0-9]*; do case "$d" in *[!0-9.e+-]*) ;; 0) ;; *) echo "$d" ;; esac; done; }}
 """
-# one run restarts from the fields of the last one (cosim.foam.case.FoamCase.restart)
-_KEEP_FIELDS = ("latest=$(time_dirs | sort -g | tail -n 1); rm -rf _retry; mkdir _retry; for f in "
-                + " ".join(FIELDS) + '; do [ ! -f "$latest/$f" ] || cp "$latest/$f" _retry/; done')
+
+
+def _keep_fields(fields: tuple[str, ...]) -> str:
+    """The Allrun line of a run that restarts from the last one's ``fields`` (cosim.foam.case.FoamCase.restart)."""
+    return ("latest=$(time_dirs | sort -g | tail -n 1); rm -rf _retry; mkdir _retry; for f in "
+            + " ".join(fields) + '; do [ ! -f "$latest/$f" ] || cp "$latest/$f" _retry/; done')
+
+
 _FRESH_START = "rm -rf 0 $(time_dirs) postProcessing; cp -r 0.orig 0"
 
 
@@ -237,9 +280,10 @@ class FoamCase:
             ownership.remove_entry(child)
         template = resources.files("foam_templates").joinpath(TEMPLATE)
         with resources.as_file(template) as src:
-            for sub in ("0", "constant", "system"):
+            for sub in ("constant", "system"):
                 shutil.copytree(Path(src) / sub, case / sub)
-            shutil.copytree(Path(src) / "0", case / "0.orig")  # the template's initial fields, for restarts
+        _copy_initial_fields(params, case / "0")
+        _copy_initial_fields(params, case / "0.orig")  # the case's initial fields, for restarts
         (case / "Allrun.d").mkdir()
         self.steps, self._parameter_files, self._held_runs = [_FRESH_START], 0, 0
         self.write_parameters(params, numerics, cap)
@@ -251,7 +295,7 @@ class FoamCase:
                          end_time: int | None = None) -> None:
         """system/caseParameters: the parameters, the template's numerics with the rung's overrides, and an
         endTime (default: the rung's cap, cut at CHUNK_ITERATIONS)."""
-        defaults = {k: v for k, v in template_parameters().items() if k not in params}
+        defaults = {k: v for k, v in template_parameters().items() if k not in params and k not in _GIVEN_ONLY}
         end = int(min(cap, CHUNK_ITERATIONS) if end_time is None else end_time)
         self.end_time = end
         entries = {**dict(params, endTime=end, writeInterval=end), **defaults, **numerics.overrides}
@@ -289,16 +333,14 @@ class FoamCase:
         retry = case / "_retry"
         if keep_fields and last is not None and last.name != "0":
             self.stash_fields(last, retry)
-            self.record(_KEEP_FIELDS)
+            self.record(_keep_fields(case_fields(params)))
         else:
             ownership.remove_entry(retry, missing_ok=True)
         self.record(_FRESH_START + ("; cp _retry/* 0/; rm -rf _retry" if retry.is_dir() else ""))
         for t in times:
             ownership.remove_entry(t)
         ownership.remove_entry(case / "postProcessing", missing_ok=True)
-        template = resources.files("foam_templates").joinpath(TEMPLATE)
-        with resources.as_file(template) as src:
-            shutil.copytree(Path(src) / "0", case / "0")
+        _copy_initial_fields(params, case / "0")
         if retry.is_dir():
             for f in retry.iterdir():
                 shutil.copy2(f, case / "0" / f.name)

@@ -22,7 +22,16 @@ import numpy as np
 from .. import ownership
 from ..choices import FlowModel, InletKind, MeshLevelName, MeshMotion, check_levels, options
 from ..errors import ConvergenceError, MeshError, SolverError
-from ..hydraulics import choose_model, full_pipe_factor, jet_speed, pressure_drop, wedge_fraction
+from ..hydraulics import (
+    choose_model,
+    full_pipe_factor,
+    inlet_specific_dissipation,
+    inlet_turbulent_energy,
+    jet_speed,
+    pressure_drop,
+    transition_onset_reynolds,
+    wedge_fraction,
+)
 from .case import FIELDS, HELD_DIRECTORY, TEMPLATE, FoamCase, own_case, time_dirs
 from .foamdict import write_foam_dict
 from .live import LIVE_EXCHANGE, REPLIES, LiveRun, exchange_entry, write_points
@@ -103,6 +112,9 @@ class FluidSolver:
 
     Lengths in m, pressures in Pa (gauge), density kg/m^3, dynamic viscosity Pa s.
     ``inlet='total'`` prescribes the inlet total pressure (reservoir), ``'static'`` the static one.
+    ``model``: cosim.choices.FlowModel ("auto" resolves by cosim.hydraulics.choose_model).
+    ``inlet_turbulence_intensity``: the RANS inlet's I (a fraction, k = 3/2 (I U)^2); ``inlet_viscosity_ratio``:
+    nu_t / nu there, a fixed inlet omega = k / (ratio nu) (None: omega from the mixing length 0.1 x pipe radius).
     ``tolerance`` is the relative settling of the flow rate and the gel force that counts as
     converged (simpleFoam stops when the flow rate is within 1x that of its running mean; the
     result must then vary by less than 10x over the last SETTLE_WINDOW iterations); ``residual_tolerance``
@@ -127,6 +139,8 @@ class FluidSolver:
         viscosity: float = 1e-3,
         model: FlowModel = "auto",
         inlet: InletKind = "total",
+        inlet_turbulence_intensity: float = 0.05,
+        inlet_viscosity_ratio: float | None = None,
         level: MeshLevelName = "coarse",
         tolerance: float = 1e-6,
         timeout_s: float = 600,
@@ -146,7 +160,11 @@ class FluidSolver:
         if inlet not in options(InletKind):
             raise SolverError(f"inlet must be 'total' or 'static', got {inlet!r}")
         if model not in options(FlowModel):
-            raise SolverError(f"unknown flow model {model!r}; use 'auto', 'laminar' or 'kOmegaSST'")
+            raise SolverError(f"unknown flow model {model!r}; use one of {', '.join(options(FlowModel))}")
+        if not 0 < inlet_turbulence_intensity < 1:
+            raise SolverError(f"inlet turbulence intensity must be in (0, 1), got {inlet_turbulence_intensity!r}")
+        if inlet_viscosity_ratio is not None and not inlet_viscosity_ratio > 0:
+            raise SolverError(f"inlet viscosity ratio must be > 0 (or None), got {inlet_viscosity_ratio!r}")
         if mesh_motion not in options(MeshMotion):
             raise SolverError(f"mesh_motion must be 'regenerate', 'moveMesh' or 'live', got {mesh_motion!r}")
         if not 0 < wedge_angle_deg <= 10:
@@ -161,6 +179,8 @@ class FluidSolver:
         self.viscosity = float(viscosity)
         self.model = model
         self.inlet = inlet
+        self.inlet_turbulence_intensity = float(inlet_turbulence_intensity)
+        self.inlet_viscosity_ratio = None if inlet_viscosity_ratio is None else float(inlet_viscosity_ratio)
         self.level = level
         self.tolerance = float(tolerance)
         self.timeout_s = float(timeout_s)
@@ -689,7 +709,9 @@ class FluidSolver:
             other.get("cells") == signature["cells"]
             and other.get("empty") == signature["empty"]
             and all(other.get("params", {}).get(k) == signature["params"].get(k)
-                    for k in ("simulationType", "RASModel", "nu", "pInlet", "pOutlet", "pInletType", "wedgeAngle"))
+                    for k in ("simulationType", "RASModel", "nu", "pInlet", "pOutlet", "pInletType", "wedgeAngle",
+                              # the fields carry their inlet conditions (a warm start copies them whole)
+                              "turbIntensity", "inletViscosityRatio", "ReThetatInlet"))
         )
         src = self._seed / str(info.get("time", ""))
         numerics = min(int(info.get("numerics", 0) or 0), self.max_attempts - 1)
@@ -741,8 +763,16 @@ class FluidSolver:
         # scale of the gel's pressure force on the wedge: the pressure drop on the gel's frontal area
         wedge = wedge_fraction(self.wedge_angle_deg)
         f_est = abs(dp) * math.pi * max(self.pipe_radius - layout.gap_min, 0.0) ** 2 * wedge
-        k0 = 1.5 * (0.05 * max(u_jet, 1e-3)) ** 2
+        # the inlet turbulence (RANS): k from the intensity at the jet speed, omega from the mixing length or,
+        # when the scene gives one, the viscosity ratio (then a fixed inlet value, cosim.foam.case)
+        intensity, ratio = self.inlet_turbulence_intensity, self.inlet_viscosity_ratio
+        nu = self.viscosity / self.density
+        k0 = inlet_turbulent_energy(intensity, max(u_jet, 1e-3))
         mixing = 0.1 * self.pipe_radius
+        omega0 = inlet_specific_dissipation(k0, nu=nu, **({"mixing_length": mixing} if ratio is None
+                                                          else {"viscosity_ratio": ratio}))
+        transition = {"ReThetatInlet": transition_onset_reynolds(intensity)} if model == "kOmegaSSTLM" else {}
+        viscosity_ratio = {} if ratio is None else {"inletViscosityRatio": ratio}
         return {
             "nu": self.viscosity / self.density,
             "density": self.density,
@@ -750,11 +780,13 @@ class FluidSolver:
             "pOutlet": self.outlet_pressure_pa / self.density,
             "pInletType": "totalPressure" if self.inlet == "total" else "fixedValue",
             "simulationType": "laminar" if model == "laminar" else "RAS",
-            "RASModel": "kOmegaSST",
+            "RASModel": "kOmegaSSTLM" if model == "kOmegaSSTLM" else "kOmegaSST",
             "kInit": k0,
-            "omegaInit": math.sqrt(k0) / (0.09**0.25 * mixing),
-            "turbIntensity": 0.05,
+            "omegaInit": omega0,
+            "turbIntensity": intensity,
             "mixingLength": mixing,
+            **viscosity_ratio,
+            **transition,
             "wedgeAngle": self.wedge_angle_deg,
             "gelPatch": bool(layout.edges),
             "endTime": self.max_iterations,
