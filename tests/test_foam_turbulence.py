@@ -179,3 +179,16 @@ def test_the_plan_and_the_stage_results_name_the_transition_model():
     plan = make_plan(_gel_scene(model="kOmegaSSTLM"))
     assert {s.flow_model for s in plan.stages} == {"kOmegaSSTLM"}
     assert {s.flow_model for s in make_plan(default_scene()).stages} == {"kOmegaSST"}
+
+
+@pytest.mark.foam
+def test_the_transition_model_converges_beside_kOmegaSST_on_the_stage1_sphere(tmp_path):
+    """Integration tier: the coarse stage-1 flow (1.1 mm sphere, 2000 Pa total inlet, 5% inlet intensity), cold,
+    with kOmegaSSTLM converges and its flow rate is within 10% of kOmegaSST's (measured: MEASURED)."""
+    common = dict(pipe_radius=1.7e-3, upstream=6e-3, downstream=15e-3, level="coarse")
+    prof = sphere_profile(1.1e-3)
+    sst = FluidSolver(tmp_path / "sst", model="kOmegaSST", **common).solve(prof, warm_start=False)
+    lm = FluidSolver(tmp_path / "lm", model="kOmegaSSTLM", **common).solve(prof, warm_start=False)
+    assert lm.converged and lm.model == "kOmegaSSTLM"
+    assert {"ReThetat", "gammaInt"} <= {p.name for p in (tmp_path / "lm" / "0").iterdir()}
+    assert lm.flow_rate_m3s == pytest.approx(sst.flow_rate_m3s, rel=0.10)
