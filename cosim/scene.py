@@ -399,9 +399,10 @@ def _parse_section(section: str, cls: type, raw: Any) -> Any:
         if key not in known:
             raise SceneError(where, f"unknown key {show(key)} in [{section}]" + _suggest(key[:200], list(known)))
         default = getattr(cls(), key)
-        if (section, key) in _OPTIONAL:  # an optional number: set, it is checked like any other
-            value = _check_number(where, value, False)
-            _check_range(section, key, value)
+        if (section, key) in _OPTIONAL:  # an optional number: None (from Python, Scene.replace) leaves it unset
+            if value is not None:
+                value = _check_number(where, value, False)
+                _check_range(section, key, value)
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise SceneError(where, f"expected true or false, got {show(value)}")

@@ -44,6 +44,7 @@ def test_the_inlet_turbulence_is_part_of_the_resolved_scene(tmp_path):
         assert load_scene(path) == t
         digests.add(t.digest())
     assert len(digests) == 4
+    assert s.replace("fluid", inlet_viscosity_ratio=10.0).replace("fluid", inlet_viscosity_ratio=None) == s
 
 
 @pytest.mark.parametrize(
