@@ -23,7 +23,8 @@ __all__ = [
     "choose_model",
     "TURBULENCE_CMU",
     "inlet_turbulent_energy",
-    "inlet_specific_dissipation",
+    "omega_from_mixing_length",
+    "omega_from_viscosity_ratio",
     "transition_onset_reynolds",
 ]
 
@@ -108,16 +109,16 @@ def inlet_turbulent_energy(intensity: float, speed: float) -> float:
     return 1.5 * (intensity * speed) ** 2
 
 
-def inlet_specific_dissipation(k: float, *, mixing_length: float | None = None, viscosity_ratio: float | None = None,
-                               nu: float) -> float:
-    """Specific dissipation omega, 1/s, of turbulence with energy ``k`` (m^2/s^2): from a mixing length (m),
-    omega = sqrt(k) / (C_mu^(1/4) l), or from an eddy-viscosity ratio nu_t / nu, omega = k / (ratio nu)
-    (``nu`` m^2/s). Exactly one of the two is given."""
-    if (mixing_length is None) == (viscosity_ratio is None):
-        raise ValueError("give exactly one of mixing_length and viscosity_ratio")
-    if viscosity_ratio is not None:
-        return k / (viscosity_ratio * nu)
+def omega_from_mixing_length(k: float, mixing_length: float) -> float:
+    """Specific dissipation omega = sqrt(k) / (C_mu^(1/4) l), 1/s, of turbulence with energy ``k`` (m^2/s^2) and
+    mixing length ``mixing_length`` (m): OpenFOAM's turbulentMixingLengthFrequencyInlet."""
     return math.sqrt(k) / (TURBULENCE_CMU**0.25 * mixing_length)
+
+
+def omega_from_viscosity_ratio(k: float, viscosity_ratio: float, nu: float) -> float:
+    """Specific dissipation omega = k / (r nu), 1/s, of turbulence with energy ``k`` (m^2/s^2) and eddy-viscosity
+    ratio nu_t / nu = ``viscosity_ratio`` in a fluid of kinematic viscosity ``nu`` (m^2/s)."""
+    return k / (viscosity_ratio * nu)
 
 
 def transition_onset_reynolds(intensity: float) -> float:

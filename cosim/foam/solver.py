@@ -25,9 +25,10 @@ from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import (
     choose_model,
     full_pipe_factor,
-    inlet_specific_dissipation,
     inlet_turbulent_energy,
     jet_speed,
+    omega_from_mixing_length,
+    omega_from_viscosity_ratio,
     pressure_drop,
     transition_onset_reynolds,
     wedge_fraction,
@@ -769,8 +770,8 @@ class FluidSolver:
         nu = self.viscosity / self.density
         k0 = inlet_turbulent_energy(intensity, max(u_jet, 1e-3))
         mixing = 0.1 * self.pipe_radius
-        omega0 = inlet_specific_dissipation(k0, nu=nu, **({"mixing_length": mixing} if ratio is None
-                                                          else {"viscosity_ratio": ratio}))
+        omega0 = (omega_from_mixing_length(k0, mixing) if ratio is None
+                  else omega_from_viscosity_ratio(k0, ratio, nu))
         transition = {"ReThetatInlet": transition_onset_reynolds(intensity)} if model == "kOmegaSSTLM" else {}
         viscosity_ratio = {} if ratio is None else {"inletViscosityRatio": ratio}
         return {
