@@ -184,8 +184,10 @@ def test_the_plan_and_the_stage_results_name_the_transition_model():
 @pytest.mark.foam
 def test_the_transition_model_converges_beside_kOmegaSST_on_the_stage1_sphere(tmp_path):
     """Integration tier: the coarse stage-1 flow (1.1 mm sphere, 2000 Pa total inlet, 5% inlet intensity), cold,
-    with kOmegaSSTLM converges and its flow rate is within 10% of kOmegaSST's (measured: MEASURED)."""
-    common = dict(pipe_radius=1.7e-3, upstream=6e-3, downstream=15e-3, level="coarse")
+    with kOmegaSSTLM converges and its flow rate is within 10% of kOmegaSST's. Settled to 1e-4, which is plenty for
+    a 10% band. Measured: 1.1503e-5 against 1.1452e-5 m^3/s, +0.45% (224 and 196 SIMPLE iterations, 21 s for the
+    test on the 2-core machine); settled to 1e-6, scripts/inlet_turbulence.py gives +0.46%."""
+    common = dict(pipe_radius=1.7e-3, upstream=6e-3, downstream=15e-3, level="coarse", tolerance=1e-4)
     prof = sphere_profile(1.1e-3)
     sst = FluidSolver(tmp_path / "sst", model="kOmegaSST", **common).solve(prof, warm_start=False)
     lm = FluidSolver(tmp_path / "lm", model="kOmegaSSTLM", **common).solve(prof, warm_start=False)
