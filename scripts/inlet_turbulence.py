@@ -86,16 +86,18 @@ def table(path: Path) -> None:
     """The CSV's rows as a Markdown table (docs/fluid.md)."""
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    print("| level | sphere | model | intensity | nu_t/nu | iterations | wall s | Q (m^3/s) | dQ | drag (N) | dF |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| level | sphere | model | intensity | nu_t/nu | numerics | iterations | wall s | Q (m^3/s) | dQ | drag (N) "
+          "| dF |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         ratio = r["viscosity_ratio"] or "(l = 0.1 R)"
         if r["converged"] != "True":
             print(f"| {r['level']} | {r['gel']} | {r['model']} | {float(r['intensity']):.0%} | {ratio} | "
-                  f"failed: {r['error']} |||||")
+                  f"failed: {r['error']} ||||||")
             continue
         print(f"| {r['level']} | {r['gel']} | {r['model']} | {float(r['intensity']):.0%} | {ratio} | "
-              f"{r['iterations']} | {float(r['wall_time_s']):.1f} | {float(r['flow_rate_m3s']):.4e} | "
+              f"{r['settings']} | {r['iterations']} | {float(r['wall_time_s']):.1f} | "
+              f"{float(r['flow_rate_m3s']):.4e} | "
               f"{_change(r['flow_rate_change'])} | {float(r['drag_n']):.4e} | {_change(r['drag_change'])} |")
 
 
