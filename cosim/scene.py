@@ -40,6 +40,7 @@ from .choices import (
     options,
 )
 from .errors import SceneError, show
+from .hydraulics import inlet_turbulent_energy, omega_from_viscosity_ratio
 
 __all__ = [
     "Scene",
@@ -562,6 +563,7 @@ def _check_flow_scales(scene: Scene) -> None:
         u_jet = np.sqrt(2.0 * abs(dp) / f64(fl.density))
         length = (f64(g.upstream_mm) + f64(g.downstream_mm)) * 1e-3
         pipe = f64(g.pipe_radius_mm) * 1e-3
+        k_inlet = inlet_turbulent_energy(f64(fl.inlet_turbulence_intensity), max(u_jet, 1e-3))
         checks = [
             ("fluid.density", "kinematic inlet pressure p/rho (m^2/s^2)", f64(fl.inlet_pressure_pa) / f64(fl.density),
              False),
@@ -572,13 +574,11 @@ def _check_flow_scales(scene: Scene) -> None:
             ("fluid.viscosity_pa_s", "gap Reynolds number", u_jet * 2.0 * pipe / nu, True),
             ("geometry.pipe_radius_mm", "Hagen-Poiseuille flow rate pi R^4 dp / (8 mu L) (m^3/s)",
              np.pi * pipe**4 * dp / (8 * f64(fl.viscosity_pa_s) * length), True),
-            ("fluid.density", "turbulence inlet k (m^2/s^2)",
-             1.5 * (f64(fl.inlet_turbulence_intensity) * max(u_jet, 1e-3)) ** 2, True),
+            ("fluid.density", "turbulence inlet k (m^2/s^2)", k_inlet, True),
         ]
         if fl.inlet_viscosity_ratio is not None:
-            k = 1.5 * (f64(fl.inlet_turbulence_intensity) * max(u_jet, 1e-3)) ** 2
             checks.append(("fluid.inlet_viscosity_ratio", "turbulence inlet omega k / (ratio nu) (1/s)",
-                           k / (f64(fl.inlet_viscosity_ratio) * nu), True))
+                           omega_from_viscosity_ratio(k_inlet, f64(fl.inlet_viscosity_ratio), nu), True))
     for field_name, what, value, positive in checks:
         value = float(value)
         if not math.isfinite(value) or (positive and value < sys.float_info.min) or (

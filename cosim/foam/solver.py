@@ -775,7 +775,7 @@ class FluidSolver:
         transition = {"ReThetatInlet": transition_onset_reynolds(intensity)} if model == "kOmegaSSTLM" else {}
         viscosity_ratio = {} if ratio is None else {"inletViscosityRatio": ratio}
         return {
-            "nu": self.viscosity / self.density,
+            "nu": nu,
             "density": self.density,
             "pInlet": self.inlet_pressure_pa / self.density,
             "pOutlet": self.outlet_pressure_pa / self.density,
