@@ -12,8 +12,11 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from .choices import RANS_MODELS
+
 __all__ = ["OUTPUTS", "ACCURACY_CSV", "MODEL_REFERENCE_CSV", "NUMERICS_SHARE", "BANDED", "mesh_errors",
-           "accuracy_band", "mesh_band", "model_errors", "model_band", "stage_bands", "error_budget", "BUDGET_COLUMNS",
+           "accuracy_band", "mesh_band", "model_errors", "model_band", "flow_choice", "choice_label", "DEFAULT_BAND",
+           "DEFAULT_BAND_PH", "model_choices", "default_choice", "stage_bands", "error_budget", "BUDGET_COLUMNS",
            "DOMAIN_CSV", "numerics_budget", "richardson"]
 
 OUTPUTS = ("radius_fsi_mm", "far", "flow_rate_fsi_m3s", "max_velocity_fsi_ms", "drag_fsi_n")
@@ -67,40 +70,64 @@ def mesh_band(level: str | None, path: Path = ACCURACY_CSV) -> dict[str, float] 
     return band or None
 
 
-def _wedge_kind(solver: str) -> tuple[str, str] | None:
-    """(model, regime) of a wedge row's solver name ("wedge simpleFoam kOmegaSST"), None for a 3D row."""
+def flow_choice(model: str, regime: str, intensity: float | None = None) -> tuple[str, str, float | None]:
+    """A flow choice as the study names it: (model, regime, inlet turbulence intensity), the intensity only for a
+    RANS model (cosim.choices.RANS_MODELS: the others have no inlet turbulence to choose)."""
+    return model, regime, (float(intensity) if intensity is not None and model in RANS_MODELS else None)
+
+
+def _wedge_kind(solver: str) -> tuple[str, str, float | None] | None:
+    """The flow choice of a wedge row's solver name ("wedge simpleFoam kOmegaSSTLM Tu 0.01": model, regime,
+    intensity), None for a 3D row."""
     parts = solver.split()
-    if len(parts) != 3 or parts[0] != "wedge":
+    if len(parts) not in (3, 5) or parts[0] != "wedge" or (len(parts) == 5 and parts[3] != "Tu"):
         return None
-    return parts[2], "time-averaged" if parts[1] == "pimpleFoam" else "steady"
+    regime = "time-averaged" if parts[1] == "pimpleFoam" else "steady"
+    return flow_choice(parts[2], regime, float(parts[4]) if len(parts) == 5 else None)
+
+
+def choice_label(model: str, regime: str, intensity: float | None = None) -> str:
+    """A flow choice in words: "kOmegaSSTLM steady, Tu 1%"."""
+    m, r, tu = flow_choice(model, regime, intensity)
+    return f"{m} {r}" + ("" if tu is None else f", Tu {100 * tu:g}%")
+
+
+def _distances(model: str, regime: str, intensity: float | None, rows: list[dict], pH: str | None
+               ) -> dict[str, list[tuple[float, float]]]:
+    """Per output, one (distance from the 3D reference, the reference's own uncertainty) per pH of the study
+    where the choice has a wedge row: flow rate and radius relative, FAR absolute."""
+    rows = [r for r in rows if r.get("inlet_pressure_pa") and r.get("far")]
+    out: dict[str, list[tuple[float, float]]] = {"flow_rate_fsi_m3s": [], "radius_fsi_mm": [], "far": []}
+    want = flow_choice(model, regime, intensity)
+    refs = {r["pH"]: r for r in rows if r["solver"] == "3D pimpleFoam" and r["level"] == "ref2"}
+    for r in rows:
+        ref = refs.get(r["pH"])
+        if _wedge_kind(r["solver"]) != want or ref is None or (pH is not None and r["pH"] != pH):
+            continue
+        q, q_ref = float(r["flow_rate_m3s"]), float(ref["flow_rate_m3s"])
+        rad, rad_ref = float(r["radius_fsi_mm"]), float(ref["radius_fsi_mm"])
+        out["flow_rate_fsi_m3s"].append(
+            (abs(q - q_ref) / abs(q_ref),
+             (_number(ref, "flow_rate_mesh_error") + _number(ref, "flow_rate_stderr")) / abs(q_ref)))
+        out["radius_fsi_mm"].append((abs(rad - rad_ref) / rad_ref, _number(ref, "radius_fsi_mesh_error") / rad_ref))
+        out["far"].append((abs(float(r["far"]) - float(ref["far"])), _number(ref, "far_mesh_error")))
+    return out
 
 
 def model_errors(model: str, regime: str, path: Path | None = MODEL_REFERENCE_CSV, *, rows: list[dict] | None = None,
-                 pH: str | None = None) -> dict[str, list[float]]:
+                 pH: str | None = None, intensity: float | None = None) -> dict[str, list[float]]:
     """The flow model's error against the 3D reference, per output, one entry per pH of the study (or of
     ``pH`` alone): the wedge answer's distance from the 3D run on its finer level plus that run's own
     uncertainty (its two-level mesh error and its window's standard error). ``flow_rate_fsi_m3s`` and
     ``radius_fsi_mm`` relative, ``far`` absolute. The study loads the rigid gel one way, so these are the
     errors of the loads, carried to the gel's response. Empty where the study has no such wedge row, or no 3D
-    row at its pH. ``rows``: the study's table already read (instead of ``path``)."""
-    rows = [r for r in (_read(path) if rows is None else rows) if r.get("inlet_pressure_pa") and r.get("far")]
-    out: dict[str, list[float]] = {"flow_rate_fsi_m3s": [], "radius_fsi_mm": [], "far": []}
+    row at its pH. ``rows``: the study's table already read (instead of ``path``); ``intensity``: a RANS
+    model's inlet turbulence intensity (the study names each one it ran)."""
     try:
-        refs = {r["pH"]: r for r in rows if r["solver"] == "3D pimpleFoam" and r["level"] == "ref2"}
-        for r in rows:
-            ref = refs.get(r["pH"])
-            if _wedge_kind(r["solver"]) != (model, regime) or ref is None or (pH is not None and r["pH"] != pH):
-                continue
-            q, q_ref = float(r["flow_rate_m3s"]), float(ref["flow_rate_m3s"])
-            rad, rad_ref = float(r["radius_fsi_mm"]), float(ref["radius_fsi_mm"])
-            u_q = (_number(ref, "flow_rate_mesh_error") + _number(ref, "flow_rate_stderr")) / abs(q_ref)
-            u_r = _number(ref, "radius_fsi_mesh_error") / rad_ref
-            out["flow_rate_fsi_m3s"].append(abs(q - q_ref) / abs(q_ref) + u_q)
-            out["radius_fsi_mm"].append(abs(rad - rad_ref) / rad_ref + u_r)
-            out["far"].append(abs(float(r["far"]) - float(ref["far"])) + _number(ref, "far_mesh_error"))
+        d = _distances(model, regime, intensity, _read(path) if rows is None else rows, pH)
     except (KeyError, ValueError):
         return {}
-    return {k: v for k, v in out.items() if v}
+    return {k: [a + b for a, b in v] for k, v in d.items() if v}
 
 
 def _number(row: dict, key: str) -> float:
@@ -108,22 +135,65 @@ def _number(row: dict, key: str) -> float:
     return float(row[key]) if row.get(key) else 0.0
 
 
-def model_band(model: str | None, regime: str | None, path: Path = MODEL_REFERENCE_CSV) -> dict[str, float] | None:
-    """The largest error of the flow ``model`` in ``regime`` against the 3D reference over the study's pH values,
-    per output of ``BANDED`` (``model_errors``), or None where the study has not compared it."""
+def model_band(model: str | None, regime: str | None, path: Path = MODEL_REFERENCE_CSV,
+               intensity: float | None = None) -> dict[str, float] | None:
+    """The largest error of the flow ``model`` in ``regime`` (a RANS model at inlet ``intensity``) against the 3D
+    reference over the study's pH values, per output of ``BANDED`` (``model_errors``), or None where the study
+    has not compared it."""
     if model is None or regime is None:
         return None
-    errs = model_errors(model, regime, path)
+    errs = model_errors(model, regime, path, intensity=intensity)
     band = {k: max(errs[k]) for k in BANDED if errs.get(k)}
     return band or None
 
 
+#: The band the default flow choice keeps to the 3D reference at every pH the study ran, beyond the reference's
+#: own uncertainty (what it cannot certify): the flow rate within 3% (relative) and the FAR within half a point
+#: of the open area (absolute; a quarter of the FSI effect at pH 4.15). docs/model_reference.md, "The default".
+DEFAULT_BAND = {"flow_rate_fsi_m3s": 0.03, "far": 0.005}
+#: The pH values at which the default flow choice must keep ``DEFAULT_BAND``: the study's two 3D cases.
+DEFAULT_BAND_PH = ("4.15", "5.6")
+
+
+def model_choices(path: Path | None = MODEL_REFERENCE_CSV, *, rows: list[dict] | None = None) -> list[dict]:
+    """Each flow choice the study ran on the wedge at 2000 Pa, cheapest first: ``model``, ``regime``,
+    ``intensity``, ``label``, ``cost_s`` (the wedge runs' CPU time summed over ``DEFAULT_BAND_PH``), ``excess``
+    (per output of ``DEFAULT_BAND``, the largest distance from the 3D reference beyond its uncertainty over those
+    pH values) and ``within`` (True when it ran at every one of them and keeps ``DEFAULT_BAND`` there)."""
+    rows = _read(path) if rows is None else rows
+    kinds: dict[tuple, float] = {}
+    ran: dict[tuple, set] = {}
+    for r in rows:
+        kind = _wedge_kind(r.get("solver", ""))
+        if kind is None or not r.get("far") or r.get("pH") not in DEFAULT_BAND_PH or not r.get("inlet_pressure_pa") \
+                or float(r["inlet_pressure_pa"]) < 1000:
+            continue
+        kinds[kind] = kinds.get(kind, 0.0) + (_number(r, "cpu_s") or _number(r, "wall_s"))
+        ran.setdefault(kind, set()).add(r["pH"])
+    out = []
+    for kind, cost in kinds.items():
+        d = _distances(*kind, rows, None)
+        excess = {k: max(a - b for a, b in d[k]) for k in DEFAULT_BAND if d.get(k)}
+        within = ran[kind] == set(DEFAULT_BAND_PH) and all(
+            k in excess and excess[k] <= band for k, band in DEFAULT_BAND.items())
+        out.append({"model": kind[0], "regime": kind[1], "intensity": kind[2], "label": choice_label(*kind),
+                    "cost_s": cost, "excess": excess, "within": within})
+    return sorted(out, key=lambda c: c["cost_s"])
+
+
+def default_choice(path: Path | None = MODEL_REFERENCE_CSV) -> dict | None:
+    """The cheapest flow choice within ``DEFAULT_BAND`` at every pH of the study (``model_choices``), None where
+    no choice is (or there is no study)."""
+    return next((c for c in model_choices(path) if c["within"]), None)
+
+
 def stage_bands(row: dict, level: str | None) -> dict[str, dict[str, float] | None]:
-    """A stage row's error bands: ``mesh_band`` at the mesh ``level`` and ``model_band`` of its flow model and
-    regime (both None for a stage without FSI)."""
+    """A stage row's error bands: ``mesh_band`` at the mesh ``level`` and ``model_band`` of its flow model,
+    regime and inlet intensity (both None for a stage without FSI)."""
     if row.get("radius_fsi_mm") is None:
         return {"mesh_band": None, "model_band": None}
-    return {"mesh_band": mesh_band(level), "model_band": model_band(row.get("flow_model"), row.get("flow_regime"))}
+    return {"mesh_band": mesh_band(level), "model_band": model_band(row.get("flow_model"), row.get("flow_regime"),
+                                                                    intensity=row.get("flow_inlet_intensity"))}
 
 
 #: The columns of the error budget's rows (``error_budget``): errors of radius and flow rate relative, of FAR
@@ -201,9 +271,9 @@ def _models(rows: list[dict]) -> list[dict]:
         cost = float(r["cpu_s"]) if r.get("cpu_s") else (float(r["wall_s"]) if r.get("wall_s") else None)
         kind = _wedge_kind(r["solver"])
         if kind is not None:
-            errs = model_errors(*kind, path=None, rows=rows, pH=r["pH"])
+            errs = model_errors(kind[0], kind[1], path=None, rows=rows, pH=r["pH"], intensity=kind[2])
             if errs:
-                out.append(_budget_row(r["pH"], "flow model", f"{kind[0]} {kind[1]} ({r['level']})",
+                out.append(_budget_row(r["pH"], "flow model", f"{choice_label(*kind)} ({r['level']})",
                                        errs["radius_fsi_mm"][0], errs["far"][0], errs["flow_rate_fsi_m3s"][0],
                                        cost, "against the 3D reference ref2, plus its own uncertainty"))
         elif r["level"] == "ref2":

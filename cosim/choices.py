@@ -17,6 +17,7 @@ __all__ = [
     "MESH_LEVELS",
     "FlowModel",
     "LES_MODELS",
+    "RANS_MODELS",
     "FlowRegime",
     "InletKind",
     "MeshMotion",
@@ -38,6 +39,8 @@ MeshLevelName = Literal["coarse", "medium", "fine", "xfine"]
 FlowModel = Literal["auto", "laminar", "kOmegaSST", "kOmegaSSTLM", "WALE"]
 #: The flow models that are LES (resolved in time): valid only in the time-averaged flow regime
 LES_MODELS: frozenset[str] = frozenset({"WALE"})
+#: The flow models with a turbulence model of their own (RANS): their inlet turbulence is part of the choice
+RANS_MODELS: frozenset[str] = frozenset({"kOmegaSST", "kOmegaSSTLM"})
 #: The flow regime: steady simpleFoam, or a transient pimpleFoam run whose time average loads the gel
 #: (cosim.foam.averaged; docs/fluid.md)
 FlowRegime = Literal["steady", "time-averaged"]

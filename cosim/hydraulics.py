@@ -23,6 +23,7 @@ __all__ = [
     "gap_reynolds",
     "choose_model",
     "TURBULENCE_CMU",
+    "INLET_TURBULENCE_INTENSITY",
     "inlet_turbulent_energy",
     "omega_from_mixing_length",
     "omega_from_viscosity_ratio",
@@ -32,14 +33,12 @@ __all__ = [
 # A gap below this fraction of the pipe radius counts as a closed valve: no CFD, the blocked valve's load.
 CLOSURE_GAP_FRACTION = 0.01
 
-# Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter)
-# up to which steady laminar simpleFoam is chosen by model="auto". Measured on this machine (coarse
-# mesh, laminar, default numerics; /tmp runs recorded in the fluid report): converged at Re ~ 6
-# (Hagen-Poiseuille), Re << 1 (Haberman-Sayre) and at Re = 240 on the stage-1 gel (20 Pa), but on
-# the stage-6 gel (gap 0.05 mm) laminar diverged at Re = 63 (200 Pa) and did not settle at Re = 20
-# (20 Pa); on stage 1 it diverged at Re = 760 (200 Pa) and 2400 (2000 Pa; docs/theory.md §5).
-# kOmegaSST converged on both stage geometries at 2000 Pa. The gap Re alone does not separate the
-# two behaviours, so the threshold is set conservatively low: laminar only in the creeping regime.
+# Gap Reynolds number Re = sqrt(2 dp / rho) * 2 * gap / nu (jet speed, annular-gap hydraulic diameter) up to
+# which model="auto" solves the steady laminar equations: creeping flow through the gap, where inertia is
+# negligible, nothing separates and the steady laminar answer is the flow itself. Above it the gap's jet
+# separates behind the gel and its wake turns unsteady within a few hundred (the free sphere's wake at Re ~ 270,
+# Johnson & Patel, J. Fluid Mech. 378 (1999) 19; the 3D reference's wake unsteady at Re_gap 470 and 2400,
+# docs/model_reference.md); the steady laminar equations have no settled answer there.
 LAMINAR_RE_MAX = 10.0
 
 
@@ -80,9 +79,14 @@ def gap_reynolds(*, gap_m: float, pressure_drop_pa: float, density: float, visco
 
 
 def choose_model(
-    model: str, *, gap_m: float, pressure_drop_pa: float, density: float, viscosity: float
+    model: str, *, gap_m: float, pressure_drop_pa: float, density: float, viscosity: float, regime: str = "steady"
 ) -> tuple[str, str, float]:
-    """Resolve ``model`` (cosim.choices.FlowModel: 'auto' or a model) to (model, reason, estimated gap Re)."""
+    """Resolve ``model`` (cosim.choices.FlowModel: 'auto' or a model) to (model, reason, estimated gap Re) for
+    the flow ``regime``. 'auto': laminar for creeping flow; above it, resolved in time (time-averaged), the
+    laminar equations themselves (the 3D reference is laminar); steady, kOmegaSSTLM, the transition model: the
+    flow enters from a quiet reservoir, so any turbulence it has is born in the gap's jet, and this is the
+    cheapest steady choice the 3D reference keeps within its band at both of its pH values
+    (docs/model_reference.md, "The default")."""
     u_jet = jet_speed(pressure_drop_pa, density)
     re = gap_reynolds(gap_m=gap_m, pressure_drop_pa=pressure_drop_pa, density=density, viscosity=viscosity)
     basis = (
@@ -95,14 +99,24 @@ def choose_model(
     if model != "auto":
         return model, f"requested by the scene ({basis})", re
     if re <= LAMINAR_RE_MAX:
-        return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}: creeping flow, steady laminar converges", re
+        return "laminar", f"auto: {basis} <= {LAMINAR_RE_MAX:g}: creeping flow, the steady laminar equations", re
+    if regime == "time-averaged":
+        return "laminar", (f"auto: {basis} > {LAMINAR_RE_MAX:g}, resolved in time: the laminar equations carry the "
+                           "jet's unsteadiness themselves (as the 3D reference does)"), re
     return (
-        "kOmegaSST",
-        f"auto: {basis} > {LAMINAR_RE_MAX:g}, steady laminar SIMPLE does not converge there "
-        "(unsteady jet); steady RANS kOmegaSST models the time-averaged flow",
+        "kOmegaSSTLM",
+        f"auto: {basis} > {LAMINAR_RE_MAX:g}: a separated jet whose wake is unsteady above a few hundred, fed by a "
+        "quiet inflow; steady kOmegaSSTLM (transition) is the cheapest steady model within the 3D reference's "
+        "band at pH 4.15 and 5.6",
         re,
     )
 
+
+#: The inlet's turbulence intensity of a RANS model unless a scene sets one (a fraction): the quiet inflow of a small
+#: pipe fed from a reservoir, at the valve's pipe Reynolds numbers of 700-4300; below the 0.05 of fully developed
+#: turbulent pipe flow (I = 0.16 Re^(-1/8)). The 3D reference agrees with it within the default's band, and the
+#: answer moves 0.5% between 1% and 0.2% (docs/model_reference.md, "The inlet").
+INLET_TURBULENCE_INTENSITY = 0.01
 
 #: C_mu of the k-omega models (beta* = 0.09): omega = sqrt(k) / (C_mu^(1/4) l) for a mixing length l.
 TURBULENCE_CMU = 0.09

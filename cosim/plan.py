@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from .bridge import gel_material
-from .budget import model_band
+from .budget import choice_label, model_band
 from .choices import LOAD_TRANSFERS, FlowModel, FsiMode
 from .hydraulics import CLOSURE_GAP_FRACTION, choose_model, pressure_drop
 from .scene import Scene
@@ -154,7 +154,8 @@ def _transient_plan(scene: Scene) -> TransientPlan:
         solvers.append("openfoam")
         gap_m = max(geo.pipe_radius_mm - max(radii), 0.02 * geo.pipe_radius_mm) * 1e-3
         model, why, re = choose_model(fl.model, gap_m=gap_m, pressure_drop_pa=pressure_drop(
-            fl.inlet_pressure_pa, fl.outlet_pressure_pa), density=fl.density, viscosity=fl.viscosity_pa_s)
+            fl.inlet_pressure_pa, fl.outlet_pressure_pa), density=fl.density, viscosity=fl.viscosity_pa_s,
+            regime=fl.regime)
         reasons.append(f"flow model {model} for the whole programme (narrowest estimated gap): {why}")
         reasons.extend(regime_reason(fl.regime, fl.average_tolerance))
         reasons.append(f"flow quasi-steady: solved again when a gel surface node has moved more than "
@@ -201,13 +202,12 @@ def make_plan(scene: Scene) -> Plan:
         if eff.flow:
             solvers.append("openfoam")
             gap_m = max(geo.pipe_radius_mm - radius, 0.02 * geo.pipe_radius_mm) * 1e-3
-            # the fluid driver's own rule (measured: steady laminar SIMPLE converges only for creeping flow
-            # on these geometries, cosim.hydraulics), applied here once so the plan and the run agree
+            # the fluid driver's own rule (cosim.hydraulics), applied here once so the plan and the run agree
             model, why, re = choose_model(fl.model, gap_m=gap_m, pressure_drop_pa=dp, density=fl.density,
-                                          viscosity=fl.viscosity_pa_s)
+                                          viscosity=fl.viscosity_pa_s, regime=fl.regime)
             reasons.append(f"flow model {model}: {why}")
             reasons.extend(regime_reason(fl.regime, fl.average_tolerance))
-            reasons.append(model_error_reason(model, fl.regime))
+            reasons.append(model_error_reason(model, fl.regime, fl.inlet_turbulence_intensity))
             reasons.append(_mesher_reason(scene, radius))
             fsi = eff.fsi
             if eff.swelling:
@@ -261,19 +261,21 @@ def make_plan(scene: Scene) -> Plan:
     return Plan(scene_name=scene.name, stages=tuple(stages))
 
 
-def model_error_reason(model: str, regime: str) -> str:
-    """What the flow model in ``regime`` is known to cost in accuracy: its band against the 3D reference
-    (cosim.budget.model_band, from the committed study), or that the study has not compared it."""
-    band = model_band(model, regime)
+def model_error_reason(model: str, regime: str, intensity: float | None = None) -> str:
+    """What the flow model in ``regime`` (a RANS model at inlet ``intensity``) is known to cost in accuracy: its
+    band against the 3D reference (cosim.budget.model_band, from the committed study), or that the study has not
+    compared it."""
+    band = model_band(model, regime, intensity=intensity)
+    what = choice_label(model, regime, intensity)
     if band is None:
-        return (f"model error: {model} ({regime}) has not been compared with the 3D reference "
+        return (f"model error: {what} has not been compared with the 3D reference "
                 "(docs/model_reference.md): its results carry no model band")
     parts = []
     if "radius_fsi_mm" in band:
         parts.append(f"FSI radius within {band['radius_fsi_mm']:.2%}")
     if "far" in band:
         parts.append(f"FAR within {100 * band['far']:.2g} points")
-    return (f"model error: {model} ({regime}) against the 3D reference at the study's pH values, its own uncertainty "
+    return (f"model error: {what} against the 3D reference at the study's pH values, its own uncertainty "
             f"included: {', '.join(parts)} (docs/model_reference.md; results.json model_band)")
 
 

@@ -46,7 +46,7 @@ from .choices import (
     options,
 )
 from .errors import SceneError, show
-from .hydraulics import inlet_turbulent_energy, omega_from_viscosity_ratio
+from .hydraulics import INLET_TURBULENCE_INTENSITY, inlet_turbulent_energy, omega_from_viscosity_ratio
 
 __all__ = [
     "Scene",
@@ -132,9 +132,9 @@ class Fluid:
     #: How a coupling iteration's mesh follows the gel: "regenerate" (blockMesh again, same topology) or
     #: "moveMesh" (displacementLaplacian motion of the previous mesh, regenerated when its quality drops).
     mesh_motion: str = "regenerate"
-    #: The inlet's turbulence intensity I (a fraction): k = 3/2 (I U)^2 there (RANS models; docs/fluid.md). 0.05:
-    #: fully developed pipe flow, I = 0.16 Re^(-1/8), gives 0.056 at the paper valve's pipe Reynolds number 4300.
-    inlet_turbulence_intensity: float = 0.05
+    #: The inlet's turbulence intensity I (a fraction): k = 3/2 (I U)^2 there (RANS models; docs/fluid.md); the
+    #: default, a reservoir's quiet inflow, and why: cosim.hydraulics.INLET_TURBULENCE_INTENSITY.
+    inlet_turbulence_intensity: float = INLET_TURBULENCE_INTENSITY
     #: The inlet's eddy-viscosity ratio nu_t / nu, which fixes the inlet omega = k / (ratio nu). Unset (the
     #: default): omega from the mixing length 0.1 x pipe radius, the usual estimate for a pipe.
     inlet_viscosity_ratio: float | None = None

@@ -33,7 +33,7 @@ from solid import GelConvergenceError
 from . import casedir
 from .bridge import FluidFactory, fluid_tolerance, mm
 from .casedir import json_value
-from .choices import StageOutcome
+from .choices import RANS_MODELS, StageOutcome
 from .coupling import Accelerator, InexactFluid, couple, drift
 from .devices import Device, device_of
 from .errors import ConvergenceError, MeshError
@@ -97,6 +97,8 @@ class StageResult:
     # the flow regime ("steady" or "time-averaged") and, time-averaged, the final flow's averaging window (s) and
     # the batch-means standard errors of its mean flow rate (m^3/s) and drag (N)
     flow_regime: str | None = None
+    # a RANS model's inlet turbulence intensity (a fraction; None for laminar and LES)
+    flow_inlet_intensity: float | None = None
     flow_window_s: float | None = None
     flow_rate_stderr_m3s: float | None = None
     drag_stderr_n: float | None = None
@@ -188,6 +190,8 @@ def run_stage(run: StageRun) -> StageResult:
     stage = run.stage
     res = StageResult(stage=stage.index, pH=stage.pH, fsi=stage.fsi, flow_model=stage.flow_model,
                       flow_regime=run.scene.fluid.regime if stage.flow_model else None,
+                      flow_inlet_intensity=(run.scene.fluid.inlet_turbulence_intensity
+                                            if stage.flow_model in RANS_MODELS else None),
                       pressure_reference=run.scene.effects.pressure_reference if stage.fsi != "none" else None)
     profile = _swell(run, res)
     res.valve_closed_no_fsi = run.device.closed(profile)

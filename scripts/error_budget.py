@@ -3,7 +3,8 @@ costs in accuracy and in time, from the committed studies (cosim.budget.error_bu
 
 Writes benchmarks/error_budget.csv and docs/figures/error_budget.png: FAR error and flow-rate error against
 the cost of the computation that carries each choice, one panel per pH, the sources and the flow models told
-apart. The same table prints with ``cosim accuracy --budget``.
+apart. The same table prints with ``cosim accuracy --budget``. Then prints each flow choice against the
+default's band (cosim.budget.model_choices) and the one the default must be (``default_choice``).
 
     python scripts/error_budget.py
 """
@@ -13,7 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from cosim.budget import BUDGET_COLUMNS, error_budget
+from cosim.budget import BUDGET_COLUMNS, DEFAULT_BAND, default_choice, error_budget, model_choices
 from cosim.casedir import write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +68,14 @@ def main() -> int:
         print(", ".join(f"{k}={r[k]:.4g}" if isinstance(r[k], float) else f"{k}={r[k]}" for k in BUDGET_COLUMNS
                         if r[k] is not None))
     print(f"written {CSV} and {FIGURE}")
+    print("flow choices, cheapest first: CPU s summed over the pH values, the largest distance from the 3D reference "
+          f"beyond its uncertainty (band: flow rate {DEFAULT_BAND['flow_rate_fsi_m3s']:.0%}, "
+          f"FAR {100 * DEFAULT_BAND['far']:g} points)")
+    for c in model_choices():
+        excess = ", ".join(f"{k} {v:+.3g}" for k, v in c["excess"].items())
+        print(f"  {c['label']:30s} {c['cost_s']:8.1f}  {excess}  {'within' if c['within'] else 'not within'}")
+    best = default_choice()
+    print(f"the default must be: {best['label'] if best else 'none (no choice is within the band)'}")
     return 0
 
 

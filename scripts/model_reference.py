@@ -329,17 +329,30 @@ def summarise(scene, case: Case, level: str, cdir: Path, solver, r_no: float, *,
 
 
 #: The wedge's answers compared with the 3D runs: (case, pH, drive in Pa, model, regime, level).
-WEDGE_JOBS = [("check-20Pa", 4.15, 20.0, "laminar", "steady", lv) for lv in WEDGE_LEVELS_CHECK] + [
-    (f"pH{pH:g}", pH, 2000.0, model, regime, "medium")
-    for model, regime in (("kOmegaSST", "steady"), ("laminar", "steady"), ("kOmegaSSTLM", "steady"),
-                          ("laminar", "time-averaged"), ("WALE", "time-averaged"))
+#: (case, pH, drive Pa, model, regime, level, inlet turbulence intensity of a RANS model, None for the others).
+#: 5% was the scene's default before this study; 1% and 0.2% are a reservoir's quiet inflow into a small pipe
+#: (docs/model_reference.md, "The inlet").
+WEDGE_JOBS = [("check-20Pa", 4.15, 20.0, "laminar", "steady", lv, None) for lv in WEDGE_LEVELS_CHECK] + [
+    ("check-20Pa", 4.15, 20.0, "kOmegaSSTLM", "steady", "medium", 0.01)] + [
+    (f"pH{pH:g}", pH, 2000.0, model, regime, "medium", tu)
+    for model, regime, tu in (("kOmegaSST", "steady", 0.05), ("laminar", "steady", None),
+                              ("kOmegaSSTLM", "steady", 0.05), ("laminar", "time-averaged", None),
+                              ("WALE", "time-averaged", None), ("kOmegaSSTLM", "steady", 0.01),
+                              ("kOmegaSSTLM", "steady", 0.002), ("kOmegaSST", "steady", 0.01))
     for pH in (4.15, 5.6)]
 
 
-def wedge_scene(scene, *, drive: float, model: str, regime: str, level: str):
-    """The scene with the wedge job's drive (Pa), flow model, regime and mesh level."""
+def job_kind(model: str, regime: str, intensity: float | None) -> str:
+    """A wedge job's "model/regime" name for --wedge-models, with "@intensity" when it sets one."""
+    return f"{model}/{regime}" + ("" if intensity is None else f"@{intensity:g}")
+
+
+def wedge_scene(scene, *, drive: float, model: str, regime: str, level: str, intensity: float | None = None):
+    """The scene with the wedge job's drive (Pa), flow model, regime, mesh level and inlet intensity."""
     d = scene.to_dict()
     d["fluid"].update(inlet_pressure_pa=drive, model=model, regime=regime)
+    if intensity is not None:
+        d["fluid"]["inlet_turbulence_intensity"] = intensity
     d["mesh"]["level"] = level
     return parse_scene(d)
 
@@ -348,20 +361,21 @@ def run_wedge(scene, out: Path, log, names: list[str] | None = None, kinds: list
     """The wedge's answers (``WEDGE_JOBS``; only the cases in ``names`` and the "model/regime" ``kinds`` given)
     on the rigid swollen gel, each loaded onto the gel one way."""
     rows = []
-    for name, pH, dp, model, regime, level in WEDGE_JOBS:
-        if (names and name not in names) or (kinds and f"{model}/{regime}" not in kinds):
+    for name, pH, dp, model, regime, level, tu in WEDGE_JOBS:
+        if (names and name not in names) or (kinds and job_kind(model, regime, tu) not in kinds):
             continue
         app = "pimpleFoam" if regime == "time-averaged" else "simpleFoam"
-        tag = f"wedge_{name}_{model}_{level}" + ("_averaged" if regime == "time-averaged" else "")
+        tag = (f"wedge_{name}_{model}_{level}" + ("_averaged" if regime == "time-averaged" else "")
+               + ("" if tu is None else f"_tu{tu:g}"))
         path = out / f"{tag}.json"
         if path.is_file():
             rows.append(json.loads(path.read_text()))
             continue
         solver, profile = gel_outline(scene, pH)
         r_no = float(solver.effective_radius())
-        variant = wedge_scene(scene, drive=dp, model=model, regime=regime, level=level)
+        variant = wedge_scene(scene, drive=dp, model=model, regime=regime, level=level, intensity=tu)
         fs = fluid_solver(variant, out / tag, model=model)
-        row = {"case": name, "solver": f"wedge {app} {model}", "level": level, "pH": pH, "inlet_pressure_pa": dp,
+        row = {"case": name, "solver": f"wedge {app} {model}" + ("" if tu is None else f" Tu {tu:g}"), "level": level, "pH": pH, "inlet_pressure_pa": dp,
                "radius_no_fsi_mm": round(r_no * 1e3, 6)}
         t0 = time.monotonic()
         try:
@@ -442,11 +456,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--levels", nargs="+", default=["ref1", "ref2"], choices=list(LEVELS_3D))
     ap.add_argument("--cases", nargs="+", default=None, help="names of the 3D cases (default: all)")
     ap.add_argument("--wedge-models", nargs="+", default=None, metavar="MODEL/REGIME",
-                    help="the wedge jobs to run, e.g. kOmegaSST/steady laminar/time-averaged (default: all)")
+                    help="the wedge jobs to run, e.g. kOmegaSST/steady laminar/time-averaged kOmegaSSTLM/steady@0.01 "
+                         "(default: all)")
     ap.add_argument("--budget", type=float, default=None,
                     help="wall-time budget of each transient 3D case, s, over all its runs (default: the case's)")
     args = ap.parse_args(argv)
-    lock = claim(args.out, "model-reference")
+    try:
+        lock = claim(args.out, "model-reference")
+    except CosimError as exc:  # the directory is another run's, or not this script's to write
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     try:
         return _main(args)
     finally:

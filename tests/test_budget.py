@@ -98,3 +98,69 @@ def test_cosim_accuracy_budget_prints_the_committed_budget_and_runs_nothing(caps
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("pH | source | choice")
     assert len(lines) == len(error_budget()) + 2
+
+
+def _choices_table(path):
+    """The 3D reference at both pH values of the default's band (flow rate uncertain by 3%, FAR by 0.5 points)
+    and four wedge choices, costs and answers chosen by hand."""
+    rows = []
+    choices = (  # solver, CPU s per pH, flow rate factor, FAR offset, pH values run
+        ("wedge simpleFoam kOmegaSST Tu 0.05", 10.0, 1.10, 0.004, ("4.15", "5.6")),    # cheapest, Q 7% beyond
+        ("wedge simpleFoam kOmegaSST Tu 0.01", 5.0, 1.00, 0.000, ("4.15",)),           # within, one pH only
+        ("wedge simpleFoam kOmegaSSTLM Tu 0.01", 20.0, 1.05, 0.007, ("4.15", "5.6")),  # 2% and 0.2 pt beyond
+        ("wedge pimpleFoam laminar", 1000.0, 1.00, 0.001, ("4.15", "5.6")))            # within, dear
+    for pH, q3, far3 in (("4.15", 1.0e-5, 0.020), ("5.6", 2.0e-6, 0.300)):
+        rows.append({"case": f"pH{pH}", "solver": "3D pimpleFoam", "level": "ref2", "pH": pH,
+                     "inlet_pressure_pa": 2000, "flow_rate_m3s": q3, "flow_rate_stderr": 0.01 * q3,
+                     "flow_rate_mesh_error": 0.02 * q3, "radius_fsi_mm": 1.0, "far": far3, "far_mesh_error": 0.005})
+        for solver, cpu, fq, dfar, run_at in choices:
+            if pH in run_at:
+                rows.append({"case": f"pH{pH}", "solver": solver, "level": "medium", "pH": pH,
+                             "inlet_pressure_pa": 2000, "flow_rate_m3s": fq * q3, "radius_fsi_mm": 1.0,
+                             "far": far3 + dfar, "cpu_s": cpu})
+    rows.append({"case": "check-20Pa", "solver": "wedge simpleFoam laminar", "level": "medium", "pH": "4.15",
+                 "inlet_pressure_pa": 20, "flow_rate_m3s": 1e-7, "radius_fsi_mm": 1.0, "far": 0.0,
+                 "cpu_s": 1.0})  # a check at 20 Pa is not a choice for the valve's 2000 Pa
+    write_csv(rows, path)
+    return path
+
+
+def test_the_default_choice_is_the_cheapest_within_the_band_at_both_ph_values(tmp_path):
+    """Excess = distance beyond the reference's uncertainty: kOmegaSST Tu 5% is 10% - 3% = 7% off in flow rate
+    (out); kOmegaSST Tu 1% ran at one pH only (not certified); kOmegaSSTLM Tu 1% is 2% and 0.2 points beyond
+    (within 3% and 0.5 points) and cheaper than the time-averaged laminar run."""
+    from cosim.budget import DEFAULT_BAND, default_choice, model_choices
+
+    path = _choices_table(tmp_path / "model_reference.csv")
+    choices = model_choices(path)
+    assert [c["label"] for c in choices] == ["kOmegaSST steady, Tu 1%", "kOmegaSST steady, Tu 5%",
+                                             "kOmegaSSTLM steady, Tu 1%", "laminar time-averaged"]
+    assert [c["cost_s"] for c in choices] == pytest.approx([5.0, 20.0, 40.0, 2000.0])
+    assert [c["within"] for c in choices] == [False, False, True, True]
+    sst5 = choices[1]["excess"]
+    assert sst5["flow_rate_fsi_m3s"] == pytest.approx(0.07) and sst5["far"] == pytest.approx(-0.001)
+    lm = choices[2]["excess"]
+    assert lm["flow_rate_fsi_m3s"] == pytest.approx(0.02) and lm["far"] == pytest.approx(0.002)
+    assert lm["flow_rate_fsi_m3s"] <= DEFAULT_BAND["flow_rate_fsi_m3s"] and lm["far"] <= DEFAULT_BAND["far"]
+    best = default_choice(path)
+    assert (best["model"], best["regime"], best["intensity"]) == ("kOmegaSSTLM", "steady", 0.01)
+    assert default_choice(tmp_path / "missing.csv") is None
+
+
+def test_the_scenes_default_flow_is_the_studys_default_choice():
+    """The default scene's flow (auto at the valve's Reynolds numbers, its regime and inlet intensity) is the one
+    the committed 3D comparison selects (cosim.budget.default_choice): a changed default, or a study that selects
+    another choice, fails here until the two agree again."""
+    from cosim.budget import default_choice
+    from cosim.choices import RANS_MODELS
+    from cosim.hydraulics import choose_model
+    from cosim.scene import Fluid
+
+    best = default_choice()
+    assert best is not None, "benchmarks/model_reference.csv certifies no flow choice"
+    fluid = Fluid()
+    model, _, re = choose_model(fluid.model, gap_m=0.5e-3, pressure_drop_pa=2000.0, density=fluid.density,
+                                viscosity=fluid.viscosity_pa_s, regime=fluid.regime)
+    assert re > 100  # the paper valve's open gap at 2000 Pa: not creeping flow
+    intensity = fluid.inlet_turbulence_intensity if model in RANS_MODELS else None
+    assert (model, fluid.regime, intensity) == (best["model"], best["regime"], best["intensity"])

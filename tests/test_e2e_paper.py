@@ -39,7 +39,7 @@ def test_all_stages_converge(paper_run):
         # the error budget beside the answer: the coarse level's mesh error, and the default flow model's error
         # against the 3D reference (cosim.budget, from the committed studies)
         assert 0 < st["mesh_band"]["radius_fsi_mm"] < 0.02 and st["mesh_band"]["far"] > 0
-        assert (st["flow_model"], st["flow_regime"]) == ("kOmegaSST", "steady")
+        assert (st["flow_model"], st["flow_regime"], st["flow_inlet_intensity"]) == ("kOmegaSSTLM", "steady", 0.01)
         assert st["model_band"]["radius_fsi_mm"] > 0 and st["model_band"]["far"] > 0
 
 

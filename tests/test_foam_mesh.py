@@ -120,6 +120,9 @@ def test_regime_choice():
     lam = choose_model("auto", gap_m=1e-5, pressure_drop_pa=1.0, density=1e3, viscosity=1e-3)
     assert lam[0] == "laminar" and "auto" in lam[1]
     turb = choose_model("auto", gap_m=0.6e-3, pressure_drop_pa=2000.0, density=1e3, viscosity=1e-3)
-    assert turb[0] == "kOmegaSST" and turb[2] == pytest.approx(2.0 * 1.2e-3 / 1e-6)
+    assert turb[0] == "kOmegaSSTLM" and turb[2] == pytest.approx(2.0 * 1.2e-3 / 1e-6)
+    resolved = choose_model("auto", gap_m=0.6e-3, pressure_drop_pa=2000.0, density=1e3, viscosity=1e-3,
+                            regime="time-averaged")
+    assert resolved[0] == "laminar" and "resolved in time" in resolved[1]
     forced = choose_model("laminar", gap_m=0.6e-3, pressure_drop_pa=2000.0, density=1e3, viscosity=1e-3)
     assert forced[0] == "laminar" and "requested" in forced[1]

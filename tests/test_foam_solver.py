@@ -96,11 +96,11 @@ def test_haberman_sayre_sphere_medium_within_two_percent(tmp_path):
 
 @pytest.mark.foam
 def test_stage1_auto_regime_momentum_balance_and_warm_start(tmp_path):
-    """2000 Pa total inlet, gel radius 1.1 mm: kOmegaSST chosen, axial momentum balance closes to 1%."""
+    """2000 Pa total inlet, gel radius 1.1 mm: kOmegaSSTLM chosen, axial momentum balance closes to 1%."""
     fs = _solver(tmp_path)
     prof = sphere_profile(1.1e-3)
     res = fs.solve(prof)
-    assert res.converged and res.model == "kOmegaSST" and "auto" in res.model_reason
+    assert res.converged and res.model == "kOmegaSSTLM" and "auto" in res.model_reason
     assert res.max_velocity_ms < 2 * math.sqrt(2 * 2000 / RHO)
     assert 0.9e-5 < res.flow_rate_m3s < 1.3e-5  # ~1.09e-5 m^3/s time-averaged laminar (pimpleFoam, coarse)
     flux = read_patch_fluxes(res.case_dir, time=res.iterations, density=RHO, wedge_angle_deg=fs.wedge_angle_deg)

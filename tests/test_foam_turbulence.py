@@ -1,10 +1,11 @@
 """The flow model and the inlet turbulence as stated choices (``[fluid] model``, ``inlet_turbulence_intensity``,
 ``inlet_viscosity_ratio``): what reaches the case's files. Unit tier (the case is written, never meshed or run).
 
-``tests/data/default_case/`` holds ``system/caseParameters`` and every ``0/`` file of the default scene's case
+``tests/data/default_case/`` holds ``system/caseParameters`` and every ``0/`` file of the paper scene's case
 (the gel at its reference radius, and the empty pipe) as the case writer wrote them before these choices
-existed; the default cases must stay byte for byte what they were. Regenerate them only for a change that
-means to alter the default case.
+existed, at the inlet intensity of that time (5%; the default is 1% since the 3D reference's study): those
+cases must stay byte for byte what they were. Regenerate them only for a change that means to alter the
+written case.
 """
 
 from __future__ import annotations
@@ -37,9 +38,9 @@ def _written_case(scene: Scene, case: Path, *, model: str, gel: bool = True) -> 
 
 
 @pytest.mark.parametrize("name, model, gel", [("kOmegaSST", "kOmegaSST", True), ("laminar", "laminar", True),
-                                              ("auto", "auto", True), ("kOmegaSST-empty", "kOmegaSST", False)])
-def test_the_default_cases_are_written_as_before(name, model, gel, tmp_path):
-    case = _written_case(default_scene(), tmp_path / name, model=model, gel=gel)
+                                              ("kOmegaSST-empty", "kOmegaSST", False)])
+def test_the_cases_are_written_as_before(name, model, gel, tmp_path):
+    case = _written_case(_gel_scene(inlet_turbulence_intensity=0.05), tmp_path / name, model=model, gel=gel)
     ref = DATA / name
     assert (case / "system" / "caseParameters").read_bytes() == (ref / "caseParameters").read_bytes()
     assert sorted(p.name for p in (case / "0").iterdir()) == sorted(p.name for p in (ref / "0").iterdir())
@@ -48,9 +49,21 @@ def test_the_default_cases_are_written_as_before(name, model, gel, tmp_path):
         assert (case / "0.orig" / f.name).read_bytes() == f.read_bytes(), f.name
 
 
+def test_auto_writes_the_transition_models_case_at_the_quiet_default_inlet(tmp_path):
+    """The default scene's "auto" flow at 2000 Pa is kOmegaSSTLM at the default 1% intensity: the case it writes is
+    byte for byte the one an explicit kOmegaSSTLM writes, and its inlet k is (1/5)^2 of the 5% case's."""
+    auto = _written_case(default_scene(), tmp_path / "auto", model="auto")
+    lm = _written_case(_gel_scene(model="kOmegaSSTLM", inlet_turbulence_intensity=0.01), tmp_path / "lm",
+                       model="kOmegaSSTLM")
+    for rel in ["system/caseParameters"] + [f"0/{p.name}" for p in (lm / "0").iterdir()]:
+        assert (auto / rel).read_bytes() == (lm / rel).read_bytes(), rel
+    five = _parameters(DATA / "kOmegaSST" / "caseParameters")
+    assert float(_parameters(auto)["kInit"]) == pytest.approx(float(five["kInit"]) / 25, rel=1e-12)
+
+
 def _parameters(case: Path) -> dict[str, str]:
-    """The entries of a written caseParameters (key -> value text)."""
-    lines = (case / "system" / "caseParameters").read_text().splitlines()
+    """The entries of a written caseParameters (key -> value text); ``case`` a case directory or the file."""
+    lines = (case if case.is_file() else case / "system" / "caseParameters").read_text().splitlines()
     return dict(line.rstrip(";").split(None, 1) for line in lines if line.endswith(";") and not line[0].isspace())
 
 
@@ -72,7 +85,7 @@ def test_the_transition_model_gets_its_fields_and_inlet_reynolds_number(tmp_path
             assert (case / directory / f.name).read_bytes() == f.read_bytes()
     assert "$ReThetatInlet" in (case / "0" / "ReThetat").read_text()
     # only the entries a kOmegaSSTLM run reads differ from the kOmegaSST case of the same scene
-    sst = _parameters(_written_case(_gel_scene(), tmp_path / "sst", model="kOmegaSST"))
+    sst = _parameters(_written_case(_gel_scene(inlet_turbulence_intensity=0.05), tmp_path / "sst", model="kOmegaSST"))
     assert {k for k in params.keys() | sst.keys() if params.get(k) != sst.get(k)} == {"RASModel", "ReThetatInlet"}
 
 
@@ -108,7 +121,8 @@ def test_a_restart_keeps_the_transition_fields_of_the_last_run(tmp_path):
 
 
 def test_the_inlet_intensity_reaches_k_omega_and_the_transition_inlet(tmp_path):
-    base = _parameters(_written_case(_gel_scene(), tmp_path / "base", model="kOmegaSST"))
+    base = _parameters(_written_case(_gel_scene(inlet_turbulence_intensity=0.05), tmp_path / "base",
+                                     model="kOmegaSST"))
     for intensity in (0.01, 0.1):
         case = _written_case(_gel_scene(inlet_turbulence_intensity=intensity), tmp_path / f"i{intensity}",
                              model="kOmegaSSTLM")
@@ -169,7 +183,7 @@ def test_the_transition_model_is_chosen_only_when_asked():
 
     args = dict(gap_m=0.5e-3, pressure_drop_pa=2000.0, density=1000.0, viscosity=1e-3)
     assert choose_model("kOmegaSSTLM", **args)[0] == "kOmegaSSTLM"
-    assert choose_model("auto", **args)[0] == "kOmegaSST"
+    assert choose_model("auto", **args)[0] == "kOmegaSSTLM"
     assert choose_model("auto", **dict(args, pressure_drop_pa=1e-4))[0] == "laminar"
 
 
@@ -178,7 +192,7 @@ def test_the_plan_and_the_stage_results_name_the_transition_model():
 
     plan = make_plan(_gel_scene(model="kOmegaSSTLM"))
     assert {s.flow_model for s in plan.stages} == {"kOmegaSSTLM"}
-    assert {s.flow_model for s in make_plan(default_scene()).stages} == {"kOmegaSST"}
+    assert {s.flow_model for s in make_plan(default_scene()).stages} == {"kOmegaSSTLM"}
 
 
 @pytest.mark.foam

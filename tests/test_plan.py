@@ -19,7 +19,7 @@ def test_paper_scene_plan():
     assert [s.pH for s in plan.stages] == [4.15, 4.55, 4.80, 5.05, 5.30, 5.60]
     for s in plan.stages:
         assert s.solvers == ("gel", "openfoam") and s.fsi == "two-way"
-        assert s.flow_model == "kOmegaSST" and s.reynolds_estimate > 100
+        assert s.flow_model == "kOmegaSSTLM" and s.reynolds_estimate > 100
     assert all(s.contact for s in plan.stages)  # the flow's load can carry the gel to the wall at any stage
     rigid = make_plan(parse_scene({"effects": {"fsi": "none"}}))
     assert rigid.stages[-1].contact and not rigid.stages[0].contact  # without a load: only near the wall
@@ -69,6 +69,6 @@ def test_the_plan_states_the_flow_models_error_against_the_3d_reference():
     plan = make_plan(default_scene())
     for s in plan.stages:
         line = next(r for r in s.reasons if r.startswith("model error"))
-        band = model_band(s.flow_model, "steady")
+        band = model_band(s.flow_model, "steady", intensity=default_scene().fluid.inlet_turbulence_intensity)
         assert f"FAR within {100 * band['far']:.2g} points" in line
     assert "has not been compared" in model_error_reason("laminar", "steady")

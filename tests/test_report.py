@@ -60,7 +60,8 @@ def _synthetic_run(out: Path, *, mesh=("coarse", "coarse"), reference="mean", cl
             "max_velocity_no_fsi_ms": 1.3 - 0.2 * i, "max_velocity_fsi_ms": 1.2 - 0.2 * i,
             "flow_rate_no_fsi_m3s": 1e-6 / i, "flow_rate_fsi_m3s": 0.9e-6 / i,
             "bulk_velocity_no_fsi_ms": 1.25 - 0.2 * i, "bulk_velocity_fsi_ms": 1.1 - 0.2 * i,
-            "fsi": "two-way", "pressure_reference": reference, "flow_model": "kOmegaSST", "flow_regime": "steady",
+            "fsi": "two-way", "pressure_reference": reference, "flow_model": "kOmegaSSTLM", "flow_regime": "steady",
+            "flow_inlet_intensity": 0.01,
         })
         stages[-1].update(stage_bands(stages[-1], mesh[0] if mesh[0] == mesh[1] else None))
         d = out / f"stage-{i:02d}-pH{p:.2f}"
@@ -237,7 +238,7 @@ def test_the_radius_figure_shades_the_measured_mesh_error_of_its_level(tmp_path)
     assert accuracy_band("coarse") == pytest.approx(0.0095, abs=5e-4)
     assert mesh_band("coarse")["radius_fsi_mm"] == accuracy_band("coarse")
     assert accuracy_band("medium") < accuracy_band("coarse") and accuracy_band("nonsense") is None
-    model = model_band("kOmegaSST", "steady")
+    model = model_band("kOmegaSSTLM", "steady", intensity=0.01)
     assert model is not None and model["radius_fsi_mm"] > 0 and model_band("laminar", "nonsense") is None
     figs = build_figures(_synthetic_run(tmp_path / "run"))
     ax = figs["effective_radius"].axes[0]

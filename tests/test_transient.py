@@ -115,7 +115,7 @@ def test_plan_of_a_programme_says_whether_openfoam_runs():
     off = make_plan(parse_scene(_scene("off", {}, effects={"flow": False, "fsi": "none"})))
     assert off.stages == () and not off.needs_openfoam and off.transient.solvers == ("gel",)
     on = make_plan(parse_scene(_scene("on", {"without_fsi": True})))
-    assert on.needs_openfoam and on.transient.loaded and on.transient.flow_model == "kOmegaSST"
+    assert on.needs_openfoam and on.transient.loaded and on.transient.flow_model == "kOmegaSSTLM"
     assert json.loads(json.dumps(on.to_dict()))["transient"]["steps"] == [[0.0, 5.6]]
     oneway = make_plan(parse_scene(_scene("none", {}, effects={"fsi": "none"})))
     assert oneway.needs_openfoam and not oneway.transient.loaded

@@ -32,6 +32,7 @@ from ..choices import (
 )
 from ..errors import ConvergenceError, MeshError, SolverError
 from ..hydraulics import (
+    INLET_TURBULENCE_INTENSITY,
     choose_model,
     full_pipe_factor,
     inlet_turbulent_energy,
@@ -169,7 +170,7 @@ class FluidSolver:
         viscosity: float = 1e-3,
         model: FlowModel = "auto",
         inlet: InletKind = "total",
-        inlet_turbulence_intensity: float = 0.05,
+        inlet_turbulence_intensity: float = INLET_TURBULENCE_INTENSITY,
         inlet_viscosity_ratio: float | None = None,
         level: MeshLevelName = "coarse",
         tolerance: float = 1e-6,
@@ -304,7 +305,7 @@ class FluidSolver:
         """The flow model (and why), the case parameters and the warm-start signature of a solve on ``layout``:
         fields are copied cell by cell when the mesh's cells (its digest) and the physics are unchanged."""
         model, reason, _ = choose_model(self.model, gap_m=layout.gap_min, pressure_drop_pa=self._dp(),
-                                        density=self.density, viscosity=self.viscosity)
+                                        density=self.density, viscosity=self.viscosity, regime=self._regime())
         params = self._parameters(model, layout)
         signature = {
             "cells": layout.cells(),
@@ -319,7 +320,7 @@ class FluidSolver:
         the solver checks meshes); returns the case directory, ready to run by hand."""
         layout = self._layout(profile)
         model, _, _ = choose_model(self.model, gap_m=layout.gap_min, pressure_drop_pa=self._dp(),
-                                   density=self.density, viscosity=self.viscosity)
+                                   density=self.density, viscosity=self.viscosity, regime=self._regime())
         params = self._parameters(model, layout)
         own_case(self.case_dir)
         self._case.fill(params, layout, LADDER[0], self._cap(0), self._config(params, layout))
@@ -330,6 +331,10 @@ class FluidSolver:
         """Mesh the filled case: its layout's slab (blockMesh or gmshToFoam), extrudeMesh and (``check_mesh``)
         checkMesh. The meshers are cosim.foam.meshers; scripts/bench_meshers.py overrides this with snappyHexMesh."""
         self._case.mesh(timeout_s=min(self.timeout_s, 300), check=self.check_mesh)
+
+    def _regime(self) -> str:
+        """The flow regime this driver solves (cosim.choices.FlowRegime)."""
+        return "time-averaged" if self.transient else "steady"
 
     def _dp(self) -> float:
         return pressure_drop(self.inlet_pressure_pa, self.outlet_pressure_pa)
