@@ -560,8 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inlet gauge pressure in Pa, above the outlet's (default: the scene's)")
     f.add_argument("--model", choices=options(FlowModel),
                    help="flow model: laminar, RANS kOmegaSST, or kOmegaSSTLM (kOmegaSST with the Langtry-Menter "
-                   "transition model); auto picks laminar or kOmegaSST from the gap Reynolds number (default: the "
-                   "scene's)")
+                   "transition model); auto: laminar for creeping flow through the gap, else kOmegaSSTLM (the model "
+                   "the 3D reference selects; default: the scene's)")
     f.add_argument("--case", metavar="DIR", help="keep the OpenFOAM case in DIR (new, empty or made by cosim); "
                    "default: a temporary case, removed at the end")
     f.add_argument("--np", type=_positive_int("--np"), metavar="N",

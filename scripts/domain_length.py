@@ -17,14 +17,15 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from cosim.casedir import write_csv
+from cosim.casedir import stage_dir_name, write_csv
 from cosim.progress import Reporter
 from cosim.runner import run_scene
 from cosim.scene import load_scene
 
-# (upstream, downstream) in mm: the default (6, 15), then each length halved and doubled with the other fixed
+# (upstream, downstream) in mm: the default (6, 15), then each length halved and doubled with the other fixed,
+# and the downstream pipe at 4x and 8x (where the gap's jet has room to mix out before the open end)
 VARIANTS = {"default": (6.0, 15.0), "up3": (3.0, 15.0), "up12": (12.0, 15.0), "down7.5": (6.0, 7.5),
-            "down30": (6.0, 30.0)}
+            "down30": (6.0, 30.0), "down60": (6.0, 60.0), "down120": (6.0, 120.0)}
 QUANTITIES = ("flow_rate_no_fsi_m3s", "flow_rate_fsi_m3s", "radius_fsi_mm", "far", "drag_fsi_n")
 
 
@@ -50,22 +51,51 @@ def main(argv=None) -> int:
         outcome = run_scene(scene, work / name, fresh=True, reporter=Reporter(quiet=True))
         if outcome.error is not None:
             rep.line(f"  failed: {str(outcome.error).splitlines()[0]}")
-        for stage, r in zip(args.stages, outcome.results["stages"], strict=False):
+        for i, (stage, r) in enumerate(zip(args.stages, outcome.results["stages"], strict=False), start=1):
+            heads = end_heads(work / name / stage_dir_name(i, r["pH"]) / "fluid", scene.fluid.density)
             rows.append({"variant": name, "upstream_mm": up, "downstream_mm": down, "stage": stage, "pH": r["pH"],
-                         "outcome": r["outcome"], **{q: r.get(q) for q in QUANTITIES},
+                         "outcome": r["outcome"], **{q: r.get(q) for q in QUANTITIES}, **heads,
                          "wall_time_s": r.get("wall_time_s")})
             rep.line(f"  stage {stage}: Q_FSI {r.get('flow_rate_fsi_m3s')}, FAR {r.get('far')}")
     _changes(rows)
     if rows:
         write_csv(rows, args.out)
-    print("| variant | up (mm) | down (mm) | stage | Q no-FSI (m^3/s) | Q FSI | FAR | dQ_FSI | dFAR |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| variant | up (mm) | down (mm) | stage | Q no-FSI (m^3/s) | Q FSI | FAR | dQ_FSI | dFAR | "
+          "dissipated (Pa) | exit kinetic (Pa) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
+        lost = (None if r.get("inlet_total_pa") is None else r["inlet_total_pa"] - r["outlet_total_pa"])
         print(f"| {r['variant']} | {r['upstream_mm']:g} | {r['downstream_mm']:g} | {r['stage']} | "
               f"{_g(r['flow_rate_no_fsi_m3s'])} | {_g(r['flow_rate_fsi_m3s'])} | {_g(r['far'])} | "
-              f"{_pct(r.get('flow_rate_fsi_change'))} | {_pct(r.get('far_change'))} |")
+              f"{_pct(r.get('flow_rate_fsi_change'))} | {_pct(r.get('far_change'))} | {_f(lost)} | "
+              f"{_f(r.get('outlet_kinetic_pa'))} |")
     print(f"written {args.out}")
     return 0
+
+
+def end_heads(case: Path, density: float) -> dict[str, float | None]:
+    """Where the drive goes, from the final flow of the coupled stage's case: the flux-weighted total pressure
+    (static + 1/2 rho |U|^2, Pa) through the inlet and the outlet and the outlet's kinetic part. The inlet's
+    total is the drive; inlet minus outlet is what the valve and the pipe dissipate; the outlet's kinetic head
+    leaves through the open end (an exit loss, part of "2000 Pa" as the scene states it). None where the case
+    is not there."""
+    import numpy as np
+    import pyvista as pv
+
+    if not (case / "case.foam").is_file():
+        return {"inlet_total_pa": None, "outlet_total_pa": None, "outlet_kinetic_pa": None}
+    reader = pv.POpenFOAMReader(str(case / "case.foam"))
+    reader.set_active_time_value(reader.time_values[-1])
+    out = {}
+    for name in ("inlet", "outlet"):
+        patch = reader.read()["boundary"][name].compute_cell_sizes(length=False, area=True, volume=False)
+        area, u, p = patch.cell_data["Area"], patch.cell_data["U"], patch.cell_data["p"]
+        flux = u[:, 0] * area  # both ends are planes normal to the axis, the flow along +x
+        kinetic = 0.5 * np.sum(u * u, axis=1)
+        out[f"{name}_total_pa"] = float(density * np.sum((p + kinetic) * flux) / np.sum(flux))
+        if name == "outlet":
+            out["outlet_kinetic_pa"] = float(density * np.sum(kinetic * flux) / np.sum(flux))
+    return out
 
 
 def _changes(rows: list[dict]) -> None:
@@ -79,6 +109,10 @@ def _changes(rows: list[dict]) -> None:
 
 def _g(v) -> str:
     return "-" if v is None else f"{v:.5g}"
+
+
+def _f(v) -> str:
+    return "-" if v is None else f"{v:.0f}"
 
 
 def _pct(v) -> str:

@@ -44,8 +44,10 @@ def test_rerunning_the_coarse_case_reproduces_the_committed_table(tmp_path):
     assert committed, "the committed table has no coarse stage-1 case at tolerance 1e-4"
     budget = numerics_budget("coarse")
     assert set(budget) == set(OUTPUTS), budget
-    # the committed study was run with the paper's transfer (before "drained" became the default)
-    scene = default_scene().replace("effects", pressure_reference="outlet")
+    # the committed study was run with the paper's transfer (before "drained" became the default) and the flow
+    # of the earlier default, kOmegaSST at a 5% inlet (before the 3D comparison chose kOmegaSSTLM at 1%)
+    scene = (default_scene().replace("effects", pressure_reference="outlet")
+             .replace("fluid", model="kOmegaSST", inlet_turbulence_intensity=0.05))
     rows = accuracy_study(scene, tmp_path, stages=[1], levels=["coarse"], reference_level="coarse",
                           studies=("both",), reporter=Reporter(quiet=True))
     (row,) = rows

@@ -67,7 +67,11 @@ def test_quality_bounds_reject_a_bad_mesh(tmp_path):
 
 @pytest.mark.foam
 def test_movemesh_puts_the_gel_on_the_new_profile_and_matches_a_regenerated_mesh(tmp_path):
-    """Cold solve, then a 1% swelling step by moveMesh and by blockMesh: same flow within 0.1%.
+    """Cold solve, then a 1% swelling step by moveMesh and by blockMesh: the same flow rate within 0.1% and drag
+    within 0.3%. The two meshes have the same cells at slightly different places, so their answers differ by a
+    discretisation difference; on the default transition model (more mesh-sensitive than kOmegaSST, which
+    agreed to 0.1%) the drag differs by 0.16%, a tenth of the coarse level's drag mesh error (1.6%,
+    docs/accuracy.md).
 
     The moved gel points must lie on the surface of revolution of the new profile (within the chord sagitta
     of its polyline, 2e-4 of the radius for 121 points) in their own wedge planes, and the moved mesh
@@ -95,7 +99,7 @@ def test_movemesh_puts_the_gel_on_the_new_profile_and_matches_a_regenerated_mesh
     moved, regen = results["moveMesh"], results["regenerate"]
     assert moved.mesh == "moveMesh" and regen.mesh == "blockMesh"
     assert moved.warm_started and regen.warm_started
-    assert moved.drag_n == pytest.approx(regen.drag_n, rel=1e-3)
+    assert moved.drag_n == pytest.approx(regen.drag_n, rel=3e-3)
     assert moved.flow_rate_m3s == pytest.approx(regen.flow_rate_m3s, rel=1e-3)
 
 
