@@ -375,8 +375,8 @@ def run_wedge(scene, out: Path, log, names: list[str] | None = None, kinds: list
         r_no = float(solver.effective_radius())
         variant = wedge_scene(scene, drive=dp, model=model, regime=regime, level=level, intensity=tu)
         fs = fluid_solver(variant, out / tag, model=model)
-        row = {"case": name, "solver": f"wedge {app} {model}" + ("" if tu is None else f" Tu {tu:g}"), "level": level, "pH": pH, "inlet_pressure_pa": dp,
-               "radius_no_fsi_mm": round(r_no * 1e3, 6)}
+        row = {"case": name, "solver": f"wedge {app} {model}" + ("" if tu is None else f" Tu {tu:g}"),
+               "level": level, "pH": pH, "inlet_pressure_pa": dp, "radius_no_fsi_mm": round(r_no * 1e3, 6)}
         t0 = time.monotonic()
         try:
             r = fs.solve(profile)

@@ -29,7 +29,8 @@ def test_resolved_scene_round_trips_through_toml(tmp_path):
 
 
 def test_the_inlet_turbulence_is_part_of_the_resolved_scene(tmp_path):
-    """Defaults 1% (cosim.hydraulics.INLET_TURBULENCE_INTENSITY) and no viscosity ratio (left out: TOML has no null); a set value is kept, round trips and
+    """Defaults 1% (cosim.hydraulics.INLET_TURBULENCE_INTENSITY) and no viscosity ratio (left out: TOML has no
+    null); a set value is kept, round trips and
     changes the digest (hence every stage key built from the resolved scene)."""
     s = default_scene()
     assert s.fluid.inlet_turbulence_intensity == 0.01 and s.fluid.inlet_viscosity_ratio is None
