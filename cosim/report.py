@@ -10,6 +10,7 @@ import csv
 import json
 import math
 import os
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -167,6 +168,8 @@ COLOURS = {
 
 #: Raster resolution of the PNG files; the PDF beside each is vector.
 PNG_DPI = 200
+#: Characters per line of a figure's caption under its title (a 6-inch figure at 9 pt)
+CAPTION_WIDTH = 80
 
 def distinct_colours(n: int) -> list[str]:
     """``n`` different colours: the Okabe-Ito set up to 8, matplotlib's tab20 up to 20, then a colour map."""
@@ -247,7 +250,8 @@ class _Figures:
 
     def single(self, title: str, figsize=(6, 4)):
         fig, ax = self.plt.subplots(figsize=figsize, layout="constrained")
-        ax.set_title(f"{title}\n{self.caption}", fontsize=9)
+        caption = textwrap.fill(self.caption, CAPTION_WIDTH, break_on_hyphens=False)  # within the axes' width
+        ax.set_title(f"{title}\n{caption}", fontsize=9)
         ax.grid(alpha=0.3)
         return fig, ax
 
@@ -306,13 +310,13 @@ def _radius_figure(f: _Figures) -> None:
     f.paper_pair(ax, "radius_no_fsi_mm", "radius_fsi_mm")
     _mark_outcomes(ax, st, "radius_fsi_mm", fallback="radius_no_fsi_mm")
     ax.set(xlabel="pH", ylabel="effective radius (mm)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left")  # the radii rise with pH: the upper left is free
     figs["effective_radius"] = fig
 
 
 #: The stages' error bands a figure shades, lightest outermost: (key in a stage row, words, opacity).
-BAND_SHADES = (("model_band", "flow model's error against the 3D reference (docs/model_reference.md)", 0.12),
-               ("mesh_band", "mesh error at this level (docs/accuracy.md)", 0.25))
+BAND_SHADES = (("model_band", "flow model's error against the 3D reference", 0.12),  # docs/model_reference.md
+               ("mesh_band", "mesh error at this level", 0.25))  # docs/accuracy.md
 
 
 def _shade_bands(ax, st: list[dict], key: str, *, relative: bool, scale: float = 1.0) -> None:

@@ -126,3 +126,57 @@ def test_regime_choice():
     assert resolved[0] == "laminar" and "resolved in time" in resolved[1]
     forced = choose_model("laminar", gap_m=0.6e-3, pressure_drop_pa=2000.0, density=1e3, viscosity=1e-3)
     assert forced[0] == "laminar" and "requested" in forced[1]
+
+
+def _cell_sizes(length: float, n: int, grading) -> np.ndarray:
+    """The axial cell sizes blockMesh makes of an edge ``length`` long with ``n`` cells and ``grading`` (one
+    expansion ratio, last/first cell, or multi-grading sections (length fraction, cell fraction, expansion))."""
+    sections = grading if isinstance(grading, list) else [[1.0, 1.0, grading]]
+    sizes = []
+    for lf, cf, e in sections:
+        m = int(round(cf * n))
+        r = e ** (1.0 / (m - 1)) if m > 1 else 1.0
+        h = np.ones(m) if r == 1.0 else r ** np.arange(m)
+        sizes.append(lf * length * h / h.sum())
+    return np.concatenate(sizes)
+
+
+def test_the_axial_reference_lengths_are_the_scenes_default_pipe():
+    from cosim.foam.mesh import AXIAL_REFERENCE
+    from cosim.scene import Geometry
+
+    g = Geometry()
+    assert AXIAL_REFERENCE == (g.upstream_mm * 1e-3, g.downstream_mm * 1e-3)
+
+
+@pytest.mark.parametrize("level", list(MESH_LEVELS))
+@pytest.mark.parametrize("up, down", [(12e-3, 15e-3), (6e-3, 30e-3), (6e-3, 120e-3)])
+def test_a_longer_pipe_keeps_the_cells_next_to_the_gel(level, up, down):
+    """Beyond the reference lengths the inlet/outlet blocks keep the reference block's cells next to the gel
+    exactly and add uniform cells no larger than its far-end cell: a longer pipe is not a coarser mesh near the
+    gel (before, the level's counts were stretched over any length). The counts depend on the pipe alone."""
+    lv = MESH_LEVELS[level]
+    for a in (1.1e-3, 1.58e-3):
+        ref = _layout(sphere_profile(a), level)
+        long = block_layout(sphere_profile(a), pipe_radius=R, upstream=up, downstream=down, level=lv)
+        for i, side in ((0, "inlet"), (-1, "outlet")):
+            (corners, (n_ref, _), (g_ref, _)), (_, (n, _), (g, _)) = ref.blocks[i], long.blocks[i]
+            x_ref = ref.vertices[list(corners[:2]), 0]
+            x = long.vertices[list(long.blocks[i][0][:2]), 0]
+            h_ref = _cell_sizes(abs(x_ref[1] - x_ref[0]), n_ref, g_ref)
+            h = _cell_sizes(abs(x[1] - x[0]), n, g)
+            assert h.sum() == pytest.approx(abs(x[1] - x[0]), rel=1e-12)
+            extra = (up - U) if side == "inlet" else (down - D)
+            if extra == 0:
+                assert n == n_ref and g == g_ref
+                continue
+            near = h[-n_ref:] if side == "inlet" else h[:n_ref]  # the inlet block runs towards the gel
+            np.testing.assert_allclose(near, h_ref, rtol=1e-12)
+            rest = h[:-n_ref] if side == "inlet" else h[n_ref:]
+            # uniform, no larger than the reference's far-end cell (a sphere's, whose block the extension is for)
+            assert np.ptp(rest) <= 1e-12 * rest.max() and rest.max() <= h_ref.max() * (1 + 1e-9)
+            assert rest.max() > 0.9 * h_ref.max()
+        assert long.cells() == block_layout(sphere_profile(1.65e-3), pipe_radius=R, upstream=up, downstream=down,
+                                            level=lv).cells()
+    empty = block_layout(None, pipe_radius=R, upstream=up, downstream=down, level=lv)
+    assert empty.blocks[0][1][0] == math.ceil(lv.n_pipe_x * (up + down) / (U + D) - 1e-9)  # its uniform cells

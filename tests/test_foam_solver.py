@@ -128,6 +128,21 @@ def test_divergence_is_reported_with_the_log(tmp_path):
 
 
 @pytest.mark.foam
+def test_a_longer_pipe_is_meshed_with_its_extension_cells(tmp_path):
+    """A pipe longer than the reference lengths (cosim.foam.mesh.AXIAL_REFERENCE) at both ends: blockMesh takes
+    the multi-graded inlet and outlet blocks, checkMesh passes, and the mesh has the layout's cell count."""
+    from cosim.foam.mesh import MESH_LEVELS, block_layout
+
+    fs = _solver(tmp_path, upstream=12e-3, downstream=30e-3)
+    fs.prepare_case(sphere_profile(1.1e-3))  # runs checkMesh; raises MeshError on a failed check
+    log = check_mesh(fs.case_dir).read_text()
+    expected = block_layout(sphere_profile(1.1e-3), pipe_radius=R, upstream=12e-3, downstream=30e-3,
+                            level=MESH_LEVELS["coarse"]).cells()
+    assert expected > MESH_LEVELS["coarse"].cells()
+    assert f"cells:            {expected}" in log and "Mesh OK." in log
+
+
+@pytest.mark.foam
 @pytest.mark.parametrize("level", ["coarse", "medium", "fine", "xfine"])
 @pytest.mark.parametrize("a", [1.1e-3, 1.65e-3, 0.98 * R])
 def test_check_mesh_passes(tmp_path, level, a):

@@ -88,7 +88,7 @@ def _texts(fig) -> str:
         legend = ax.get_legend()
         if legend is not None:
             parts += [t.get_text() for t in legend.get_texts()] + [legend.get_title().get_text()]
-    return "\n".join(parts)
+    return "\n".join(" ".join(p.split()) for p in parts)  # a wrapped caption reads as one line
 
 
 @pytest.fixture()

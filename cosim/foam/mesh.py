@@ -44,10 +44,19 @@ __all__ = [
     "block_layout",
     "write_block_geometry",
     "SLAB_THICKNESS",
+    "AXIAL_REFERENCE",
+    "axial_extension",
 ]
 
 #: m, z extent of the slab a mesher builds in the (x, r) plane (only its z = 0 face survives the extrusion)
 SLAB_THICKNESS = 1e-4
+
+#: The pipe lengths (m, upstream and downstream of the core centre) the levels' inlet and outlet cell counts are
+#: set for: the paper valve's, which are cosim.scene.Geometry's defaults (tests/test_foam_mesh.py checks that they
+#: agree). A longer pipe keeps the cells these lengths have next to the gel and adds cells of the block's far-end
+#: size over the rest (``axial_extension``), so a longer pipe is not a coarser mesh; a shorter one has the level's
+#: cells in its shorter blocks (a finer mesh).
+AXIAL_REFERENCE = (6e-3, 15e-3)
 
 SHOULDER_UPSTREAM_DEG = 135.0
 SHOULDER_DOWNSTREAM_DEG = 45.0
@@ -209,6 +218,44 @@ def _two_sided(g: float) -> list[list[float]]:
     return [[0.5, 0.5, g], [0.5, 0.5, 1.0 / g]]
 
 
+def axial_extension(level: MeshLevel, *, pipe_radius: float, upstream: float, downstream: float
+                    ) -> tuple[tuple[int, float], ...]:
+    """(cells, length in m) added at the far end of the inlet and of the outlet block beyond ``AXIAL_REFERENCE``:
+    (0, 0.0) for a pipe end at or within its reference length; beyond it, uniform cells no larger than the far-end
+    cell of the level's graded block at the reference length, taken for a sphere's layout (whose block corners
+    sit 1.25 pipe radii from the centre: the 45-degree shoulder's ray meets the wall at one radius, moved a
+    quarter radius away). The counts depend on the pipe alone, so every gel shape of a scene has the same cell
+    topology (warm starts map cell by cell)."""
+    out = []
+    for n, length, ref in ((level.n_inlet, upstream, AXIAL_REFERENCE[0]),
+                           (level.n_outlet, downstream, AXIAL_REFERENCE[1])):
+        extra = float(length) - ref
+        if extra <= 1e-9 * ref:
+            out.append((0, 0.0))
+            continue
+        g = level.axial_grading
+        r = g ** (1.0 / (n - 1))  # the ratio of neighbouring cells
+        block = ref - 1.25 * float(pipe_radius)
+        far = g * block * (r - 1.0) / (r**n - 1.0)  # the last of n cells graded g over the block
+        out.append((max(1, math.ceil(extra / far - 1e-9)), extra))
+    return tuple(out)
+
+
+def _axial(n: int, grading: float, length: float, ext: tuple[int, float], far_end: str) -> tuple[int, object]:
+    """Cell count and blockMesh grading of an inlet or outlet block ``length`` m long: the level's ``n`` cells
+    graded ``grading`` (last/first) over the block, or, extended by ``ext`` (``axial_extension``), those cells over
+    all but the extension and the extension's uniform cells at the ``far_end`` ("first" or "last")."""
+    m, extra = ext
+    if m == 0:
+        return n, grading
+    graded = length - extra
+    if graded <= 0.0:
+        raise MeshError(f"pipe too short beside the gel for its axial cells: {graded:.3g} m left for the graded part")
+    total = n + m
+    parts = [[float(graded / length), n / total, float(grading)], [float(extra / length), m / total, 1.0]]
+    return total, parts[::-1] if far_end == "first" else parts
+
+
 def block_layout(
     profile: np.ndarray | None, *, pipe_radius: float, upstream: float, downstream: float, level: MeshLevel
 ) -> BlockLayout:
@@ -219,9 +266,10 @@ def block_layout(
     its poles instead: the same blocks and cell counts (a warm start still maps cell by cell), so every
     shape the origin's layout takes keeps exactly its mesh.
     """
+    ext = axial_extension(level, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream)
     try:
         return _block_layout(profile, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream,
-                             level=level)
+                             level=level, ext=ext)
     except MeshError as first:
         if profile is None:
             raise
@@ -232,7 +280,7 @@ def block_layout(
         shifted = p - np.array([xc, 0.0])
         try:
             layout = _block_layout(shifted, pipe_radius=pipe_radius, upstream=upstream + xc,
-                                   downstream=downstream - xc, level=level)
+                                   downstream=downstream - xc, level=level, ext=ext)
         except MeshError:
             raise first from None
     layout.vertices = layout.vertices + np.array([xc, 0.0])
@@ -241,12 +289,15 @@ def block_layout(
 
 
 def _block_layout(
-    profile: np.ndarray | None, *, pipe_radius: float, upstream: float, downstream: float, level: MeshLevel
+    profile: np.ndarray | None, *, pipe_radius: float, upstream: float, downstream: float, level: MeshLevel,
+    ext: tuple[tuple[int, float], ...] = ((0, 0.0), (0, 0.0)),
 ) -> BlockLayout:
     R, U, D = float(pipe_radius), float(upstream), float(downstream)
     if profile is None:
         v = np.array([[-U, 0.0], [D, 0.0], [D, R], [-U, R]])
-        blocks = [((0, 1, 2, 3), (level.n_pipe_x, level.n_pipe_r), [1.0, level.wall_grading])]
+        # the empty pipe's uniform axial cells keep their reference size in a longer pipe
+        n_x = max(level.n_pipe_x, math.ceil(level.n_pipe_x * (U + D) / sum(AXIAL_REFERENCE) - 1e-9))
+        blocks = [((0, 1, 2, 3), (n_x, level.n_pipe_r), [1.0, level.wall_grading])]
         patches = {
             "inlet": ("patch", [(3, 0)]),
             "outlet": ("patch", [(1, 2)]),
@@ -273,16 +324,18 @@ def _block_layout(
     ix = {n: i for i, n in enumerate(names)}
     L = level
     g_gap = _two_sided(L.gap_grading)
+    n_in, g_in = _axial(L.n_inlet, 1.0 / L.axial_grading, xa1 + U, ext[0], far_end="first")
+    n_out, g_out = _axial(L.n_outlet, L.axial_grading, D - xa2, ext[1], far_end="last")
     blocks = [
         (
             (ix["X0"], ix["A1"], ix["W1"], ix["T0"]),
-            (L.n_inlet, L.n_cap),
-            [1.0 / L.axial_grading, L.wall_grading],
+            (n_in, L.n_cap),
+            [g_in, L.wall_grading],
         ),
         ((ix["A1"], ix["P1"], ix["S1"], ix["W1"]), (L.n_gap, L.n_cap), [g_gap, L.wall_grading]),
         ((ix["S1"], ix["S2"], ix["W2"], ix["W1"]), (L.n_arc, L.n_gap), [1.0, g_gap]),
         ((ix["P2"], ix["A2"], ix["W2"], ix["S2"]), (L.n_gap, L.n_cap), [g_gap, L.wall_grading]),
-        ((ix["A2"], ix["X3"], ix["T3"], ix["W2"]), (L.n_outlet, L.n_cap), [L.axial_grading, L.wall_grading]),
+        ((ix["A2"], ix["X3"], ix["T3"], ix["W2"]), (n_out, L.n_cap), [g_out, L.wall_grading]),
     ]
     edges = [
         (ix["P1"], ix["S1"], p[1:i1]),

@@ -71,6 +71,9 @@ def _grading(spec, n: int) -> tuple[str, float]:
     becomes a progression, the two-sided grading (cosim.foam.mesh._two_sided: middle / end ratio g) a bump."""
     if isinstance(spec, list | tuple):
         g = float(spec[0][2])
+        if len(spec) != 2 or not math.isclose(float(spec[1][2]), 1.0 / g):  # an extended axial block
+            raise MeshError("the 3D mesher takes pipes within the reference lengths (cosim.foam.mesh.AXIAL_REFERENCE) "
+                            "only: its axial blocks have one grading")
         return "Bump", 1.0 / g
     e = float(spec)
     return "Progression", e ** (1.0 / max(n - 1, 1))
