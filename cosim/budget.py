@@ -255,12 +255,18 @@ def _rel(row: dict, base: dict, key: str) -> float:
 
 
 def _domain(rows: list[dict]) -> list[dict]:
+    """The domain study's rows against the default lengths' row of the same stage, where both flows settled on
+    the default numerics: a flow that needed the fallback discretisation (``fluid_numerics`` "relaxed" or
+    "upwind") differs by that discretisation, not by the pipe's length, and is left out."""
+    def plain(r: dict) -> bool:
+        return r.get("fluid_numerics", "default") in ("default", "")
+
     return [_budget_row(r["pH"], "domain length", f"{r['upstream_mm']} / {r['downstream_mm']} mm",
                         _rel(r, d, "radius_fsi_mm"), abs(float(r["far"]) - float(d["far"])),
                         abs(float(r["flow_rate_fsi_change"])),
                         float(r["wall_time_s"]), "change from the default 6.0 / 15.0 mm (coarse)")
-            for r in rows if r["variant"] != "default"
-            for d in rows if d["variant"] == "default" and d["stage"] == r["stage"]]
+            for r in rows if r["variant"] != "default" and plain(r)
+            for d in rows if d["variant"] == "default" and d["stage"] == r["stage"] and plain(d)]
 
 
 def _models(rows: list[dict]) -> list[dict]:

@@ -82,6 +82,9 @@ class Geometry:
     core_radius_mm: float = 0.25
     gel_radius_mm: float = 1.0
     pipe_radius_mm: float = 1.7
+    #: The pipe's ends, upstream and downstream of the core centre: the inlet and outlet pressures act there, so
+    #: the pipe between them is part of the device (its friction and its exit's kinetic head take part of the
+    #: drive; docs/accuracy.md, "The pipe's length"). The mesh levels' axial cells are set for these defaults.
     upstream_mm: float = 6.0
     downstream_mm: float = 15.0
 
@@ -119,7 +122,9 @@ class Gel:
 
 @dataclass(frozen=True)
 class Fluid:
-    """Water in the pipe; pressures are gauge, the inlet one total (reservoir) or static."""
+    """Water in the pipe; pressures are gauge, the inlet one total (reservoir) or static. The inlet pressure acts
+    at the pipe's entry and the outlet one (static) over its open end (Geometry.upstream_mm / downstream_mm):
+    their difference drives the whole device, the valve, the pipe and the exit's kinetic head."""
 
     inlet_pressure_pa: float = 2000.0
     outlet_pressure_pa: float = 0.0

@@ -5,7 +5,8 @@ spends more of the drive on wall friction and less on the valve. This reruns the
 stages (two-way FSI, the default drained load, coarse mesh unless --mesh says otherwise) with one length
 changed at a time (halved and doubled), and reports the change of the FSI flow rate and the FAR against
 the default lengths; the defaults are adequate where doubling a length moves the answer less than the mesh
-error of the level (docs/accuracy.md).
+error of the level (docs/accuracy.md). A row whose flow needed the fallback numerics says so (``fluid_numerics``):
+its change is the discretisation's, and the error budget leaves it out.
 Prints a table and writes benchmarks/domain_length.csv.
 
     python scripts/domain_length.py [--mesh coarse] [--stages 1 6] [--work DIR]
@@ -54,18 +55,20 @@ def main(argv=None) -> int:
         for i, (stage, r) in enumerate(zip(args.stages, outcome.results["stages"], strict=False), start=1):
             heads = end_heads(work / name / stage_dir_name(i, r["pH"]) / "fluid", scene.fluid.density)
             rows.append({"variant": name, "upstream_mm": up, "downstream_mm": down, "stage": stage, "pH": r["pH"],
-                         "outcome": r["outcome"], **{q: r.get(q) for q in QUANTITIES}, **heads,
+                         "outcome": r["outcome"], "fluid_numerics": r.get("fluid_numerics"),
+                         **{q: r.get(q) for q in QUANTITIES}, **heads,
                          "wall_time_s": r.get("wall_time_s")})
             rep.line(f"  stage {stage}: Q_FSI {r.get('flow_rate_fsi_m3s')}, FAR {r.get('far')}")
     _changes(rows)
     if rows:
         write_csv(rows, args.out)
-    print("| variant | up (mm) | down (mm) | stage | Q no-FSI (m^3/s) | Q FSI | FAR | dQ_FSI | dFAR | "
+    print("| variant | up (mm) | down (mm) | stage | numerics | Q no-FSI (m^3/s) | Q FSI | FAR | dQ_FSI | dFAR | "
           "dissipated (Pa) | exit kinetic (Pa) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         lost = (None if r.get("inlet_total_pa") is None else r["inlet_total_pa"] - r["outlet_total_pa"])
         print(f"| {r['variant']} | {r['upstream_mm']:g} | {r['downstream_mm']:g} | {r['stage']} | "
+              f"{r.get('fluid_numerics')} | "
               f"{_g(r['flow_rate_no_fsi_m3s'])} | {_g(r['flow_rate_fsi_m3s'])} | {_g(r['far'])} | "
               f"{_pct(r.get('flow_rate_fsi_change'))} | {_pct(r.get('far_change'))} | {_f(lost)} | "
               f"{_f(r.get('outlet_kinetic_pa'))} |")

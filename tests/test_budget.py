@@ -69,7 +69,10 @@ def test_the_error_budget_has_a_row_per_choice_with_its_error_and_cost(tmp_path)
     dom = [{"variant": "default", "upstream_mm": 6.0, "downstream_mm": 15.0, "stage": 1, "pH": 4.15,
             "radius_fsi_mm": 1.0, "far": 0.02, "flow_rate_fsi_change": 0.0, "wall_time_s": 60},
            {"variant": "down30", "upstream_mm": 6.0, "downstream_mm": 30.0, "stage": 1, "pH": 4.15,
-            "radius_fsi_mm": 0.998, "far": 0.018, "flow_rate_fsi_change": -0.047, "wall_time_s": 50}]
+            "radius_fsi_mm": 0.998, "far": 0.018, "flow_rate_fsi_change": -0.047, "wall_time_s": 50},
+           {"variant": "down60", "upstream_mm": 6.0, "downstream_mm": 60.0, "stage": 1, "pH": 4.15,
+            "fluid_numerics": "upwind",  # the fallback discretisation's change, not the length's: left out
+            "radius_fsi_mm": 0.99, "far": 0.01, "flow_rate_fsi_change": -0.1, "wall_time_s": 70}]
     write_csv(acc, tmp_path / "accuracy.csv")
     write_csv(dom, tmp_path / "domain.csv")
     rows = error_budget(tmp_path / "accuracy.csv", tmp_path / "domain.csv", _table(tmp_path / "model.csv"))
@@ -83,6 +86,7 @@ def test_the_error_budget_has_a_row_per_choice_with_its_error_and_cost(tmp_path)
     dom_row = by[(4.15, "domain length", "6.0 / 30.0 mm")]
     assert dom_row["radius_fsi_error"] == pytest.approx(2e-3) and dom_row["far_error"] == pytest.approx(2e-3)
     assert dom_row["flow_rate_error"] == pytest.approx(0.047)
+    assert (4.15, "domain length", "6.0 / 60.0 mm") not in by
     model = by[(4.15, "flow model", "kOmegaSST steady (medium)")]
     assert model["far_error"] == pytest.approx(0.015) and model["flow_rate_error"] == pytest.approx(0.13)
     ref = by[(5.6, "3D reference", "ref2")]
