@@ -15,8 +15,9 @@ from pathlib import Path
 from .choices import RANS_MODELS
 
 __all__ = ["OUTPUTS", "ACCURACY_CSV", "MODEL_REFERENCE_CSV", "NUMERICS_SHARE", "BANDED", "mesh_errors",
-           "accuracy_band", "mesh_band", "model_errors", "model_band", "flow_choice", "choice_label", "DEFAULT_BAND",
-           "DEFAULT_BAND_PH", "model_choices", "default_choice", "stage_bands", "error_budget", "BUDGET_COLUMNS",
+           "accuracy_band", "mesh_band", "model_errors", "model_band", "flow_choice", "wedge_solver", "choice_label",
+           "DEFAULT_BAND", "DEFAULT_BAND_PH", "model_choices", "default_choice", "stage_bands", "error_budget",
+           "BUDGET_COLUMNS",
            "DOMAIN_CSV", "numerics_budget", "richardson"]
 
 OUTPUTS = ("radius_fsi_mm", "far", "flow_rate_fsi_m3s", "max_velocity_fsi_ms", "drag_fsi_n")
@@ -76,9 +77,17 @@ def flow_choice(model: str, regime: str, intensity: float | None = None) -> tupl
     return model, regime, (float(intensity) if intensity is not None and model in RANS_MODELS else None)
 
 
+def wedge_solver(model: str, regime: str, intensity: float | None = None) -> str:
+    """The solver name of the study's wedge row for a flow choice ("wedge simpleFoam kOmegaSSTLM Tu 0.01");
+    ``_wedge_kind`` reads it back."""
+    m, r, tu = flow_choice(model, regime, intensity)
+    app = "pimpleFoam" if r == "time-averaged" else "simpleFoam"
+    return f"wedge {app} {m}" + ("" if tu is None else f" Tu {tu:g}")
+
+
 def _wedge_kind(solver: str) -> tuple[str, str, float | None] | None:
-    """The flow choice of a wedge row's solver name ("wedge simpleFoam kOmegaSSTLM Tu 0.01": model, regime,
-    intensity), None for a 3D row."""
+    """The flow choice of a wedge row's solver name (``wedge_solver``: model, regime, intensity), None for a 3D
+    row."""
     parts = solver.split()
     if len(parts) not in (3, 5) or parts[0] != "wedge" or (len(parts) == 5 and parts[3] != "Tu"):
         return None
@@ -155,6 +164,12 @@ DEFAULT_BAND = {"flow_rate_fsi_m3s": 0.03, "far": 0.005}
 DEFAULT_BAND_PH = ("4.15", "5.6")
 
 
+def _at_valve_drive(row: dict) -> bool:
+    """A row of the study at the valve's 2000 Pa drive (not one of its 20 Pa checks), with a FAR."""
+    return bool(row.get("far")) and row.get("inlet_pressure_pa") not in (None, "") \
+        and float(row["inlet_pressure_pa"]) >= 1000
+
+
 def model_choices(path: Path | None = MODEL_REFERENCE_CSV, *, rows: list[dict] | None = None) -> list[dict]:
     """Each flow choice the study ran on the wedge at 2000 Pa, cheapest first: ``model``, ``regime``,
     ``intensity``, ``label``, ``cost_s`` (the wedge runs' CPU time summed over ``DEFAULT_BAND_PH``), ``excess``
@@ -165,8 +180,7 @@ def model_choices(path: Path | None = MODEL_REFERENCE_CSV, *, rows: list[dict] |
     ran: dict[tuple, set] = {}
     for r in rows:
         kind = _wedge_kind(r.get("solver", ""))
-        if kind is None or not r.get("far") or r.get("pH") not in DEFAULT_BAND_PH or not r.get("inlet_pressure_pa") \
-                or float(r["inlet_pressure_pa"]) < 1000:
+        if kind is None or r.get("pH") not in DEFAULT_BAND_PH or not _at_valve_drive(r):
             continue
         kinds[kind] = kinds.get(kind, 0.0) + (_number(r, "cpu_s") or _number(r, "wall_s"))
         ran.setdefault(kind, set()).add(r["pH"])
@@ -272,7 +286,7 @@ def _domain(rows: list[dict]) -> list[dict]:
 def _models(rows: list[dict]) -> list[dict]:
     out = []
     for r in rows:
-        if not r.get("far") or r.get("inlet_pressure_pa") in (None, "") or float(r["inlet_pressure_pa"]) < 1000:
+        if not _at_valve_drive(r):
             continue
         cost = float(r["cpu_s"]) if r.get("cpu_s") else (float(r["wall_s"]) if r.get("wall_s") else None)
         kind = _wedge_kind(r["solver"])

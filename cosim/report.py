@@ -171,6 +171,7 @@ PNG_DPI = 200
 #: Characters per line of a figure's caption under its title (a 6-inch figure at 9 pt)
 CAPTION_WIDTH = 80
 
+
 def distinct_colours(n: int) -> list[str]:
     """``n`` different colours: the Okabe-Ito set up to 8, matplotlib's tab20 up to 20, then a colour map."""
     from matplotlib import colormaps

@@ -89,9 +89,10 @@ def end_heads(case: Path, density: float) -> dict[str, float | None]:
         return {"inlet_total_pa": None, "outlet_total_pa": None, "outlet_kinetic_pa": None}
     reader = pv.POpenFOAMReader(str(case / "case.foam"))
     reader.set_active_time_value(reader.time_values[-1])
+    boundary = reader.read()["boundary"]  # one read of the final time for both ends
     out = {}
     for name in ("inlet", "outlet"):
-        patch = reader.read()["boundary"][name].compute_cell_sizes(length=False, area=True, volume=False)
+        patch = boundary[name].compute_cell_sizes(length=False, area=True, volume=False)
         area, u, p = patch.cell_data["Area"], patch.cell_data["U"], patch.cell_data["p"]
         flux = u[:, 0] * area  # both ends are planes normal to the axis, the flow along +x
         kinetic = 0.5 * np.sum(u * u, axis=1)

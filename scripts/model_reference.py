@@ -37,6 +37,7 @@ import numpy as np
 
 from cosim.averaging import settled
 from cosim.bridge import fluid_solver, gel_solver, mm
+from cosim.budget import wedge_solver
 from cosim.casedir import write_csv
 from cosim.devices import device_of
 from cosim.errors import CosimError, SolverError
@@ -364,7 +365,6 @@ def run_wedge(scene, out: Path, log, names: list[str] | None = None, kinds: list
     for name, pH, dp, model, regime, level, tu in WEDGE_JOBS:
         if (names and name not in names) or (kinds and job_kind(model, regime, tu) not in kinds):
             continue
-        app = "pimpleFoam" if regime == "time-averaged" else "simpleFoam"
         tag = (f"wedge_{name}_{model}_{level}" + ("_averaged" if regime == "time-averaged" else "")
                + ("" if tu is None else f"_tu{tu:g}"))
         path = out / f"{tag}.json"
@@ -375,7 +375,7 @@ def run_wedge(scene, out: Path, log, names: list[str] | None = None, kinds: list
         r_no = float(solver.effective_radius())
         variant = wedge_scene(scene, drive=dp, model=model, regime=regime, level=level, intensity=tu)
         fs = fluid_solver(variant, out / tag, model=model)
-        row = {"case": name, "solver": f"wedge {app} {model}" + ("" if tu is None else f" Tu {tu:g}"),
+        row = {"case": name, "solver": wedge_solver(model, regime, tu),
                "level": level, "pH": pH, "inlet_pressure_pa": dp, "radius_no_fsi_mm": round(r_no * 1e3, 6)}
         t0 = time.monotonic()
         try:
