@@ -53,7 +53,7 @@ from .forms import (
     wall_stiffness,
 )
 from .material import GelMaterial, _check_pH, free_swelling_stretch
-from .mesh import LEVELS, shell_mesh
+from .mesh import LEVELS, ShellMesh, lining_mesh, shell_mesh
 from .state import (
     ZERO_LOAD,
     ContactInfo,
@@ -147,8 +147,43 @@ class GelShellSolver:
         self._wall = pipe_radius / self._L if pipe_radius is not None else np.inf
         self._tol = tol * material.Nv
         self._max_newton = max_newton
+        self._setup(shell_mesh(self.core_radius / self._L, level))
 
-        sm = shell_mesh(self.core_radius / self._L, level)
+    @classmethod
+    def lining(cls, material: GelMaterial, *, pipe_radius: float, thickness: float, length: float,
+               reference_pH: float = 2.0, level: str = "medium", tol: float = 1e-10, max_newton: int = 12
+               ) -> GelShellSolver:
+        """A gel lining of the pipe wall: the annulus pipe_radius - thickness <= r <= pipe_radius over
+        ``length`` (m, at the reference state, centred on x = 0), bonded to the wall, its bore and end faces
+        wetted. Lengths are scaled by the pipe radius; ``gel_radius`` is the pipe radius and ``core_radius``
+        the bore's reference radius. There is no wall penalty (the gel swells away from the wall it is bonded
+        to); ``bore_radius`` reports the bore.
+        """
+        if not isinstance(material, GelMaterial):
+            raise TypeError(f"material must be a GelMaterial, got {type(material).__name__}")
+        if level not in LEVELS:
+            raise ValueError(f"level must be one of {sorted(LEVELS)}, got {level!r}")
+        if not (np.isfinite(pipe_radius) and pipe_radius > 0.0):
+            raise ValueError(f"pipe_radius must be positive (m), got {pipe_radius!r}")
+        if not (np.isfinite(thickness) and 0.0 < thickness < pipe_radius):
+            raise ValueError(f"thickness must lie in (0, pipe_radius={pipe_radius}) m, got {thickness!r}")
+        if not (np.isfinite(length) and length > 0.0):
+            raise ValueError(f"length must be positive (m), got {length!r}")
+        _check_pH(reference_pH)
+        self = cls.__new__(cls)
+        self.material, self.core, self.level = material, "bonded", level
+        self.gel_radius, self.core_radius = float(pipe_radius), float(pipe_radius - thickness)
+        self.reference_pH, self.pipe_radius = float(reference_pH), None
+        self.lambda0 = float(free_swelling_stretch(material, reference_pH))
+        self._L, self._kv = self.gel_radius, material.kT_over_v_pa
+        self._penalty, self._wall = 0.0, np.inf
+        self._tol, self._max_newton = tol * material.Nv, max_newton
+        self._setup(lining_mesh(self.core_radius / self._L, 0.5 * length / self._L, level))
+        return self
+
+    def _setup(self, sm: ShellMesh) -> None:
+        """Bases, constraints and the wetted surface's nodes of the meridian mesh ``sm``; the zero state."""
+        self.meridian = sm
         self.mesh = sm.mesh
         element = ElementVector(ElementTriP2())
         self.basis = Basis(self.mesh, element, intorder=4)
@@ -160,7 +195,7 @@ class GelShellSolver:
         self._cbasis = FacetBasis(self.mesh, element, facets=sm.outer, quadrature=simpson)
         fixed = [self.basis.get_dofs(sm.axis).all("u^2")]
         self._core_axial_dofs = self.basis.get_dofs(sm.core).all("u^1")
-        if core == "bonded":
+        if self.core == "bonded":
             fixed.append(self.basis.get_dofs(sm.core).all())
         else:
             fixed.append(self.basis.nodal_dofs[:, [sm.centre_vertex]][0])
@@ -168,11 +203,11 @@ class GelShellSolver:
         self.free_dofs = np.setdiff1d(np.arange(self.basis.N), self.fixed_dofs)
         # the free unknowns of a drained path: the free displacement DOFs and every m DOF
         self.drained_free_dofs = np.concatenate([self.free_dofs, self.basis.N + np.arange(self.mbasis.N)])
-        # mesh node -> (u_x, u_r) DOFs; outer-surface nodes ordered upstream pole -> downstream pole
+        # mesh node -> (u_x, u_r) DOFs; outer-surface nodes ordered upstream -> downstream (surface angle pi -> 0)
         self.node_dofs = np.hstack([self.basis.nodal_dofs, self.basis.facet_dofs])
         outer_nodes = np.unique(np.concatenate([self.mesh.facets[:, sm.outer].ravel(), self.mesh.nvertices + sm.outer]))
         X = self.mesh.doflocs[:, outer_nodes]
-        self.surface_nodes = outer_nodes[np.argsort(-np.arctan2(X[1], X[0]), kind="stable")]
+        self.surface_nodes = outer_nodes[np.argsort(-sm.surface_angle(X[0], X[1])[0], kind="stable")]
         self._y = None  # warm start of the Donnan solve at the quadrature points
 
         self._u = np.zeros(self.basis.N)
@@ -249,8 +284,7 @@ class GelShellSolver:
         fb = self.fbasis
         uq = fb.interpolate(u)
         X = fb.global_coordinates()
-        x, r = X[0] + uq[0], X[1] + uq[1]
-        theta = np.arctan2(np.clip(r, 0.0, None), x)
+        theta = self.meridian.surface_angle(X[0] + uq[0], X[1] + uq[1])[0]
         p, dp, tau, dtau = (load or ZERO_LOAD).evaluate(theta)
         return {
             "u": uq,
@@ -306,13 +340,12 @@ class GelShellSolver:
         }
 
     def _wetted_values(self, u: NDArray, load: SurfaceLoad | None) -> tuple[NDArray, NDArray, NDArray]:
-        """m = p / (kT/v) at the outer-surface nodes (at their deformed polar angle), its derivative in
+        """m = p / (kT/v) at the outer-surface nodes (at their deformed surface angle), its derivative in
         their displacement (2, n) and their displacement DOFs (2, n)."""
         dofs = self.node_dofs[:, self.surface_nodes]
         X = self.mesh.doflocs[:, self.surface_nodes] + u[dofs]
-        theta = np.arctan2(np.clip(X[1], 0.0, None), X[0])
+        theta, dtheta = self.meridian.surface_angle(X[0], X[1])
         p, dp, _, _ = (load or ZERO_LOAD).evaluate(theta)
-        dtheta = np.array([-X[1], X[0]]) / (X[0] ** 2 + X[1] ** 2)
         return p / self._kv, dp / self._kv * dtheta, dofs
 
     def drained_system(self, z: NDArray, pH: float, load: SurfaceLoad | None, tangent: bool = True):
@@ -782,6 +815,23 @@ class GelShellSolver:
         r = self.surface_points()[:, 1]
         peak = p2_peak(r)
         return peak if self.pipe_radius is None else min(peak, max(self.pipe_radius, float(r.max())))
+
+    def bore_radius(self, x: float = 0.0) -> float:
+        """A lining's deformed bore radius (m) at the axial position ``x`` (m), on its wetted surface between
+        the two end faces' inner corners (linear between the surface nodes)."""
+        sm = self.meridian
+        if sm.facing > 0:
+            raise ValueError("bore_radius is a lining's measure; this solver meshes a sphere")
+        ref = self.mesh.doflocs[1, self.surface_nodes]
+        bore = np.abs(ref - ref.min()) < 1e-9
+        pts = self.surface_points()[bore]
+        order = np.argsort(pts[:, 0], kind="stable")
+        return float(np.interp(x, pts[order, 0], pts[order, 1]))
+
+    def narrowest_radius(self) -> float:
+        """Smallest radial coordinate of the deformed wetted surface (the exact minimum over its quadratic
+        facets), m: a lining's narrowest bore."""
+        return -p2_peak(-self.surface_points()[:, 1])
 
     def outer_radius_hoop_stretch(self) -> float:
         """Hoop stretch from the dry state at the equator of the outer surface: lambda0 r / R."""

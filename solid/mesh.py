@@ -1,8 +1,15 @@
-"""Meridian meshes of the gel: a half annulus (shell on a rigid core) or a half disk (free sphere).
+"""Meridian meshes of the gel: a half annulus (shell on a rigid core), a half disk (free sphere) or a
+rectangle (a lining bonded to the pipe wall).
 
-Coordinates are dimensionless, in units of the outer (reference) radius: x along the axis, r >= 0.
-The meshes are quadratic and isoparametric (``MeshTri2``): every mid-side node sits on the exact image
-of the polar map, so the outer circle and the core circle are represented to O(h^3).
+Coordinates are dimensionless, in units of the outer (reference) radius of the sphere or of the pipe radius
+for a lining: x along the axis, r >= 0. The meshes are quadratic and isoparametric (``MeshTri2``): every
+mid-side node of the sphere's meshes sits on the exact image of the polar map, so the outer circle and the
+core circle are represented to O(h^3); the lining's edges are straight.
+
+Each mesh says how a point of its wetted surface is located on it: the *surface angle*, the polar angle of
+the point about the mesh's ``pole``, measured from the +x direction towards the gel's side (``facing``).
+Every wetted outline runs from angle pi (upstream) to 0 (downstream), so a surface load is tabulated against
+this one angle whatever the gel's shape.
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from skfem import MeshTri1, MeshTri2
 
-__all__ = ["LEVELS", "ShellMesh", "shell_mesh"]
+__all__ = ["LEVELS", "ShellMesh", "lining_mesh", "shell_mesh"]
 
 #: Mesh levels: angular divisions of the half circle for the shell (radial divisions follow from
 #: near-square log-polar cells), and refinements of the half disk for the core-less sphere.
@@ -29,13 +36,23 @@ _GEOM_TOL = 1e-9
 
 @dataclass(frozen=True)
 class ShellMesh:
-    """A meridian mesh with its labelled boundary facets (indices into ``mesh.facets``)."""
+    """A meridian mesh with its labelled boundary facets (indices into ``mesh.facets``): ``outer`` the wetted
+    surface, ``core`` the bonded one (the core, or the pipe wall of a lining), ``axis`` on r = 0."""
 
     mesh: MeshTri2
     outer: NDArray[np.int64]
     axis: NDArray[np.int64]
     core: NDArray[np.int64]
     centre_vertex: int | None
+    #: the centre of the surface angle, and the side of the gel seen from it (+1: r above the pole, -1: below)
+    pole: tuple[float, float] = (0.0, 0.0)
+    facing: float = 1.0
+
+    def surface_angle(self, x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+        """The surface angle of points (x, r) and its gradient in (x, r), shape (2, ...)."""
+        dx, dy = x - self.pole[0], np.clip(self.facing * (r - self.pole[1]), 0.0, None)
+        d2 = dx**2 + dy**2
+        return np.arctan2(dy, dx), np.array([-dy, self.facing * dx]) / d2
 
 
 def _log_polar_shell(inner: float, n_theta: int) -> tuple[NDArray, NDArray, NDArray]:
@@ -102,3 +119,36 @@ def shell_mesh(inner: float, level: str = "medium") -> ShellMesh:
         centre = int(np.argmin(np.linalg.norm(mesh.doflocs[:, : mesh.nvertices], axis=0)))
     outer, axis, core = _label(mesh, inner)
     return ShellMesh(mesh=mesh, outer=outer, axis=axis, core=core, centre_vertex=centre)
+
+
+def lining_mesh(inner: float, half_length: float, level: str = "medium") -> ShellMesh:
+    """Mesh the meridian rectangle -half_length <= x <= half_length, inner <= r <= 1 of a lining bonded to the
+    pipe wall (r = 1) along its length; its bore (r = inner) and its two end faces are wetted.
+
+    Structured: half the level's ``n_theta`` cells across the thickness (at least two) and uniform cells along
+    the length, about 1.5 times as long as they are wide.
+    """
+    if level not in LEVELS:
+        raise ValueError(f"level: unknown mesh level {level!r}, expected one of {sorted(LEVELS)}")
+    if not 0.0 < inner < 1.0:
+        raise ValueError(f"inner radius ratio must lie in (0, 1), got {inner}")
+    if not half_length > 0.0:
+        raise ValueError(f"half_length must be positive, got {half_length}")
+    n_r = max(2, LEVELS[level]["n_theta"] // 2)
+    thick = 1.0 - inner
+    n_x = max(4, int(np.ceil(2.0 * half_length / (1.5 * thick / n_r))))
+    n_x += n_x % 2  # a node column at mid-length
+    x = np.linspace(-half_length, half_length, n_x + 1)
+    r = np.linspace(inner, 1.0, n_r + 1)
+    X, R = np.meshgrid(x, r, indexing="ij")
+    idx = np.arange(X.size).reshape(X.shape)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    t = np.hstack([np.array([a, b, c]), np.array([a, c, d])])
+    mesh = MeshTri2.from_mesh(MeshTri1(np.array([X.ravel(), R.ravel()]), t))
+    bf = mesh.boundary_facets()
+    v = mesh.doflocs[:, mesh.facets[:, bf]]
+    core = bf[np.all(np.abs(v[1] - 1.0) < _GEOM_TOL, axis=0)]
+    outer = np.setdiff1d(bf, core)
+    return ShellMesh(mesh=mesh, outer=outer, axis=bf[:0], core=core, centre_vertex=None, pole=(0.0, 1.0),
+                     facing=-1.0)

@@ -5,7 +5,8 @@ radius R in [A, B]. With L_r = lambda0 r', L_t = lambda0 r / R, J = L_r L_t^2 (f
 
     d sigma_r / dr + 2 (sigma_r - sigma_t) / r = 0,   r(A) = A,   sigma_r(B) = -p.
 
-It is the reference the axisymmetric finite elements must converge to.
+It is the reference the axisymmetric finite elements must converge to; ``lining_reference`` is the same for a
+long lining of the pipe wall (cylindrical, far from its ends).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from scipy.integrate import solve_bvp
 
 from .material import GelMaterial, free_swelling_stretch
 
-__all__ = ["CoreShellSolution", "core_shell_reference"]
+__all__ = ["CoreShellSolution", "LiningSolution", "core_shell_reference", "lining_reference"]
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,100 @@ def core_shell_reference(
     return CoreShellSolution(
         R=Rn * gel_radius,
         r=r * gel_radius,
+        sigma_r_pa=s_r * kv,
+        sigma_t_pa=s_t * kv,
+        stretch_r=Lr,
+        stretch_t=Lt,
+        pH=float(pH),
+        pressure_pa=float(pressure_pa),
+    )
+
+
+@dataclass(frozen=True)
+class LiningSolution:
+    """Radial profile of a long lining bonded to the pipe wall, far from its ends: R, r in m, stresses in Pa,
+    stretches from the dry state (the axial one is lambda0: the bond holds the reference length)."""
+
+    R: NDArray
+    r: NDArray
+    sigma_r_pa: NDArray
+    sigma_t_pa: NDArray
+    stretch_r: NDArray
+    stretch_t: NDArray
+    pH: float
+    pressure_pa: float
+
+    @property
+    def bore_radius(self) -> float:
+        """Current bore radius r(A) in m."""
+        return float(self.r[0])
+
+
+def _lining_stresses(material: GelMaterial, lam0: float, pH: float, R, r, dr):
+    """sigma_r, sigma_t and the partial derivatives of sigma_r in L_r, L_t (units kT/v), axial stretch lam0."""
+    nv = material.Nv
+    Lr, Lt = lam0 * dr, lam0 * r / R
+    J = lam0 * Lr * Lt
+    h, dh, _ = material.osmotic(J, pH)
+    s_r = nv * (Lr**2 - 1.0) / J + h
+    s_t = nv * (Lt**2 - 1.0) / J + h
+    ds_dLr = 2.0 * nv * Lr / J + (-nv * (Lr**2 - 1.0) / J**2 + dh) * lam0 * Lt
+    ds_dLt = (-nv * (Lr**2 - 1.0) / J**2 + dh) * lam0 * Lr
+    return s_r, s_t, ds_dLr, ds_dLt, Lr, Lt
+
+
+def lining_reference(
+    material: GelMaterial,
+    pH: float,
+    *,
+    pipe_radius: float = 1.7e-3,
+    thickness: float = 0.3e-3,
+    reference_pH: float = 2.0,
+    pressure_pa: float = 0.0,
+    tol: float = 1e-10,
+) -> LiningSolution:
+    """Solve the long bonded lining at pH under a uniform bore pressure (Pa); lengths in m.
+
+    Far from its ends a lining bonded to the wall along its length is a generalised plane-strain problem:
+    the bond holds its axial stretch at the reference state's lambda0 and the radial position of the wall,
+    so r(R) on A = (pipe_radius - thickness) <= R <= B = pipe_radius obeys, with L_r = lambda0 r',
+    L_t = lambda0 r / R, J = lambda0 L_r L_t,
+
+        d sigma_r / dr + (sigma_r - sigma_t) / r = 0,   r(B) = B,   sigma_r(A) = -p.
+    """
+    if not 0.0 < thickness < pipe_radius:
+        raise ValueError(f"thickness must lie in (0, pipe_radius={pipe_radius}), got {thickness}")
+    lam0 = float(free_swelling_stretch(material, reference_pH))
+    a = 1.0 - thickness / pipe_radius
+    p = pressure_pa / material.kT_over_v_pa
+
+    def rhs(R, y, q):
+        r, dr = y
+        s_r, s_t, ds_dLr, ds_dLt, _, _ = _lining_stresses(material, lam0, q, R, r, dr)
+        d2r = (-(s_r - s_t) * dr / r - ds_dLt * lam0 * (dr / R - r / R**2)) / (ds_dLr * lam0)
+        return np.vstack([dr, d2r])
+
+    def bc(ya, yb, q):
+        s_r = _lining_stresses(material, lam0, q, np.array([a]), ya[:1], ya[1:])[0]
+        return np.array([yb[0] - 1.0, s_r[0] + p])
+
+    # continued in pH from the stress-free reference state (r = R), each solution the next one's guess: the
+    # lining's bore narrows fast with swelling, and no closed-form guess holds at high pH
+    x = np.linspace(a, 1.0, 41)
+    y = np.vstack([x, np.ones_like(x)])
+    steps = max(1, int(np.ceil(abs(pH - reference_pH) / 0.1)))
+    for q in np.linspace(reference_pH, pH, steps + 1)[1:]:
+        sol = solve_bvp(lambda R, y_, q=q: rhs(R, y_, q), lambda ya, yb, q=q: bc(ya, yb, q), x, y, tol=tol,
+                        bc_tol=tol, max_nodes=200000)
+        if not sol.success:
+            raise RuntimeError(f"lining reference at pH {q:.3f}: solve_bvp failed ({sol.message})")
+        x, y = sol.x, sol.y
+    Rn, (r, dr) = sol.x, sol.y
+    s_r, s_t, _, _, Lr, Lt = _lining_stresses(material, lam0, pH, Rn, r, dr)
+    kv = material.kT_over_v_pa
+    return LiningSolution(
+        R=Rn * pipe_radius,
+        r=r * pipe_radius,
         sigma_r_pa=s_r * kv,
         sigma_t_pa=s_t * kv,
         stretch_r=Lr,
