@@ -26,12 +26,20 @@ pytestmark = pytest.mark.foam
 #: results.json that may differ between runs of the same scene
 _TIMING = re.compile(r"(wall|fluid|solid|solver|execution|mesh)_time|^resumed_from_s$")
 
+#: The pipeline's determinism does not depend on the flow model, so these scenes run the cheaper fully
+#: turbulent model (the default transition model doubles each coarse flow solve; the default is run end to
+#: end by tests/test_e2e_paper.py)
+PIPELINE_FLOW = """[fluid]
+model = "kOmegaSST"
+inlet_turbulence_intensity = 0.05
+"""
+
 STAGES = """name = "det-stages"
 [mesh]
 level = "coarse"
 [stages]
 pH = [4.8, 5.3]
-"""
+""" + PIPELINE_FLOW
 
 TRANSIENT = """name = "det-transient"
 [mesh]
@@ -43,7 +51,7 @@ step_times_s = [0.0]
 until_s = 300.0
 outputs = 3
 resolve_um = 5.0
-"""
+""" + PIPELINE_FLOW
 
 
 def _strip(value):

@@ -88,7 +88,8 @@ def test_outputs_a_user_can_open(paper_run):
 @pytest.fixture(scope="module")
 def single_stages(tmp_path_factory):
     """One-stage runs: pH 4.15 drained, and with inlet and outlet raised together by 5000 Pa; pH 5.6 with the
-    'outlet' and the 'mean' transfers."""
+    'outlet' and the 'mean' transfers. They test the load transfers, not the flow model, so they run the
+    cheaper fully turbulent model (the default transition model doubles each coarse solve)."""
     cases = {("drained", 4.15, 0.0), ("drained", 4.15, 5000.0), ("outlet", 5.6, 0.0), ("mean", 5.6, 0.0)}
     runs = {}
     for ref, pH, offset in sorted(cases):
@@ -96,6 +97,7 @@ def single_stages(tmp_path_factory):
         scene = d / "scene.toml"
         scene.write_text(f'name = "one-{ref}"\n[stages]\npH = [{pH}]\n[effects]\npressure_reference = "{ref}"\n'
                          f'[fluid]\ninlet_pressure_pa = {2000.0 + offset}\noutlet_pressure_pa = {offset}\n'
+                         'model = "kOmegaSST"\ninlet_turbulence_intensity = 0.05\n'
                          '[mesh]\nlevel = "coarse"\n')
         assert main(["run", str(scene), "--out", str(d / "out"), "--quiet"]) == 0
         runs[ref, pH, offset] = json.loads((d / "out" / "results.json").read_text())["stages"][0]

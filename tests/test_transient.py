@@ -294,6 +294,8 @@ def test_a_closing_gap_takes_the_blocked_valve_load_and_the_wall_stops_the_run(t
 def test_programme_with_openfoam(tmp_path):
     scene = default_scene().replace("mesh", level="coarse")
     scene = scene.replace("transient", until_s=900.0, resolve_um=20.0, outputs=2)
+    # the programme's coupling with the flow, not the flow model: the cheaper fully turbulent model
+    scene = scene.replace("fluid", model="kOmegaSST", inlet_turbulence_intensity=0.05)
     out = tmp_path / "out"
     outcome = run_scene(scene, out)
     assert outcome.error is None, outcome.error
