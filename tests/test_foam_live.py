@@ -34,8 +34,10 @@ def library():
 
 
 def _solves(tmp_path, name: str, motion: str) -> tuple[FluidSolver, list]:
+    """The RADII shapes solved in turn, warm-started. The live motion, not the flow model, is under test: the
+    cheaper fully turbulent model these tolerances were measured on (the default transition model doubles it)."""
     fs = FluidSolver(tmp_path / name, pipe_radius=R, upstream=U, downstream=D, level="coarse",
-                     mesh_motion=motion, inlet_pressure_pa=2000.0)
+                     mesh_motion=motion, inlet_pressure_pa=2000.0, model="kOmegaSST", inlet_turbulence_intensity=0.05)
     out = [fs.solve(sphere_profile(r * 1e-3), warm_start=True) for r in RADII_MM]
     return fs, out
 

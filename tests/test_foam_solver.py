@@ -190,7 +190,8 @@ def test_allrun_reruns_the_case_exactly_as_cosim_ran_it(tmp_path, monkeypatch):
 
     monkeypatch.setattr(foam_solver, "CHUNK_ITERATIONS", 60)
     monkeypatch.setattr(foam_case, "CHUNK_ITERATIONS", 60)
-    fs = _solver(tmp_path, tolerance=1e-5)
+    # the replay, not the flow model: the cheaper fully turbulent model (the default transition model doubles it)
+    fs = _solver(tmp_path, tolerance=1e-5, model="kOmegaSST", inlet_turbulence_intensity=0.05)
     prof = sphere_profile(1.1e-3)
     fs.solve(prof)
     prof[:, 1] *= 1.01
