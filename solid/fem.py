@@ -92,7 +92,8 @@ def p2_peak(r: NDArray) -> float:
 
 
 class GelShellSolver:
-    """Gel coat on a rigid core (``core="bonded"``) or a free gel sphere (``core="none"``), axisymmetric.
+    """Gel coat on a rigid core (``core="bonded"``), a free gel sphere (``core="none"``) or, built by
+    ``GelShellSolver.lining``, a gel lining bonded to the pipe wall; axisymmetric.
 
     Lengths in m, pressures in Pa. The state starts stress-free at ``reference_pH``; ``solve`` continues
     in pH (and load) from the current state to the target with adaptive steps. Boundary conditions:
