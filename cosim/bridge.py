@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 from .choices import check_levels
+from .devices import device_of
 from .scene import Scene
 
 if TYPE_CHECKING:
@@ -48,21 +49,11 @@ def gel_material(scene: Scene) -> GelMaterial:
 
 
 def gel_solver(scene: Scene, *, contact: bool, level: str | None = None) -> GelShellSolver:
-    """The scikit-fem gel solver of the scene (at ``level``, default the scene's gel level); ``contact``
-    puts the pipe wall in as an obstacle."""
-    from solid import GelShellSolver
-
+    """The scikit-fem gel solver of the scene's device (at ``level``, default the scene's gel level); ``contact``
+    puts the boundary it closes against in as an obstacle."""
     _check_gel_levels()
-    geo = scene.geometry
-    return GelShellSolver(
-        gel_material(scene),
-        core_radius=mm(geo.core_radius_mm),
-        gel_radius=mm(geo.gel_radius_mm),
-        reference_pH=scene.gel.reference_pH,
-        core=scene.gel.core,
-        level=level or scene.mesh.solid,
-        pipe_radius=mm(geo.pipe_radius_mm) if contact else None,
-    )
+    return device_of(scene).gel_solver(gel_material(scene), reference_pH=scene.gel.reference_pH,
+                                       core=scene.gel.core, level=level or scene.mesh.solid, contact=contact)
 
 
 def gel_kinetics(scene: Scene, *, load: SurfaceLoadHistory | None = None) -> SwellingKinetics:
@@ -136,7 +127,7 @@ def fluid_solver(scene: Scene, case_dir: Path, *, model: str, progress: Reporter
         processes=fl.processes,
         timeout_s=fl.timeout_s,
         mesh_motion=fl.mesh_motion,
-        fluid_mesher=scene.mesh.fluid_mesher,
+        fluid_mesher=device_of(scene).fluid_mesher(scene.mesh.fluid_mesher),
     )
     if seed is not None:
         solver.warm_start_from(seed)

@@ -201,10 +201,11 @@ def default_choice(path: Path | None = MODEL_REFERENCE_CSV) -> dict | None:
     return next((c for c in model_choices(path) if c["within"]), None)
 
 
-def stage_bands(row: dict, level: str | None) -> dict[str, dict[str, float] | None]:
+def stage_bands(row: dict, level: str | None, device: str = "coated-sphere") -> dict[str, dict[str, float] | None]:
     """A stage row's error bands: ``mesh_band`` at the mesh ``level`` and ``model_band`` of its flow model,
-    regime and inlet intensity (both None for a stage without FSI)."""
-    if row.get("radius_fsi_mm") is None:
+    regime and inlet intensity (both None for a stage without FSI, and for a device other than the coated
+    sphere, on which the studies measured them)."""
+    if row.get("radius_fsi_mm") is None or device != "coated-sphere":
         return {"mesh_band": None, "model_band": None}
     return {"mesh_band": mesh_band(level), "model_band": model_band(row.get("flow_model"), row.get("flow_regime"),
                                                                     intensity=row.get("flow_inlet_intensity"))}

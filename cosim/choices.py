@@ -64,7 +64,7 @@ Acceleration = Literal["constant", "aitken", "iqn-ils", "iqn-imvj"]
 SurrogateName = Literal["none", "shape-pressure"]
 CoreKind = Literal["bonded", "none"]
 #: The kind of valve (cosim.devices.DEVICES): a gel-coated sphere on the pipe's axis
-DeviceKind = Literal["coated-sphere"]
+DeviceKind = Literal["coated-sphere", "lined-pipe"]
 #: How a stage ended (cosim.stage): a converged open valve, a consistent closed one, no steady state (the
 #: open state's load closes the valve and the closed state's load opens it, or the gel has no equilibrium
 #: under the flow's load), or a genuine solver failure.

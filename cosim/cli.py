@@ -188,6 +188,8 @@ def _cmd_swell(args) -> int:
         if not 0.0 <= pH <= 14.0:
             raise SceneError(f"--ph[{i}]", f"pH {pH!r} is outside [0, 14]")
     scene = _with_core(_scene_with_overrides(args), args.core)
+    if scene.geometry.device == "lined-pipe":
+        return _swell_lining(scene, args)
     core = scene.gel.core
     geo = scene.geometry
     from solid import swell_table
@@ -207,6 +209,26 @@ def _cmd_swell(args) -> int:
     return EXIT_OK
 
 
+def _swell_lining(scene, args) -> int:
+    """``cosim swell`` of a lined pipe: its bore radius at mid-length and its narrowest bore against pH (the gel
+    solver continued through the pHs in their order, no flow)."""
+    from .bridge import gel_solver
+
+    gel = gel_solver(scene, contact=False)
+    rows = []
+    for pH in args.ph:
+        gel.solve(pH)
+        rows.append({"pH": pH, "bore_radius_mm": gel.bore_radius() * 1e3,
+                     "narrowest_bore_mm": gel.narrowest_radius() * 1e3})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print(f"{'pH':>6}  {'bore radius mm':>15}  {'narrowest mm':>13}   (lined pipe)")
+        for r in rows:
+            print(f"{r['pH']:6.2f}  {r['bore_radius_mm']:15.5f}  {r['narrowest_bore_mm']:13.5f}")
+    return EXIT_OK
+
+
 def _cmd_swell_transient(args) -> int:
     """``cosim swell --ph A --to-ph B --until T``: the gel's transient after the bath's pH steps from A to B
     at t = 0 (no flow; solid/kinetics.py, docs/kinetics.md). Radius against time, t50 and t90."""
@@ -220,6 +242,9 @@ def _cmd_swell_transient(args) -> int:
     if not args.until > 0.0:
         raise SceneError("--until", f"the duration must be positive (s), got {args.until!r}")
     scene = _with_core(_scene_with_overrides(args), args.core)
+    if scene.geometry.device != "coated-sphere":
+        raise SceneError("geometry.device", f"the swelling kinetics is built for the coated sphere, not the "
+                                            f"{scene.geometry.device}")
     if args.ions is not None:
         scene = scene.replace("gel", ions=args.ions)
     core = scene.gel.core

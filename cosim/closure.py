@@ -17,8 +17,9 @@ import numpy as np
 from solid import GelConvergenceError
 
 from . import casedir
-from .bridge import FluidFactory, gel_solver, mm
+from .bridge import FluidFactory, gel_solver
 from .coupling import make_accelerator
+from .devices import device_of
 from .errors import CosimError
 from .hydraulics import CLOSURE_GAP_FRACTION
 from .plan import make_plan
@@ -30,22 +31,20 @@ __all__ = ["closure_estimate", "closure_no_fsi", "closure_summary", "closure_fsi
            "closure_marks"]
 
 
-def closure_estimate(pH: Sequence[float], radius_mm: Sequence[float | None], pipe_radius_mm: float) -> float | None:
-    """pH where the effective radius would reach the pipe, extrapolating the gap of the last two stages linearly.
+def closure_estimate(pH: Sequence[float], gap_mm: Sequence[float | None]) -> float | None:
+    """pH where the gap would close, extrapolating the gap of the last two stages linearly.
 
-    The paper extrapolates FAR -> 1 from its last stages (about pH 6.18 with FSI); this is the same kind of
-    estimate, and only that: the real closure needs the coupled solve up to the wall (for the gel alone
-    ``closure_no_fsi`` finds it by bisection). Returns the pH of the first closed stage if one is closed,
-    None when the gap does not narrow or fewer than two stages have a radius.
+    The gap is the device's (cosim.devices): the pipe radius less the effective radius for the coated sphere, the
+    mid-length bore radius for the lined pipe. The first stage whose gap is at most zero gives its own pH. None when
+    the gap does not narrow or fewer than two stages have one.
     """
-    pts = [(p, r) for p, r in zip(pH, radius_mm, strict=True) if r is not None]
-    for p, r in pts:
-        if r >= pipe_radius_mm:
+    pts = [(p, g) for p, g in zip(pH, gap_mm, strict=True) if g is not None]
+    for p, g in pts:
+        if g <= 0.0:
             return float(p)
     if len(pts) < 2:
         return None
-    (p1, r1), (p2, r2) = pts[-2:]
-    g1, g2 = pipe_radius_mm - r1, pipe_radius_mm - r2
+    (p1, g1), (p2, g2) = pts[-2:]
     if not g2 < g1 or p2 == p1:
         return None
     return float(p2 + g2 * (p2 - p1) / (g1 - g2))
@@ -57,13 +56,18 @@ def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3,
     of its radius: cosim.hydraulics.CLOSURE_GAP_FRACTION gives where a stage calls the valve closed), searching
     upwards from ``start_pH`` in steps of 0.25 and bisecting; ``state``: a gel state to continue from (None:
     the reference). None when the gel stays clear of the wall up to pH 14."""
-    pipe = mm(scene.geometry.pipe_radius_mm) * (1.0 - gap_fraction)
+    device = device_of(scene)
+    gap = device.pipe_radius * gap_fraction
+
+    def shut() -> bool:
+        return device.gel_gap(gel) <= gap
+
     gel = gel_solver(scene, contact=False)
     if state is not None:
         gel.set_state(state)
     lo = start_pH
     gel.solve(lo)
-    if gel.effective_radius() >= pipe:
+    if shut():
         return lo
     lo_state = gel.get_state()
     hi = None
@@ -71,7 +75,7 @@ def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3,
     while p < 14.0:
         p = min(p + 0.25, 14.0)
         gel.solve(p)
-        if gel.effective_radius() >= pipe:
+        if shut():
             hi = p
             break
         lo, lo_state = p, gel.get_state()
@@ -81,7 +85,7 @@ def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3,
         mid = 0.5 * (lo + hi)
         gel.set_state(lo_state)
         gel.solve(mid)
-        if gel.effective_radius() >= pipe:
+        if shut():
             hi = mid
         else:
             lo, lo_state = mid, gel.get_state()
@@ -90,11 +94,11 @@ def closure_no_fsi(scene: Scene, state: Any, start_pH: float, tol: float = 1e-3,
 
 def closure_summary(scene: Scene, results: Sequence[StageResult], state: Any, reporter: Reporter) -> dict:
     """The ``closure`` entry of results.json: both estimates, the first closed stage and the methods."""
-    pipe_mm = scene.geometry.pipe_radius_mm
+    device = device_of(scene)
     pH = [r.pH for r in results]
     info: dict[str, Any] = {
-        "pH_fsi_extrapolated": closure_estimate(pH, [r.radius_fsi_mm for r in results], pipe_mm),
-        "pH_no_fsi_extrapolated": closure_estimate(pH, [r.radius_no_fsi_mm for r in results], pipe_mm),
+        "pH_fsi_extrapolated": closure_estimate(pH, [device.size_gap_mm(r.radius_fsi_mm) for r in results]),
+        "pH_no_fsi_extrapolated": closure_estimate(pH, [device.size_gap_mm(r.radius_no_fsi_mm) for r in results]),
         "method_fsi": ("extrapolated, not computed: the FSI gap of the last two stages continued linearly (the "
                        "paper's kind of estimate; [closure] fsi = true computes it by coupled continuation)"),
     }
@@ -102,9 +106,10 @@ def closure_summary(scene: Scene, results: Sequence[StageResult], state: Any, re
     info["first_closed_stage_pH"] = closed[0] if closed else None
     try:
         info["pH_no_fsi"] = closure_no_fsi(scene, state, results[-1].pH)
-        info["method_no_fsi"] = "bisection on pH with the gel solver alone (no contact) for r_eff = pipe radius"
+        words = type(device).FIGURE_WORDS
+        info["method_no_fsi"] = f"bisection on pH with the gel solver alone (no contact) for {words['closes']}"
         if info["pH_no_fsi"] is None:  # a stiff or salty gel may never reach the wall
-            info["method_no_fsi"] += "; the gel does not reach the wall up to pH 14"
+            info["method_no_fsi"] += f"; {words['stays_open']} up to pH 14"
             reporter.line("the valve does not close without FSI up to pH 14")
         else:
             reporter.line(f"valve closes without FSI at pH {info['pH_no_fsi']:.3f}")

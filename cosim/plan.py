@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 from .bridge import gel_material
 from .budget import choice_label, model_band
 from .choices import LOAD_TRANSFERS, FlowModel, FsiMode
+from .devices import Device, device_of
 from .hydraulics import CLOSURE_GAP_FRACTION, choose_model, pressure_drop
 from .scene import Scene
 
@@ -101,7 +102,7 @@ def _transfer_reason(transfer: str) -> str:
     return f"load transfer {transfer}: {LOAD_TRANSFERS[transfer]}"
 
 
-def _contact(scene: Scene, fsi: str, radius_mm: float, reasons: list[str]) -> bool:
+def _contact(scene: Scene, device: Device, fsi: str, gap_mm: float, reasons: list[str]) -> bool:
     """Whether the stage's gel solve enforces the wall, with its reason.
 
     The load of a coupled stage can carry a soft gel to the wall from any radius (docs/robustness.md: the
@@ -110,7 +111,11 @@ def _contact(scene: Scene, fsi: str, radius_mm: float, reasons: list[str]) -> bo
     """
     eff = scene.effects
     loaded = eff.flow and fsi != "none"
-    contact = eff.contact and eff.swelling and (loaded or radius_mm >= 0.9 * scene.geometry.pipe_radius_mm)
+    if not device.contact_model:
+        reasons.append(f"contact: the {device.kind}'s gel is kept inside the pipe wall; none where it closes (a "
+                       "bore that closes takes the blocked valve's load)")
+        return False
+    contact = eff.contact and eff.swelling and (loaded or gap_mm <= 0.1 * scene.geometry.pipe_radius_mm)
     if eff.contact and not contact:
         reasons.append("contact inactive: the gel stays clear of the wall")
     elif contact:
@@ -119,13 +124,16 @@ def _contact(scene: Scene, fsi: str, radius_mm: float, reasons: list[str]) -> bo
     return contact
 
 
-def _mesher_reason(scene: Scene, radius_mm: float) -> str:
+def _mesher_reason(scene: Scene, device: Device, radius_mm: float, gap_mm: float) -> str:
     """Which fluid mesher meshes the stage's estimated (spherical) gel, and why (cosim.foam.meshers)."""
     from .foam.mesh import MESH_LEVELS, sphere_profile
     from .foam.meshers import expected_mesher
 
     geo = scene.geometry
-    if radius_mm >= geo.pipe_radius_mm:
+    chosen = device.fluid_mesher(scene.mesh.fluid_mesher)
+    if chosen != scene.mesh.fluid_mesher:
+        return f"fluid mesher {chosen}: the {device.kind}'s own layout"
+    if gap_mm <= 0.0:
         return f"fluid mesher {scene.mesh.fluid_mesher}: the estimated gel reaches the wall (no CFD when closed)"
     name, why = expected_mesher(scene.mesh.fluid_mesher, sphere_profile(radius_mm * 1e-3),
                                 pipe_radius=geo.pipe_radius_mm * 1e-3, upstream=geo.upstream_mm * 1e-3,
@@ -184,31 +192,36 @@ def make_plan(scene: Scene) -> Plan:
     if scene.transient is not None:
         return Plan(scene_name=scene.name, stages=(), transient=_transient_plan(scene))
     eff, fl, geo = scene.effects, scene.fluid, scene.geometry
+    device = device_of(scene)
     dp = pressure_drop(fl.inlet_pressure_pa, fl.outlet_pressure_pa)
     lambda0, stage_stretches = _free_stretches(scene) if eff.swelling else (1.0, [])
     stages = []
     for i, pH in enumerate(scene.stages.pH):
         reasons: list[str] = []
-        radius = geo.gel_radius_mm * stage_stretches[i] / lambda0 if eff.swelling else geo.gel_radius_mm
+        radius, gap_mm = device.estimate(stage_stretches[i] / lambda0 if eff.swelling else 1.0)
+        radius, gap_mm = radius * 1e3, gap_mm * 1e3
         if eff.swelling:
             reasons.append(f"swelling: gel solver, pH {scene.gel.reference_pH:g} -> {pH:g}")
         else:
             reasons.append("swelling off: the gel keeps its reference shape (rigid)")
-        may_close = radius >= _MAY_CLOSE * geo.pipe_radius_mm
+        may_close = gap_mm <= (1.0 - _MAY_CLOSE) * geo.pipe_radius_mm
         solvers = ["gel"] if eff.swelling else []
         re = strain = None
         model = None
         fsi = "none"
         if eff.flow:
             solvers.append("openfoam")
-            gap_m = max(geo.pipe_radius_mm - radius, 0.02 * geo.pipe_radius_mm) * 1e-3
+            gap_m = max(gap_mm, 0.02 * geo.pipe_radius_mm) * 1e-3
             # the fluid driver's own rule (cosim.hydraulics), applied here once so the plan and the run agree
             model, why, re = choose_model(fl.model, gap_m=gap_m, pressure_drop_pa=dp, density=fl.density,
                                           viscosity=fl.viscosity_pa_s, regime=fl.regime)
             reasons.append(f"flow model {model}: {why}")
             reasons.extend(regime_reason(fl.regime, fl.average_tolerance))
-            reasons.append(model_error_reason(model, fl.regime, fl.inlet_turbulence_intensity))
-            reasons.append(_mesher_reason(scene, radius))
+            reasons.append(model_error_reason(model, fl.regime, fl.inlet_turbulence_intensity)
+                           if device.kind == "coated-sphere" else
+                           f"model error: measured on the coated sphere (docs/model_reference.md), not for the "
+                           f"{device.kind}; its results carry no model band")
+            reasons.append(_mesher_reason(scene, device, radius, gap_mm))
             fsi = eff.fsi
             if eff.swelling:
                 # shear modulus of the swollen network: G = NkT / lambda (lambda from the dry state)
@@ -232,12 +245,12 @@ def make_plan(scene: Scene) -> Plan:
                                    "an open valve has no steady state with FSI (the stage says so, no coupling runs)")
             if may_close:
                 reasons.append(
-                    f"estimated radius {radius:.3f} mm near the pipe ({geo.pipe_radius_mm:g} mm): the valve may "
-                    "close; then contact is enforced and no CFD runs for the blocked stage"
+                    f"estimated {device.size_name} {radius:.3f} mm, gap {gap_mm:.3f} mm (pipe {geo.pipe_radius_mm:g} "
+                    "mm): the valve may close; then contact is enforced and no CFD runs for the blocked stage"
                 )
         else:
             reasons.append("flow off: no OpenFOAM case is written and no OpenFOAM process starts")
-        contact = _contact(scene, fsi, radius, reasons)
+        contact = _contact(scene, device, fsi, gap_mm, reasons)
         if eff.wall_shear and eff.flow:
             reasons.append("wall shear transferred to the gel (asked by the scene)")
         stages.append(

@@ -19,6 +19,7 @@ import numpy as np
 from . import casedir
 from .choices import LOAD_TRANSFERS
 from .closure import closure_marks
+from .devices import figure_words
 from .export import latest_fluid_mesh, write_pvd
 
 __all__ = [
@@ -240,7 +241,11 @@ class _Figures:
     """What every figure of a run draws on: the results, the paper's table, the caption and the figures so far."""
 
     def __init__(self, plt: Any, res: dict):
-        self.plt, self.res, self.st, self.paper = plt, res, res["stages"], paper_table()
+        self.device = res.get("device", "coated-sphere")
+        # the paper's table is the coated sphere's; another device's figures draw this work's curves alone
+        paper = paper_table() if self.device == "coated-sphere" else []
+        self.plt, self.res, self.st, self.paper = plt, res, res["stages"], paper
+        self.words = figure_words(self.device)
         self.pH = [s["pH"] for s in self.st]
         self.p_pH = [r["pH"] for r in self.paper]
         self.caption = figure_caption(res)
@@ -257,6 +262,8 @@ class _Figures:
         return fig, ax
 
     def paper_pair(self, ax, key_no: str, key_fsi: str) -> None:
+        if not self.paper:
+            return
         c = COLOURS
         ax.plot(self.p_pH, [r[key_no] for r in self.paper], "--x", color=c["paper_no_fsi"], label="paper, no FSI")
         ax.plot(self.p_pH, [r[key_fsi] for r in self.paper], ":+", color=c["paper_fsi"], label="paper, FSI")
@@ -290,12 +297,13 @@ def _free_swelling_figure(f: _Figures, free_swelling) -> None:
     st, paper, pH, p_pH, figs, c = f.st, f.paper, f.pH, f.p_pH, f.figs, COLOURS
     ph_grid, radius_grid = free_swelling
     fig, ax = f.single("Free swelling of the gel")
-    ax.plot(ph_grid, radius_grid, "-", color=c["model"], label="free swelling (no core)")
-    ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", color=c["no_fsi"], label="bonded shell (FE), stages")
-    ax.plot(p_pH, [r["radius_no_fsi_mm"] for r in paper], "x", color=c["paper_no_fsi"], label="paper, no FSI")
+    ax.plot(ph_grid, radius_grid, "-", color=c["model"], label=f.words["free"])
+    ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o", color=c["no_fsi"], label=f.words["stages"])
+    if paper:
+        ax.plot(p_pH, [r["radius_no_fsi_mm"] for r in paper], "x", color=c["paper_no_fsi"], label="paper, no FSI")
     if f.res.get("pipe_radius_mm"):
         ax.axhline(f.res["pipe_radius_mm"], color=c["wall"], lw=1.5, label="pipe wall")
-    ax.set(xlabel="pH", ylabel="gel outer radius (mm)")
+    ax.set(xlabel="pH", ylabel=f.words["free_size"])
     ax.legend(fontsize=8)
     figs["free_swelling"] = fig
 
@@ -303,14 +311,14 @@ def _free_swelling_figure(f: _Figures, free_swelling) -> None:
 def _radius_figure(f: _Figures) -> None:
     """The effective gel radius with and without FSI, beside the paper's."""
     st, pH, figs, c = f.st, f.pH, f.figs, COLOURS
-    fig, ax = f.single("Effective gel radius")
+    fig, ax = f.single(f.words["size_title"])
     ax.plot(pH, [s["radius_no_fsi_mm"] for s in st], "o-", color=c["no_fsi"], label="this work, no FSI")
     if f.has("radius_fsi_mm"):
         ax.plot(pH, [s["radius_fsi_mm"] for s in st], "s-", color=c["fsi"], label="this work, FSI")
         _shade_bands(ax, st, "radius_fsi_mm", relative=True)
     f.paper_pair(ax, "radius_no_fsi_mm", "radius_fsi_mm")
     _mark_outcomes(ax, st, "radius_fsi_mm", fallback="radius_no_fsi_mm")
-    ax.set(xlabel="pH", ylabel="effective radius (mm)")
+    ax.set(xlabel="pH", ylabel=f.words["size"])
     ax.legend(fontsize=7, loc="upper left")  # the radii rise with pH: the upper left is free
     figs["effective_radius"] = fig
 
@@ -362,7 +370,8 @@ def _flow_figures(f: _Figures) -> None:
     fig, ax = f.single("Flow-area reduction by FSI")
     ax.plot(pH, [None if s["far"] is None else 100 * s["far"] for s in st], "s-", color=c["fsi"], label="this work")
     _shade_bands(ax, st, "far", relative=False, scale=100.0)
-    ax.plot(p_pH, [r["far_percent"] for r in paper], "--x", color=c["paper_fsi"], label="paper")
+    if paper:
+        ax.plot(p_pH, [r["far_percent"] for r in paper], "--x", color=c["paper_fsi"], label="paper")
     # the axis spans the stages and the paper's points; a closure beyond them is named at the right edge
     lo, hi = min(pH + p_pH), max(pH + p_pH)
     pad = 0.04 * (hi - lo or 1.0)
@@ -444,7 +453,7 @@ def _surface_pressure_figure(f: _Figures, pairs: list[tuple[dict, Path]]) -> Non
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
         fig.suptitle(f"Static pressure (Pa, gauge) along the gel surface\n{f.caption}", fontsize=9)
-        fig.supxlabel("polar angle from the downstream pole (deg)", fontsize=9)
+        fig.supxlabel(f.words["angle"], fontsize=9)
         fig.supylabel("static pressure (Pa)", fontsize=9)
         f.figs["surface_pressure"] = fig
 
@@ -470,7 +479,10 @@ def _outline_figure(f: _Figures, pairs: list[tuple[dict, Path]]) -> None:
                 ax.plot(xy[:, 0], xy[:, 1], ls, color=colour, label=what)
             if pipe:
                 ax.axhline(pipe, color=c["wall"], lw=1.5, label="pipe wall")
-            ax.set_aspect("equal")
+            if f.device == "coated-sphere":
+                ax.set_aspect("equal")
+            else:  # a lining: long and thin, its bore's change shown at its own scale from the axis up
+                ax.set_ylim(0.0, 1.05 * pipe if pipe else None)
             ax.set_title(_stage_label(p), fontsize=9)
         axes[0].legend(fontsize=7, loc="lower center")
         fig.suptitle(f"Gel outlines\n{f.caption}", fontsize=9)

@@ -25,6 +25,7 @@ from .budget import BANDED, stage_bands
 from .casedir import OutputWriteError
 from .closure import closure_summary
 from .coupling import Accelerator, make_accelerator
+from .devices import device_of
 from .errors import ConvergenceError, CosimError, SceneError, SolverError
 from .ownership import check_own_entry
 from .plan import Plan, StagePlan, TransientPlan, make_plan
@@ -158,7 +159,7 @@ def _results_dict(scene: Scene, plan: Plan, results: list[StageResult], extra: d
         "pressure_reference": scene.effects.pressure_reference,
         "mesh_level": {"fluid": scene.mesh.fluid, "solid": scene.mesh.solid},
         "needs_openfoam": plan.needs_openfoam,
-        "stages": [{**row, **stage_bands(row, level)} for row in (r.to_row() for r in results)],
+        "stages": [{**row, **stage_bands(row, level, scene.geometry.device)} for row in (r.to_row() for r in results)],
         **extra,
     }
 
@@ -409,7 +410,8 @@ def _reuse(sdir: Path, key: str, stage: StagePlan, check: casedir.StageCheck, pr
 def _finish(scene: Scene, plan: Plan, out: Path, progress: _Progress, error: CosimError | None,
             reporter: Reporter, fluid_factory: FluidFactory = fluid_solver) -> RunOutcome:
     """The closure estimates, results.json / results.csv and the figures of a run that ended with ``error``."""
-    extra: dict[str, Any] = {"complete": error is None, "pipe_radius_mm": scene.geometry.pipe_radius_mm,
+    extra: dict[str, Any] = {"complete": error is None, "device": scene.geometry.device,
+                             "pipe_radius_mm": scene.geometry.pipe_radius_mm,
                              "pressure_drop_pa": scene.fluid.inlet_pressure_pa - scene.fluid.outlet_pressure_pa,
                              "density_kg_m3": scene.fluid.density}
     if error is not None:
@@ -482,12 +484,14 @@ def _os_error(exc: OSError) -> CosimError:
 
 
 def _free_swelling_curve(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Free (core-less) swelling radius against pH, mm, for the figures."""
+    """The device's size (mm) against pH when the gel swells freely (the sphere without its core, the lining with
+    its length held), for the figures."""
     from solid import free_swelling_stretch
 
     grid = np.linspace(2.0, 7.5, 221)
     lam = free_swelling_stretch(gel_material(scene), np.concatenate([[scene.gel.reference_pH], grid]))
-    return grid, scene.geometry.gel_radius_mm * lam[1:] / lam[0]
+    device = device_of(scene)
+    return grid, np.array([device.estimate(float(k))[0] * 1e3 for k in lam[1:] / lam[0]])
 
 
 def _fmt(v: Any) -> str:

@@ -76,12 +76,16 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Geometry:
-    """Device geometry in mm: rigid core, gel coat (reference state) and rigid pipe."""
+    """Device geometry in mm: rigid core, gel coat (reference state) and rigid pipe; or, for
+    ``device = "lined-pipe"``, the gel lining bonded to the pipe wall (its thickness and length at the reference
+    state, centred at x = 0)."""
 
     device: str = "coated-sphere"
     core_radius_mm: float = 0.25
     gel_radius_mm: float = 1.0
     pipe_radius_mm: float = 1.7
+    lining_thickness_mm: float = 0.3
+    lining_length_mm: float = 6.0
     #: The pipe's ends, upstream and downstream of the core centre: the inlet and outlet pressures act there, so
     #: the pipe between them is part of the device (its friction and its exit's kinetic head take part of the
     #: drive; docs/accuracy.md, "The pipe's length"). The mesh levels' axial cells are set for these defaults.
@@ -347,6 +351,8 @@ _RANGES: dict[tuple[str, str], tuple[float, float, bool, bool]] = {
     ("geometry", "pipe_radius_mm"): (0.0, math.inf, False, False),
     ("geometry", "upstream_mm"): (0.0, math.inf, False, False),
     ("geometry", "downstream_mm"): (0.0, math.inf, False, False),
+    ("geometry", "lining_thickness_mm"): (0.0, math.inf, False, False),
+    ("geometry", "lining_length_mm"): (0.0, math.inf, False, False),
     ("gel", "reference_pH"): (0.0, 14.0, True, True),
     ("gel", "diffusivity"): (0.0, math.inf, False, False),
     ("gel", "permeability_exponent"): (0.0, 10.0, True, True),
@@ -501,19 +507,13 @@ def check_name(field: str, value: Any) -> str:
 
 
 def _check_consistency(scene: Scene) -> None:
-    g = scene.geometry
-    if scene.gel.core == "bonded" and not g.core_radius_mm < g.gel_radius_mm:
-        raise SceneError(
-            "geometry.core_radius_mm",
-            f"core radius {g.core_radius_mm} mm must be smaller than gel radius {g.gel_radius_mm} mm",
-        )
-    if scene.gel.core == "bonded":
-        _check_core_ratio(g)
-    if not g.gel_radius_mm < g.pipe_radius_mm:
-        raise SceneError(
-            "geometry.gel_radius_mm",
-            f"gel radius {g.gel_radius_mm} mm must be smaller than pipe radius {g.pipe_radius_mm} mm",
-        )
+    from .devices import DEVICES
+
+    DEVICES[scene.geometry.device].check_scene(scene)
+    _check_effects(scene)
+
+
+def _check_effects(scene: Scene) -> None:
     if scene.effects.flow and not scene.fluid.inlet_pressure_pa > scene.fluid.outlet_pressure_pa:
         raise SceneError(
             "fluid.inlet_pressure_pa",
@@ -554,22 +554,6 @@ def _check_regime(fl: Fluid) -> None:
                                               "'time-averaged' runs with 'regenerate' or 'moveMesh'")
     if fl.regime == "time-averaged" and fl.processes != 1:
         raise SceneError("fluid.processes", f"regime = 'time-averaged' runs in serial, got processes = {fl.processes}")
-
-
-def _check_core_ratio(g: Geometry) -> None:
-    """The bonded gel's shell must be one the mesher can build: CORE_RATIO_RANGE of the gel radius."""
-    lo, hi = CORE_RATIO_RANGE
-    ratio = g.core_radius_mm / g.gel_radius_mm
-    if ratio < lo:
-        raise SceneError("geometry.core_radius_mm", f"core radius {show(g.core_radius_mm)} mm is below {lo:g} of the "
-                                                    f"gel radius {show(g.gel_radius_mm)} mm: the gel mesh's cells at "
-                                                    "the core would be degenerate; for a gel without a core use "
-                                                    "gel.core = 'none'")
-    if ratio > hi:
-        raise SceneError("geometry.core_radius_mm", f"core radius {show(g.core_radius_mm)} mm leaves a gel shell "
-                                                    f"thinner than {1 - hi:.0%} of the gel radius "
-                                                    f"{show(g.gel_radius_mm)} mm, too thin for the gel mesh (its "
-                                                    f"cells degenerate); the core may be at most {hi:g} of it")
 
 
 def _check_programme(scene: Scene) -> None:
@@ -688,7 +672,7 @@ def read_toml(path: str | Path, field: str = "scene", what: str = "a scene file"
 
 #: The scenes shipped with the package (cosim/scenes/NAME.toml), by name: ``cosim run NAME`` runs one when
 #: no file of that name exists.
-SHIPPED_SCENES: tuple[str, ...] = ("paper-valve", "paper-method")
+SHIPPED_SCENES: tuple[str, ...] = ("paper-valve", "paper-method", "lined-pipe")
 
 
 def shipped_scene_text(name: str) -> str | None:

@@ -31,7 +31,7 @@ import numpy as np
 from solid import GelConvergenceError
 
 from . import casedir
-from .bridge import FluidFactory, fluid_tolerance, mm
+from .bridge import FluidFactory, fluid_tolerance
 from .casedir import json_value
 from .choices import RANS_MODELS, StageOutcome
 from .coupling import Accelerator, InexactFluid, couple, drift
@@ -110,6 +110,14 @@ class StageResult:
     solid_time_s: float | None = None
     wall_time_s: float | None = None
     outcome_detail: str | None = None  # why a stage is closed by FSI, has no steady state, or failed
+    # every device: the narrowest distance between the gel and the boundary it closes against (the pipe wall for
+    # the coated sphere, the axis for the lined pipe), without and with FSI (mm)
+    gap_no_fsi_mm: float | None = None
+    gap_fsi_mm: float | None = None
+    # the lined pipe: its bore radius at mid-length (its size, radius_*_mm, is the narrowest bore), mm; None for
+    # the sphere
+    bore_radius_no_fsi_mm: float | None = None
+    bore_radius_fsi_mm: float | None = None
 
     def settle_outcome(self) -> None:
         """The one home of the closed decision. A stage without a coupled state (no FSI, no flow, no swelling)
@@ -209,8 +217,8 @@ def run_stage(run: StageRun) -> StageResult:
 def _swell(run: StageRun, res: StageResult) -> np.ndarray:
     """Step 1: the gel's unloaded shape at the stage's pH (the reference sphere when nothing swells)."""
     if not run.stage.swelling:
-        res.radius_no_fsi_mm = run.scene.geometry.gel_radius_mm
-        return run.device.rigid_profile()
+        res.radius_no_fsi_mm = run.device.reference_size * 1e3
+        return _sized(run, res, run.device.rigid_profile())
     gel, pH = run.gel, run.stage.pH
     run.reporter.line(f"stage {run.stage.index} pH {pH:g}: swelling the gel")
     ts = time.monotonic()
@@ -219,9 +227,17 @@ def _swell(run: StageRun, res: StageResult) -> np.ndarray:
     if not info.converged:
         raise ConvergenceError(f"gel swelling did not converge at pH {pH:g}", reached={"pH": info.pH})
     profile = np.asarray(gel.surface_points(), dtype=float)
-    res.radius_no_fsi_mm = gel.effective_radius() * 1e3
-    res.stretch_outer = float(gel.outer_radius_hoop_stretch())
+    res.radius_no_fsi_mm = run.device.gel_size(gel) * 1e3
+    res.stretch_outer = run.device.gel_stretch(gel)
     gel.write_vtu(str(run.sdir / "gel_no_fsi.vtu"))
+    return _sized(run, res, profile)
+
+
+def _sized(run: StageRun, res: StageResult, profile: np.ndarray) -> np.ndarray:
+    """The unloaded outline's gap (and a lined pipe's bore) into the result; the outline."""
+    res.gap_no_fsi_mm = run.device.gap(profile) * 1e3
+    bore = run.device.mid_bore(profile)
+    res.bore_radius_no_fsi_mm = None if bore is None else bore * 1e3
     return profile
 
 
@@ -364,7 +380,7 @@ def _outcome(run: StageRun, res: StageResult, log: _IterationLog) -> tuple[Stage
 
 def _no_fixed_point(run: StageRun, history: list[dict]) -> str | None:
     """The evidence that a coupling loop has no steady state to find (a runaway or a drift), or None."""
-    return (runaway(history[-1], mm(run.scene.geometry.gel_radius_mm)) if history else None) or drift(history)
+    return (runaway(history[-1], run.device.length_scale) if history else None) or drift(history)
 
 
 def runaway(entry: dict, gel_radius: float) -> str | None:
@@ -421,7 +437,7 @@ def _without_equilibrium(run: StageRun, res: StageResult, solid: GelSolid, itera
                           reaches_wall_past_limit=info.reaches_wall_past_limit,
                           limit_points=[{"kind": lp.kind, "load_factor": lp.load_factor,
                                          "eigenvalues": list(lp.eigenvalues)} for lp in info.limit_points])
-    if not (info.contact_load_factor is not None or info.reaches_wall_past_limit):
+    if not run.device.contact_model or not (info.contact_load_factor is not None or info.reaches_wall_past_limit):
         ends("no_steady_state", f"the gel has no equilibrium under {where}: a limit point at {limit:.1%} of the "
                                 f"load, and the followed path does not reach the pipe wall ({info.path_end})")
         return None
@@ -465,7 +481,7 @@ def _closed_half(run: StageRun, solid: GelSolid, start: np.ndarray, rounds: int 
             new = np.asarray(gel.surface_points(), dtype=float)
             moved = float(np.abs(new - profile).max())
             profile = new
-            if moved < 1e-6 * mm(run.scene.geometry.gel_radius_mm):
+            if moved < 1e-6 * run.device.length_scale:
                 break
     except GelConvergenceError as exc:
         return None, str(exc).splitlines()[0]
@@ -497,7 +513,7 @@ def _two_way(run: StageRun, solid: GelSolid, fluid: FoamFluid, profile: np.ndarr
     try:
         out = couple(solid, fluid, run.accelerator, tolerance=scene.coupling.tolerance,
                      max_iterations=scene.coupling.max_iterations, reference=profile, initial=initial,
-                     length_scale=mm(scene.geometry.gel_radius_mm), on_iteration=log, inexact=inexact,
+                     length_scale=run.device.length_scale, on_iteration=log, inexact=inexact,
                      surrogate=surrogate)
     except ValueError as exc:  # e.g. a non-finite fluid load rejected by solid.SurfaceLoad
         raise ConvergenceError(f"stage {stage.index}: invalid data in the coupling loop: {exc}") from exc
@@ -517,6 +533,9 @@ def _record_coupled(run: StageRun, res: StageResult, final_profile: np.ndarray, 
     device = run.device
     res.radius_fsi_mm = device.size(final_profile) * 1e3
     res.far = device.flow_area_reduction(res.radius_no_fsi_mm * 1e-3, res.radius_fsi_mm * 1e-3)
+    res.gap_fsi_mm = device.gap(final_profile) * 1e3
+    bore = device.mid_bore(final_profile)
+    res.bore_radius_fsi_mm = None if bore is None else bore * 1e3
     res.coupling_iterations = iterations
     res.converged = converged
     if load.closed or device.closed(final_profile):
@@ -584,7 +603,7 @@ class _IterationLog:
         entry["answer_closed"] = self.run.device.closed(np.asarray(self.run.gel.surface_points(), dtype=float))
         self.logged.append(entry)
         stop = None
-        pushed = runaway(entry, mm(self.run.scene.geometry.gel_radius_mm))
+        pushed = runaway(entry, self.run.device.length_scale)
         if pushed:
             stop = pushed
         elif min(len(self.closed_to_open()), len(self.open_to_closed())) >= CHATTER_CYCLES:
@@ -645,7 +664,7 @@ def _predicted_profile(prev_dir: Path, profile: np.ndarray, drag_no_fsi: float |
             or ref_prev.shape != profile.shape or fsi_prev.shape != profile.shape):
         return None
     x0 = profile + (fsi_prev - ref_prev) * (drag_no_fsi / drag_prev)
-    x0[[0, -1], 1] = 0.0  # the poles stay on the axis
+    x0[[0, -1], 1] = profile[[0, -1], 1]  # the ends stay where they are held (the sphere's poles on the axis)
     if not np.all(np.isfinite(x0)) or device.gap(x0) < 0.5 * device.gap(profile):
         return None
     return x0

@@ -152,13 +152,14 @@ class GelShellSolver:
 
     @classmethod
     def lining(cls, material: GelMaterial, *, pipe_radius: float, thickness: float, length: float,
-               reference_pH: float = 2.0, level: str = "medium", tol: float = 1e-10, max_newton: int = 12
-               ) -> GelShellSolver:
+               reference_pH: float = 2.0, level: str = "medium", contact_stiffness: float = 10.0,
+               tol: float = 1e-10, max_newton: int = 12) -> GelShellSolver:
         """A gel lining of the pipe wall: the annulus pipe_radius - thickness <= r <= pipe_radius over
         ``length`` (m, at the reference state, centred on x = 0), bonded to the wall, its bore and end faces
         wetted. Lengths are scaled by the pipe radius; ``gel_radius`` is the pipe radius and ``core_radius``
-        the bore's reference radius. There is no wall penalty (the gel swells away from the wall it is bonded
-        to); ``bore_radius`` reports the bore.
+        the bore's reference radius. The wall beyond the bond is the same penalty obstacle as the sphere's (an
+        end face swelling along the axis bulges outward next to its bonded corner and would otherwise pass
+        through the wall); ``bore_radius`` reports the bore.
         """
         if not isinstance(material, GelMaterial):
             raise TypeError(f"material must be a GelMaterial, got {type(material).__name__}")
@@ -174,10 +175,10 @@ class GelShellSolver:
         self = cls.__new__(cls)
         self.material, self.core, self.level = material, "bonded", level
         self.gel_radius, self.core_radius = float(pipe_radius), float(pipe_radius - thickness)
-        self.reference_pH, self.pipe_radius = float(reference_pH), None
+        self.reference_pH, self.pipe_radius = float(reference_pH), float(pipe_radius)
         self.lambda0 = float(free_swelling_stretch(material, reference_pH))
         self._L, self._kv = self.gel_radius, material.kT_over_v_pa
-        self._penalty, self._wall = 0.0, np.inf
+        self._penalty, self._wall = float(contact_stiffness), 1.0
         self._tol, self._max_newton = tol * material.Nv, max_newton
         self._setup(lining_mesh(self.core_radius / self._L, 0.5 * length / self._L, level))
         return self

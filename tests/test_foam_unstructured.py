@@ -78,7 +78,7 @@ def test_the_same_outline_gives_the_same_mesh():
 
 
 def test_auto_keeps_the_blocks_for_stage_1_and_switches_on_an_outline_they_cannot_take():
-    assert set(MESHERS) == {"auto", "blocks", "unstructured"}
+    assert set(MESHERS) == {"auto", "blocks", "unstructured", "lining"}  # lining: the lined pipe, not in auto
     stage1 = fluid_layout("auto", sphere_profile(1.0906e-3), **GEOMETRY, level=MESH_LEVELS["coarse"])
     assert stage1.mesher == "blocks" and "auto" in stage1.reason
     cup = fluid_layout("auto", cup_outline(), **GEOMETRY, level=MESH_LEVELS["coarse"])

@@ -32,9 +32,10 @@ def test_paper_table_is_table_1():
 
 def test_closure_estimate_linear_gap():
     # gap 0.3 mm at pH 5, 0.1 mm at pH 6: closes at pH 6.5
-    assert closure_estimate([5.0, 6.0], [1.4, 1.6], 1.7) == pytest.approx(6.5)
-    assert closure_estimate([5.0, 6.0], [1.6, 1.5], 1.7) is None  # gap opens: no closure ahead
-    assert closure_estimate([5.0, 6.0, 6.5], [1.6, 1.7, 1.7], 1.7) == 6.0  # already closed
+    assert closure_estimate([5.0, 6.0], [0.3, 0.1]) == pytest.approx(6.5)
+    assert closure_estimate([5.0, 6.0], [0.1, 0.2]) is None  # gap opens: no closure ahead
+    assert closure_estimate([5.0, 6.0, 6.5], [0.1, 0.0, 0.0]) == 6.0  # already closed
+    assert closure_estimate([5.0, 6.0], [None, 0.2]) is None  # one stage with a gap: no line
 
 
 def test_comparison_markdown_has_every_stage():

@@ -22,7 +22,7 @@ from cosim.stage import RESULT_FIELDS, StageResult
 def test_a_stage_result_becomes_a_row_with_every_field_and_plain_values():
     res = StageResult(stage=2, pH=4.55, radius_no_fsi_mm=np.float64(1.2), far=float("nan"), fluid_iterations=7)
     row = res.to_row()
-    assert tuple(row) == RESULT_FIELDS and len(RESULT_FIELDS) == 37
+    assert tuple(row) == RESULT_FIELDS and len(RESULT_FIELDS) == 41  # 37, and the gap and bore radius of every device
     assert type(row["radius_no_fsi_mm"]) is float and row["far"] is None  # never NaN in an output
     assert row["coupling_iterations"] == 0 and row["converged"] is True and row["radius_fsi_mm"] is None
     assert StageResult.from_row(row).to_row() == row

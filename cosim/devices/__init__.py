@@ -5,23 +5,26 @@ the closure decision, the closed valve's load, and the figure of merit its resul
 closure search and the pH programme ask the device (``device_of(scene)``) and never read the scene's
 geometry for these facts themselves, so a new kind of valve is a module here and one line in ``DEVICES``.
 
-Profiles are the gel's wetted outline in the meridian plane, (x, r) points in m, upstream to downstream.
+Profiles are the gel's wetted outline in the meridian plane, (x, r) points in m, upstream to downstream: the
+coated sphere's from pole to pole on the axis, the lined pipe's from bonded corner to bonded corner on the wall.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from .coated_sphere import CoatedSphere
+from .lined_pipe import LinedPipe
 
 if TYPE_CHECKING:
+    from solid import GelMaterial, GelShellSolver
+
     from ..participants import FlowLoad
     from ..scene import Scene
 
-__all__ = ["Device", "DEVICES", "device_of", "CoatedSphere"]
+__all__ = ["Device", "DeviceKind", "DEVICES", "device_of", "figure_words", "CoatedSphere", "LinedPipe"]
 
 
 class Device(Protocol):
@@ -30,6 +33,44 @@ class Device(Protocol):
     kind: str
     pipe_radius: float
     closure_gap: float  # a gap at or below this closes the valve
+    length_scale: float  # the length displacements are measured against (m)
+    reference_size: float  # the size (below) of the gel at its reference state (m)
+    contact_model: bool  # the gel solver can enforce contact with the boundary it closes against
+
+    size_name: str  # what the size is, in words ("radius", "bore radius")
+
+    def estimate(self, stretch_ratio: float) -> tuple[float, float]:
+        """(size, gap) in m of the gel swollen freely by ``stretch_ratio`` (linear) from its reference state."""
+        ...
+
+    def gel_solver(self, material: GelMaterial, *, reference_pH: float, core: str, level: str,
+                   contact: bool) -> GelShellSolver:
+        """The device's gel solver at ``level``; ``contact``: the boundary the gel closes against as an obstacle."""
+        ...
+
+    def mid_bore(self, profile: np.ndarray) -> float | None:
+        """A bore's radius at mid-length (the results' bore_radius_*_mm), None for a device without a bore."""
+        ...
+
+    def gel_gap(self, gel: GelShellSolver) -> float:
+        """The gap (above) of the gel solver's current state, from its own surface (m)."""
+        ...
+
+    def size_gap_mm(self, size_mm: float | None) -> float | None:
+        """The gap (mm) a result's size (mm) stands for, to extrapolate closure from the stages' sizes."""
+        ...
+
+    def gel_size(self, gel: GelShellSolver) -> float:
+        """The size (below) of the gel solver's current state, from its own surface (m)."""
+        ...
+
+    def gel_stretch(self, gel: GelShellSolver) -> float | None:
+        """The stretch the results report beside the size (the sphere's equatorial hoop stretch), or None."""
+        ...
+
+    def fluid_mesher(self, chosen: str) -> str:
+        """The fluid mesher (cosim.foam.meshers) for the scene's ``mesh.fluid_mesher`` choice."""
+        ...
 
     def gap(self, profile: np.ndarray) -> float:
         """Narrowest distance between the gel and the boundary it closes against (negative: penetrating)."""
@@ -70,12 +111,34 @@ class Device(Protocol):
         ...
 
 
-#: Every device kind by its scene name (``[geometry] device``): a constructor from the validated scene.
-DEVICES: dict[str, Callable[[Scene], Device]] = {
-    "coated-sphere": CoatedSphere.from_scene,
+class DeviceKind(Protocol):
+    """A device class: built from a scene, it checks the scene's geometry first and names its figures' words."""
+
+    #: what the run's figures and results call the device's size, its free-swelling curve, its surface coordinate,
+    #: its closure (``closes``) and its staying open (``stays_open``)
+    FIGURE_WORDS: dict[str, str]
+
+    @classmethod
+    def from_scene(cls, scene: Scene) -> Device: ...
+
+    @staticmethod
+    def check_scene(scene: Scene) -> None:
+        """SceneError naming the field of a geometry (or a scene section) the device cannot take."""
+        ...
+
+
+#: Every device kind by its scene name (``[geometry] device``): its class.
+DEVICES: dict[str, type[DeviceKind]] = {
+    "coated-sphere": CoatedSphere,
+    "lined-pipe": LinedPipe,
 }
 
 
 def device_of(scene: Scene) -> Device:
     """The device of a validated scene."""
-    return DEVICES[scene.geometry.device](scene)
+    return DEVICES[scene.geometry.device].from_scene(scene)
+
+
+def figure_words(kind: str) -> dict[str, str]:
+    """The figures' words of a device kind (a results.json's ``device``; the coated sphere's for an unknown one)."""
+    return DEVICES.get(kind, CoatedSphere).FIGURE_WORDS

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
@@ -21,6 +21,8 @@ from ..hydraulics import CLOSURE_GAP_FRACTION, blocked_force, pressure_drop
 from ..participants import FlowLoad, reference_pressure
 
 if TYPE_CHECKING:
+    from solid import GelMaterial, GelShellSolver
+
     from ..scene import Scene
 
 __all__ = ["CoatedSphere", "resample_profile", "peak_radius", "gap_of", "blocked_load", "flow_area_reduction",
@@ -33,16 +35,98 @@ class CoatedSphere:
 
     pipe_radius: float
     gel_radius: float
+    core_radius: float = 0.25e-3
     kind: str = "coated-sphere"
+    #: whether the gel solver can enforce contact with the boundary the gel closes against
+    contact_model: bool = True
+
+    FIGURE_WORDS: ClassVar[dict[str, str]] = {
+        "size_title": "Effective gel radius", "size": "effective radius (mm)", "stages": "bonded shell (FE), stages",
+        "free": "free swelling (no core)", "free_size": "gel outer radius (mm)",
+        "angle": "polar angle from the downstream pole (deg)", "closes": "r_eff = pipe radius",
+        "stays_open": "the gel does not reach the wall"}
+
+    @staticmethod
+    def check_scene(scene: Scene) -> None:
+        """The core inside its gel (a shell the gel mesher can build), the gel inside the pipe."""
+        from ..scene import CORE_RATIO_RANGE, SceneError, show
+
+        g = scene.geometry
+        if scene.gel.core == "bonded" and not g.core_radius_mm < g.gel_radius_mm:
+            raise SceneError("geometry.core_radius_mm",
+                             f"core radius {g.core_radius_mm} mm must be smaller than gel radius {g.gel_radius_mm} mm")
+        if scene.gel.core == "bonded":
+            lo, hi = CORE_RATIO_RANGE
+            ratio = g.core_radius_mm / g.gel_radius_mm
+            if ratio < lo:
+                raise SceneError("geometry.core_radius_mm", f"core radius {show(g.core_radius_mm)} mm is below {lo:g} "
+                                 f"of the gel radius {show(g.gel_radius_mm)} mm: the gel mesh's cells at the core "
+                                 "would be degenerate; for a gel without a core use gel.core = 'none'")
+            if ratio > hi:
+                raise SceneError("geometry.core_radius_mm", f"core radius {show(g.core_radius_mm)} mm leaves a gel "
+                                 f"shell thinner than {1 - hi:.0%} of the gel radius {show(g.gel_radius_mm)} mm, too "
+                                 f"thin for the gel mesh (its cells degenerate); the core may be at most {hi:g} of it")
+        if not g.gel_radius_mm < g.pipe_radius_mm:
+            raise SceneError("geometry.gel_radius_mm",
+                             f"gel radius {g.gel_radius_mm} mm must be smaller than pipe radius {g.pipe_radius_mm} mm")
 
     @classmethod
     def from_scene(cls, scene: Scene) -> CoatedSphere:
         geo = scene.geometry
-        return cls(pipe_radius=geo.pipe_radius_mm * 1e-3, gel_radius=geo.gel_radius_mm * 1e-3)
+        return cls(pipe_radius=geo.pipe_radius_mm * 1e-3, gel_radius=geo.gel_radius_mm * 1e-3,
+                   core_radius=geo.core_radius_mm * 1e-3)
 
     @property
     def closure_gap(self) -> float:
         return CLOSURE_GAP_FRACTION * self.pipe_radius
+
+    @property
+    def length_scale(self) -> float:
+        """The length the drivers measure displacements against: the gel's radius."""
+        return self.gel_radius
+
+    @property
+    def reference_size(self) -> float:
+        """The gel's outer radius at the reference state."""
+        return self.gel_radius
+
+    def gel_solver(self, material: GelMaterial, *, reference_pH: float, core: str, level: str,
+                   contact: bool) -> GelShellSolver:
+        """The shell's gel solver; ``contact`` puts the pipe wall in as an obstacle."""
+        from solid import GelShellSolver
+
+        return GelShellSolver(material, core_radius=self.core_radius, gel_radius=self.gel_radius,
+                              reference_pH=reference_pH, core=core, level=level,
+                              pipe_radius=self.pipe_radius if contact else None)
+
+    #: what the size is, in words
+    size_name = "radius"
+
+    def estimate(self, stretch_ratio: float) -> tuple[float, float]:
+        """(size, gap) in m of a gel swollen freely by ``stretch_ratio`` from its reference state (the plan's)."""
+        size = self.gel_radius * stretch_ratio
+        return size, self.pipe_radius - size
+
+    def gel_gap(self, gel: GelShellSolver) -> float:
+        """The gap of the gel solver's current state: the pipe radius less its effective radius (m)."""
+        return self.pipe_radius - gel.effective_radius()
+
+    def size_gap_mm(self, size_mm: float | None) -> float | None:
+        """The gap (mm) a result's size (mm) leaves: the pipe radius less the radius."""
+        return None if size_mm is None else self.pipe_radius * 1e3 - size_mm
+
+    def mid_bore(self, profile: np.ndarray) -> float | None:
+        """No bore: None."""
+        return None
+
+    def gel_size(self, gel: GelShellSolver) -> float:
+        return gel.effective_radius()
+
+    def gel_stretch(self, gel: GelShellSolver) -> float | None:
+        return float(gel.outer_radius_hoop_stretch())
+
+    def fluid_mesher(self, chosen: str) -> str:
+        return chosen
 
     def gap(self, profile: np.ndarray) -> float:
         return gap_of(profile, self.pipe_radius)

@@ -25,7 +25,7 @@ from ..averaging import WindowMean, step_weights
 from ..errors import ConvergenceError, SolverError
 from ..hydraulics import full_pipe_factor, jet_speed
 from .case import time_dirs
-from .results import GelSurface, Monitors, execution_time, read_gel_surface
+from .results import GelSurface, Monitors, execution_time
 from .run import run_app
 from .settling import LADDER
 from .solver import FlowResult, FluidSolver
@@ -176,9 +176,7 @@ class AveragedFluidSolver(FluidSolver):
 
     def _surface(self, layout, at: float) -> GelSurface:
         """The part's mean gel surface load (fieldAverage over the part), empty for the empty pipe."""
-        if layout.gap_min < self.pipe_radius and len(layout.edges) > 0:
-            return read_gel_surface(self.case_dir, time=at, density=self.density, wedge_angle_deg=self.wedge_angle_deg)
-        return GelSurface.empty()
+        return self._read_surface(layout, at)
 
     def _result_of(self, v: WindowVerdict, t, series: list[Monitors], surfaces, ends, model, reason, layout, t0,
                    warm, attempts, log) -> FlowResult:
@@ -196,15 +194,13 @@ class AveragedFluidSolver(FluidSolver):
         drag = v.means.get("drag", WindowMean(0.0, 0.0, v.start_s, q.length_s, q.batches, 0.0))
         fp = surface.axial_force()[0] if surface.n_faces else 0.0
         last = series[-1]
-        gap, r_out = layout.gap_min, self.pipe_radius
-        a_gap = math.pi * (r_out**2 - (r_out - gap) ** 2)
         return FlowResult(
             flow_rate_m3s=q.mean, drag_n=drag.mean, drag_pressure_n=fp, drag_viscous_n=drag.mean - fp,
             pipe_force_n=float(last.pipe_force[-1, 0]) * scale if len(last.pipe_force) else math.nan,
             inlet_pressure_force_n=-mean("inlet_p_area") * self.density * scale,
             outlet_pressure_force_n=mean("outlet_p_area") * self.density * scale,
             max_velocity_ms=float(np.concatenate([m.u_max for m in series])[v.start:].max()),
-            reynolds=q.mean / a_gap * 2 * gap * self.density / self.viscosity,
+            reynolds=self._gap_reynolds(q.mean, layout),
             model=model, model_reason=reason, cells=layout.cells(),
             iterations=sum(a["iterations"] for a in attempts), converged=True,
             wall_time_s=time.perf_counter() - t0, case_dir=self.case_dir, log=Path(log), surface=surface,

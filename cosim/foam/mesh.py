@@ -46,6 +46,7 @@ __all__ = [
     "SLAB_THICKNESS",
     "AXIAL_REFERENCE",
     "axial_extension",
+    "surface_angle",
 ]
 
 #: m, z extent of the slab a mesher builds in the (x, r) plane (only its z = 0 face survives the extrusion)
@@ -190,6 +191,10 @@ class BlockLayout:
     names: dict[str, int] = field(default_factory=dict)
     mesher: str = "blocks"  # the registry entry that made it (cosim.foam.meshers)
     reason: str = "fluid_mesher = 'blocks'"  # why that mesher was chosen
+    # the centre (x, r in m) and orientation of the gel's surface angle (``surface_angle``): the core centre
+    # and +1 for the sphere, the midpoint of the bonded corners on the wall and -1 for a lining
+    pole: tuple[float, float] = (0.0, 0.0)
+    facing: float = 1.0
 
     def cells(self) -> int:
         return sum(n[0] * n[1] for _, n, _ in self.blocks)
@@ -202,7 +207,7 @@ class BlockLayout:
     @property
     def digest(self) -> str:
         """What a cell-by-cell warm start needs to be equal: the block topology (its cell counts)."""
-        return f"blocks:{self.cells()}"
+        return f"{self.mesher}:{self.cells()}"
 
     def write(self, case: Path, *, thickness: float = SLAB_THICKNESS) -> None:
         """The layout's geometry into the filled case (system/blockGeometry, which blockMeshDict includes)."""
@@ -212,6 +217,16 @@ class BlockLayout:
         """blockMesh: the slab the wedge is extruded from; returns the Allrun lines of what ran."""
         run_app("blockMesh", case=case, timeout_s=timeout_s)
         return ["blockMesh > log.blockMesh 2>&1"]
+
+
+def surface_angle(x: np.ndarray, r: np.ndarray, *, pole: tuple[float, float] = (0.0, 0.0),
+                  facing: float = 1.0) -> np.ndarray:
+    """The gel's surface angle (rad) of points (x, r) in m: atan2(facing (r - pole_r), x - pole_x), pi at the
+    upstream end of an outline and 0 at its downstream end. The gel solver's angle (solid.mesh.ShellMesh.surface_angle),
+    so that loads tabulated against it reach the gel where the flow put them. A point on the pole's line
+    (r = pole_r, as a lining's bonded corners) has the angle pi or 0, never -pi."""
+    dy = np.maximum(facing * (np.asarray(r, dtype=float) - pole[1]), 0.0) + 0.0  # + 0.0: no -0.0 (-pi)
+    return np.arctan2(dy, np.asarray(x, dtype=float) - pole[0])
 
 
 def _two_sided(g: float) -> list[list[float]]:

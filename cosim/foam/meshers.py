@@ -7,7 +7,13 @@ the same cells in the same order, so fields copy cell by cell), ``write(case)``,
 
 * ``blocks``: the five-block layout (cosim.foam.mesh), star-shaped outlines about the core centre;
 * ``unstructured``: gmsh's mesh of the meridian plane (cosim.foam.unstructured), any simple outline;
-* ``auto``: the blocks where their layout is valid, the unstructured mesh where they would fold.
+* ``auto``: the blocks where their layout is valid, the unstructured mesh where they would fold;
+* ``lining``: the five-block layout through a gel lining bonded to the pipe wall (cosim.foam.lining), whose
+  outline runs from one bonded corner on the wall to the other; not part of ``auto`` (a lining's outline is
+  not a sphere's).
+
+``Mesher.outline`` normalises an outline the way its mesher reads it (the solver keeps that array: the poles
+snapped to the axis, or a lining's ends to the wall).
 """
 
 from __future__ import annotations
@@ -19,10 +25,12 @@ from typing import Protocol
 import numpy as np
 
 from ..errors import MeshError
+from .lining import lining_layout, normalise_lining
 from .mesh import MeshLevel, block_layout, normalise_profile
 from .unstructured import check_outline, unstructured_layout
 
-__all__ = ["FluidLayout", "Mesher", "MESHERS", "fluid_layout", "outline_objection", "switch_layout", "expected_mesher"]
+__all__ = ["FluidLayout", "Mesher", "MESHERS", "fluid_layout", "outline_objection", "switch_layout", "expected_mesher",
+           "mesher_outline"]
 
 
 class FluidLayout(Protocol):
@@ -80,17 +88,32 @@ def switch_layout(profile: np.ndarray | None, *, why: str, pipe_radius: float, u
                                level=level, reason=reason)
 
 
+def _lining(profile: np.ndarray | None, *, pipe_radius: float, upstream: float, downstream: float,
+            level: MeshLevel) -> FluidLayout:
+    return lining_layout(profile, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream, level=level)
+
+
 def _check_outline(profile: np.ndarray, *, pipe_radius: float, upstream: float, downstream: float,
                    level: MeshLevel) -> None:
     check_outline(profile, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream)
 
 
+def _axis_outline(profile: np.ndarray, *, pipe_radius: float, upstream: float, downstream: float) -> np.ndarray:
+    return check_outline(profile, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream)
+
+
+def _wall_outline(profile: np.ndarray, *, pipe_radius: float, upstream: float, downstream: float) -> np.ndarray:
+    return normalise_lining(profile, pipe_radius)
+
+
 @dataclass(frozen=True)
 class Mesher:
-    """A registry entry: the layout function and the cheap check of an outline (no OpenFOAM, no meshing)."""
+    """A registry entry: the layout function, the cheap check of an outline (no OpenFOAM, no meshing) and the
+    outline as the mesher reads it (default: a gel from pole to pole on the axis, cosim.foam.unstructured)."""
 
     layout: Callable[..., FluidLayout]
     check: Callable[..., object]
+    outline: Callable[..., np.ndarray] = _axis_outline
 
 
 #: The fluid meshers by name (the scene's ``mesh.fluid_mesher``); ``auto`` takes what the unstructured one takes
@@ -98,6 +121,7 @@ MESHERS: dict[str, Mesher] = {
     "auto": Mesher(_auto, _check_outline),
     "blocks": Mesher(_blocks, _blocks),
     "unstructured": Mesher(_unstructured, _check_outline),
+    "lining": Mesher(_lining, _lining, outline=_wall_outline),
 }
 
 
@@ -112,6 +136,13 @@ def fluid_layout(mesher: str, profile: np.ndarray | None, *, pipe_radius: float,
     """The layout of ``mesher`` (a MESHERS name) around ``profile`` (m); MeshError when it cannot mesh it."""
     return _entry(mesher).layout(profile, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream,
                                  level=level)
+
+
+def mesher_outline(mesher: str, profile: np.ndarray, *, pipe_radius: float, upstream: float, downstream: float
+                   ) -> np.ndarray:
+    """``profile`` (m) as ``mesher`` reads it: a float (n, 2) array with its ends snapped (poles on the axis, a
+    lining's bonded corners on the wall); MeshError naming what is wrong."""
+    return _entry(mesher).outline(profile, pipe_radius=pipe_radius, upstream=upstream, downstream=downstream)
 
 
 def outline_objection(mesher: str, profile: np.ndarray, *, pipe_radius: float, upstream: float, downstream: float,

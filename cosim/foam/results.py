@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import SolverError
 from ..hydraulics import full_pipe_factor
+from .mesh import surface_angle
 from .polymesh import patch_geometry
 
 __all__ = [
@@ -238,13 +239,15 @@ class Monitors:
 
 @dataclass
 class GelSurface:
-    """Fluid load on the gel per patch face, sorted by increasing polar angle theta.
+    """Fluid load on the gel per patch face, sorted by increasing surface angle theta.
 
-    x, r: face centres (m, r corrected from the wedge chord to the axisymmetric radius); theta: polar
-    angle about the origin from +x (rad, in [0, pi]); pressure_pa: static gauge pressure (Pa);
-    shear_pa: tangential traction of the fluid on the gel (Pa), positive from the upstream pole
-    towards the downstream pole; area_m2: face areas of the full 360-degree surface; normal: (n, 2)
-    unit normal (x, r) out of the gel into the fluid.
+    x, r: face centres (m, r corrected from the wedge chord to the axisymmetric radius); theta: the gel's
+    surface angle (rad, in [0, pi], cosim.foam.mesh.surface_angle): the polar angle about the origin from +x for
+    the sphere, about the bonded corners' midpoint on the wall (facing the axis) for a lining; pressure_pa: static
+    gauge pressure (Pa); shear_pa: tangential traction of the fluid on the gel (Pa), positive from the upstream
+    end of the outline towards the downstream end; area_m2: face areas of the full 360-degree surface; normal:
+    (n, 2) unit normal (x, r) out of the gel into the fluid; facing: the surface angle's orientation (+1 sphere,
+    -1 lining), which turns the normal into that tangent, facing (n_r, -n_x).
     """
 
     x: np.ndarray
@@ -254,6 +257,12 @@ class GelSurface:
     shear_pa: np.ndarray
     area_m2: np.ndarray
     normal: np.ndarray
+    facing: float = 1.0
+
+    @property
+    def tangent(self) -> np.ndarray:
+        """(n, 2) unit tangent (x, r), the direction of positive shear: from the outline's upstream end onwards."""
+        return self.facing * np.column_stack([self.normal[:, 1], -self.normal[:, 0]])
 
     @property
     def n_faces(self) -> int:
@@ -261,7 +270,7 @@ class GelSurface:
 
     def axial_force(self) -> tuple[float, float]:
         """(pressure, shear) parts of the axial force on the gel (N, 360 deg) from these face values."""
-        tx = self.normal[:, 1]
+        tx = self.facing * self.normal[:, 1]
         fp = float(np.sum(-self.pressure_pa * self.normal[:, 0] * self.area_m2))
         fs = float(np.sum(self.shear_pa * tx * self.area_m2))
         return fp, fs
@@ -300,8 +309,10 @@ def _patch_fields(case: Path, time: float, patches: list[str]) -> dict[str, dict
     return out
 
 
-def read_gel_surface(case: str | Path, *, time: float, density: float, wedge_angle_deg: float) -> GelSurface:
-    """Per-face pressure and wall shear on the gel patch at ``time`` (full-precision raw output)."""
+def read_gel_surface(case: str | Path, *, time: float, density: float, wedge_angle_deg: float,
+                     pole: tuple[float, float] = (0.0, 0.0), facing: float = 1.0) -> GelSurface:
+    """Per-face pressure and wall shear on the gel patch at ``time`` (full-precision raw output), sorted by the
+    surface angle about ``pole`` (x, r in m) with orientation ``facing`` (the layout's: cosim.foam.mesh.BlockLayout)."""
     case = Path(case)
     folder = case / "postProcessing" / "gelSurface" / "surface"
     cands = sorted(folder.glob("*"), key=lambda p: abs(float(p.name) - time)) if folder.is_dir() else []
@@ -334,13 +345,15 @@ def read_gel_surface(case: str | Path, *, time: float, density: float, wedge_ang
     x = c_raw[:, 0]
     # the flat wedge face's centroid sits at the chord: r_true ~ y / cos(half)
     r = c_raw[:, 1] / math.cos(half)
-    # sign check: for a star-shaped gel the outward normal points away from the origin
-    if np.sum(n_gel[:, 0] * x + n_gel[:, 1] * r) < 0:
+    # sign check: for a gel star-shaped about its pole (the sphere's centre, a lining's bonded corners' midpoint)
+    # the outward normal points away from the pole
+    if np.sum(n_gel[:, 0] * (x - pole[0]) + n_gel[:, 1] * (r - pole[1])) < 0:
         n_gel = -n_gel
-    tangent = np.column_stack([n_gel[:, 1], -n_gel[:, 0]])  # upstream pole -> downstream pole
+    # the outline's upstream end -> its downstream end (the sphere's poles; a lining's W1 -> bore -> W2)
+    tangent = facing * np.column_stack([n_gel[:, 1], -n_gel[:, 0]])
     wss = wraw[:, 3:5]  # OpenFOAM's wallShearStress: stress of the wall on the fluid (kinematic)
     shear = -density * np.sum(wss * tangent, axis=1)
-    theta = np.arctan2(r, x)
+    theta = surface_angle(x, r, pole=pole, facing=facing)
     idx = np.argsort(theta)
     return GelSurface(
         x=x[idx],
@@ -350,6 +363,7 @@ def read_gel_surface(case: str | Path, *, time: float, density: float, wedge_ang
         shear_pa=shear[idx],
         area_m2=area360[idx],
         normal=n_gel[idx],
+        facing=float(facing),
     )
 
 

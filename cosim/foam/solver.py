@@ -23,7 +23,6 @@ from .. import ownership
 from ..choices import (
     LES_MODELS,
     FlowModel,
-    FluidMesherName,
     InletKind,
     MeshLevelName,
     MeshMotion,
@@ -47,7 +46,7 @@ from .case import FIELDS, HELD_DIRECTORY, TEMPLATE, FoamCase, own_case, time_dir
 from .foamdict import write_foam_dict
 from .live import LIVE_EXCHANGE, REPLIES, LiveRun, exchange_entry, write_points
 from .mesh import MESH_LEVELS
-from .meshers import FluidLayout, fluid_layout, outline_objection, switch_layout
+from .meshers import MESHERS, FluidLayout, fluid_layout, mesher_outline, outline_objection, switch_layout
 from .motion import move_mesh, read_points
 from .native import find_library
 from .results import GelSurface, Monitors, execution_time, log_progress, read_gel_surface
@@ -64,7 +63,6 @@ from .settling import (
     measure,
     next_progress,
 )
-from .unstructured import check_outline
 
 __all__ = ["FluidSolver", "FlowResult", "flow_result", "TEMPLATE"]
 
@@ -72,8 +70,7 @@ __all__ = ["FluidSolver", "FlowResult", "flow_result", "TEMPLATE"]
 # warm start's first disturbance is not a cycle)
 LIMIT_CYCLE_AFTER = 3
 #: The solver's named choices, checked in __init__ (name in the message, the Literal type of its values)
-_CHOICES = (("inlet", InletKind), ("flow model", FlowModel), ("mesh_motion", MeshMotion),
-            ("fluid_mesher", FluidMesherName))
+_CHOICES = (("inlet", InletKind), ("flow model", FlowModel), ("mesh_motion", MeshMotion))
 # Iteration caps per level (SIMPLE iterations per attempt)
 _MAX_ITERATIONS = check_levels("SIMPLE iteration caps", {"coarse": 3000, "medium": 4000, "fine": 6000, "xfine": 8000})
 
@@ -84,7 +81,8 @@ class FlowResult:
 
     flow_rate_m3s: outlet volume flow rate; drag_n: axial (x) force of the fluid on the gel,
     pressure + viscous; pipe_force_n: axial force on the pipe wall; max_velocity_ms: max |U|;
-    reynolds: gap Reynolds number of the solution, (Q / A_gap) * 2 gap / nu; model, model_reason:
+    reynolds: Reynolds number of the narrowest passage (the sphere's gap, a lining's bore) in the solution,
+    (Q / A_gap) * 2 gap / nu with gap the layout's gap_min; model, model_reason:
     the flow model and why it was chosen; surface: per-face loads on the gel (GelSurface).
     """
 
@@ -148,9 +146,11 @@ class FluidSolver:
     ("regenerate") or moves the previous one with moveMesh ("moveMesh", cosim.foam.motion; a moved mesh
     outside the quality bounds there is regenerated).
     ``transient`` (a class attribute): whether the driver resolves the flow in time (LES models need it).
-    ``fluid_mesher``: cosim.foam.meshers (blocks, the unstructured gmsh mesh, or auto: blocks where they are
-    valid). A moved mesh (moveMesh, live) keeps its topology; an unstructured mesh is made again for every new
-    shape, and its first solve starts from the template's fields.
+    ``fluid_mesher``: a cosim.foam.meshers.MESHERS name (blocks, the unstructured gmsh mesh, auto: blocks where they
+    are valid, or lining: the pipe through a gel lining bonded to the wall, whose outline runs from one bonded
+    corner on the wall to the other; mesh_motion "regenerate" only). A moved mesh (moveMesh, live) keeps its
+    topology; an unstructured mesh is made again for every new shape, and its first solve starts from the
+    template's fields.
     ``case_dir`` is created and marked as a cosim fluid case (``.cosim``, cosim.ownership) before the first
     solve empties it; an existing non-empty directory without that marker raises SceneError, untouched.
     """
@@ -183,15 +183,22 @@ class FluidSolver:
         max_attempts: int = len(LADDER),
         processes: int = 1,
         mesh_motion: MeshMotion = "regenerate",
-        fluid_mesher: FluidMesherName = "auto",
+        fluid_mesher: str = "auto",
         status: Callable[[str], None] | None = None,
         detail: Callable[[str], None] | None = None,
     ):
         if level not in MESH_LEVELS:
             raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
-        for (name, choice), value in zip(_CHOICES, (inlet, model, mesh_motion, fluid_mesher), strict=True):
+        for (name, choice), value in zip(_CHOICES, (inlet, model, mesh_motion), strict=True):
             if value not in options(choice):
                 raise SolverError(f"unknown {name} {value!r}; use one of {', '.join(options(choice))}")
+        # the registry, not cosim.choices.FluidMesherName: a mesher of a device the scenes do not offer yet
+        # (the lining) is a solver's choice too
+        if fluid_mesher not in MESHERS:
+            raise SolverError(f"unknown fluid_mesher {fluid_mesher!r}; use one of {', '.join(MESHERS)}")
+        if fluid_mesher == "lining" and mesh_motion != "regenerate":
+            raise SolverError(f"fluid_mesher 'lining' runs with mesh_motion 'regenerate' only, not {mesh_motion!r}: "
+                              "the moved meshes (moveMesh, live) follow a gel outline from pole to pole on the axis")
         if model in LES_MODELS and not self.transient:
             raise SolverError(f"flow model {model!r} is LES: it needs the time-averaged regime (cosim.foam.averaged)")
         if not 0 < inlet_turbulence_intensity < 1:
@@ -266,8 +273,8 @@ class FluidSolver:
             self.tolerance = float(tolerance)
         t0 = time.perf_counter()
         layout = self._layout(profile)
-        prof = None if profile is None else check_outline(profile, pipe_radius=self.pipe_radius,
-                                                          upstream=self.upstream, downstream=self.downstream)
+        prof = None if profile is None else mesher_outline(self.fluid_mesher, profile, pipe_radius=self.pipe_radius,
+                                                           upstream=self.upstream, downstream=self.downstream)
         self._empty = prof is None
         model, reason, params, signature = self._physics(layout, prof)
         own_case(self.case_dir)  # before anything in it is touched: refuses a directory cosim did not create
@@ -373,7 +380,8 @@ class FluidSolver:
             shutil.copytree(case / "constant" / "polyMesh", old_mesh)
         self._case.fill(params, layout, LADDER[rung], self._cap(rung), self._config(params, layout))
         t_mesh = time.perf_counter()
-        mesh_kind = "blockMesh" if layout.mesher == "blocks" else "gmsh (unstructured, made again for this shape)"
+        mesh_kind = ("blockMesh" if layout.mesher in ("blocks", "lining")
+                     else "gmsh (unstructured, made again for this shape)")
         timeout = min(self.timeout_s, 300)
         if move_from is not None:
             self._say(f"moving the mesh ({layout.cells()} cells, level {self.level})")
@@ -814,13 +822,13 @@ class FluidSolver:
         u_jet = jet_speed(dp, self.density)
         q_est = min(
             math.pi * self.pipe_radius**4 * abs(dp) / (8 * self.viscosity * (self.upstream + self.downstream)),
-            0.4 * math.pi * (self.pipe_radius**2 - (self.pipe_radius - layout.gap_min) ** 2) * u_jet,
+            0.4 * math.pi * _passage(layout, self.pipe_radius)[0] * u_jet,
         ) * wedge_fraction(self.wedge_angle_deg)
         if self._last is not None:  # the previous solve's flow rate is a better scale
             q_est = self._last["flow_rate"] * wedge_fraction(self.wedge_angle_deg)
         # scale of the gel's pressure force on the wedge: the pressure drop on the gel's frontal area
         wedge = wedge_fraction(self.wedge_angle_deg)
-        f_est = abs(dp) * math.pi * max(self.pipe_radius - layout.gap_min, 0.0) ** 2 * wedge
+        f_est = abs(dp) * math.pi * _passage(layout, self.pipe_radius)[1] * wedge
         # the inlet turbulence (RANS): k from the intensity at the jet speed, omega from the mixing length or,
         # when the scene gives one, the viscosity ratio (then a fixed inlet value, cosim.foam.case)
         intensity, ratio = self.inlet_turbulence_intensity, self.inlet_viscosity_ratio
@@ -856,21 +864,30 @@ class FluidSolver:
             "loadWindow": SETTLE_WINDOW,
         }
 
+    def _gap_reynolds(self, flow_rate: float, layout) -> float:
+        """The Reynolds number of the narrowest passage: its mean speed times its hydraulic diameter, 2 gap_min
+        (the annular gap's and the bore's alike)."""
+        a_gap = math.pi * _passage(layout, self.pipe_radius)[0]
+        return flow_rate / a_gap * 2 * layout.gap_min * self.density / self.viscosity
+
+    def _read_surface(self, layout, time_dir: float) -> GelSurface:
+        """The gel surface's loads at ``time_dir`` about the layout's pole (empty for the empty pipe); layouts
+        without a pole (the unstructured one) are the sphere's, about the origin."""
+        if not (layout.gap_min < self.pipe_radius and layout.has_gel):
+            return GelSurface.empty()
+        return read_gel_surface(self.case_dir, time=time_dir, density=self.density,
+                                wedge_angle_deg=self.wedge_angle_deg, pole=getattr(layout, "pole", (0.0, 0.0)),
+                                facing=getattr(layout, "facing", 1.0))
+
     def _result(self, log, verdict: Verdict, model, reason, layout, t0, warm, attempts) -> FlowResult:
         mon: Monitors = verdict.window.monitors
         it = verdict.window.iterations
-        if layout.gap_min < self.pipe_radius and layout.has_gel:
-            surface = read_gel_surface(self.case_dir, time=it, density=self.density,
-                                       wedge_angle_deg=self.wedge_angle_deg)
-        else:
-            surface = GelSurface.empty()
+        surface = self._read_surface(layout, it)
         loads = flow_result(mon, cycle_mean=verdict.cycle_mean, wedge_angle_deg=self.wedge_angle_deg,
                             density=self.density)
-        gap, r_out = layout.gap_min, self.pipe_radius
-        a_gap = math.pi * (r_out**2 - (r_out - gap) ** 2)
         return FlowResult(
             **loads,
-            reynolds=loads["flow_rate_m3s"] / a_gap * 2 * gap * self.density / self.viscosity,
+            reynolds=self._gap_reynolds(loads["flow_rate_m3s"], layout),
             model=model,
             model_reason=reason,
             cells=layout.cells(),
@@ -887,6 +904,17 @@ class FluidSolver:
             execution_time_s=sum(float(a.get("execution_time_s", 0.0)) for a in attempts),
             solver_wall_s=sum(float(a.get("solver_wall_s", 0.0)) for a in attempts),
         )
+
+
+def _passage(layout, pipe_radius: float) -> tuple[float, float]:
+    """(the narrowest flow area, the gel's frontal area) over pi, m^2 (360 deg): for the sphere the annular gap
+    ``gap_min`` wide and the gel's disc; for a lining (a layout whose gel faces the axis from the wall, ``facing``
+    -1) the bore of radius ``gap_min`` and the annulus outside it. In units of pi, so that the sphere's estimates
+    keep their values to the last bit."""
+    gap, r_out = layout.gap_min, pipe_radius
+    if getattr(layout, "facing", 1.0) < 0:
+        return gap**2, r_out**2 - gap**2
+    return r_out**2 - (r_out - gap) ** 2, max(r_out - gap, 0.0) ** 2
 
 
 def _own_stop_passed(mon: Monitors, params: dict[str, Any], density: float, *, after: int) -> bool:
