@@ -44,8 +44,9 @@ def main(argv=None) -> int:
                 solver.solve(pH)
             except SolidError as exc:
                 folds = [lp.pH for lp in getattr(getattr(exc, "info", None), "limit_points", ())]
-                row.update(bore_fe_mm=None, relative_error=None, narrowest_mm=None, limit_pH=folds[0] if folds else None,
-                           solve_time_s=time.perf_counter() - start, note=str(exc).splitlines()[0][:160])
+                row.update(bore_fe_mm=None, relative_error=None, narrowest_mm=None,
+                           limit_pH=folds[0] if folds else None, solve_time_s=time.perf_counter() - start,
+                           note=str(exc).splitlines()[0][:160])
                 rows.append(row)
                 print(f"{level} pH {pH}: {row['note']}")
                 break
