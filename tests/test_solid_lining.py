@@ -60,7 +60,7 @@ def test_a_thin_lining_swells_as_a_flat_bonded_layer(pH):
 
 def test_the_mid_length_bore_equals_the_radial_reference(path):
     """The coarse lining's mid-length bore radius within 5e-4 of the 1D reference at each pH (measured: at most
-    1.7e-5, at pH 5.6)."""
+    1.7e-5, at pH 5.6; benchmarks/lining_reference.csv has every level and pH)."""
     for pH, bore in path.items():
         ref = lining_reference(MAT, pH, pipe_radius=PIPE, thickness=THICK)
         assert bore == pytest.approx(ref.bore_radius, rel=5e-4), pH
