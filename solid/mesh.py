@@ -17,10 +17,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from skfem import MeshTri1, MeshTri2
 
-__all__ = ["LEVELS", "ShellMesh", "lining_mesh", "shell_mesh"]
+__all__ = ["LEVELS", "ShellMesh", "lining_mesh", "shell_mesh", "surface_angle"]
 
 #: Mesh levels: angular divisions of the half circle for the shell (radial divisions follow from
 #: near-square log-polar cells), and refinements of the half disk for the core-less sphere.
@@ -49,10 +49,21 @@ class ShellMesh:
     facing: float = 1.0
 
     def surface_angle(self, x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
-        """The surface angle of points (x, r) and its gradient in (x, r), shape (2, ...)."""
-        dx, dy = x - self.pole[0], np.clip(self.facing * (r - self.pole[1]), 0.0, None)
-        d2 = dx**2 + dy**2
-        return np.arctan2(dy, dx), np.array([-dy, self.facing * dx]) / d2
+        """The surface angle of points (x, r) (``surface_angle`` about this mesh's pole) and its gradient in
+        (x, r), shape (2, ...)."""
+        dx, dy = x - self.pole[0], np.maximum(self.facing * (r - self.pole[1]), 0.0) + 0.0
+        gradient = np.array([-dy, self.facing * dx]) / (dx**2 + dy**2)
+        return surface_angle(x, r, pole=self.pole, facing=self.facing), gradient
+
+
+def surface_angle(x: ArrayLike, r: ArrayLike, *, pole: tuple[float, float] = (0.0, 0.0), facing: float = 1.0
+                  ) -> NDArray:
+    """The surface angle (rad) of points (x, r): atan2(facing (r - pole_r), x - pole_x), pi at the upstream end of
+    a wetted outline and 0 at its downstream end, in any unit of length the pole is given in. The one definition
+    the gel solver's loads and the fluid's gel faces share. A point on the pole's line (a lining's bonded corner)
+    has the angle pi or 0, never -pi."""
+    dy = np.maximum(facing * (np.asarray(r, dtype=float) - pole[1]), 0.0) + 0.0  # + 0.0: no -0.0 (-pi)
+    return np.arctan2(dy, np.asarray(x, dtype=float) - pole[0])
 
 
 def _log_polar_shell(inner: float, n_theta: int) -> tuple[NDArray, NDArray, NDArray]:

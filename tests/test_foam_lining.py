@@ -12,9 +12,10 @@ import pytest
 from cosim.errors import MeshError, SolverError
 from cosim.foam import FluidSolver, check_mesh, sphere_profile
 from cosim.foam.lining import LINING_FACING, lining_corners, lining_layout
-from cosim.foam.mesh import MESH_LEVELS, block_layout, surface_angle
+from cosim.foam.mesh import MESH_LEVELS, block_layout
 from cosim.foam.meshers import MESHERS, fluid_layout, outline_objection
 from cosim.foam.results import GelSurface
+from solid.mesh import surface_angle
 
 R, T, L = 1.7e-3, 0.3e-3, 6e-3  # pipe radius, lining thickness and length, m
 U, D = 6e-3, 15e-3  # pipe before / after x = 0, m

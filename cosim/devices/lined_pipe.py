@@ -226,9 +226,10 @@ def lining_outline(pipe_radius: float, thickness: float, length: float, n_face: 
 
 def surface_angle(profile: np.ndarray, pipe_radius: float) -> np.ndarray:
     """The surface angle of outline points about the wall's mid-length point (pi upstream, 0 downstream)."""
+    from solid.mesh import surface_angle as angle
+
     p = np.asarray(profile, dtype=float)
-    mid = 0.5 * (p[0, 0] + p[-1, 0])
-    return np.arctan2(np.clip(pipe_radius - p[:, 1], 0.0, None), p[:, 0] - mid)
+    return angle(p[:, 0], p[:, 1], pole=(0.5 * (p[0, 0] + p[-1, 0]), pipe_radius), facing=-1.0)
 
 
 def narrowest_radius(profile: np.ndarray) -> float:

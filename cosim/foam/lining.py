@@ -21,16 +21,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from solid.mesh import surface_angle
+
 from ..errors import MeshError
 from .mesh import (
     BlockLayout,
     MeshLevel,
-    _axial,
-    _check_blocks,
-    _two_sided,
+    axial_cells,
     axial_extension,
     block_layout,
-    surface_angle,
+    check_blocks,
+    two_sided_grading,
 )
 
 __all__ = ["LINING_FACING", "lining_corners", "lining_pole", "normalise_lining", "lining_layout"]
@@ -133,7 +134,7 @@ def lining_layout(outline: np.ndarray | None, *, pipe_radius: float, upstream: f
         "gel": ("wall", [(ix["W2"], ix["C2"]), (ix["C2"], ix["C1"]), (ix["C1"], ix["W1"])]),
         "axis": ("empty", [(ix["X0"], ix["A1"]), (ix["A1"], ix["A2"]), (ix["A2"], ix["X3"])]),
     }
-    _check_blocks(v, blocks, names)
+    check_blocks(v, blocks, names)
     return BlockLayout(v, blocks, edges, patches, gap_min=float(p[:, 1].min()), names=ix, mesher="lining",
                        reason="fluid_mesher = 'lining'", pole=lining_pole(p, R), facing=LINING_FACING)
 
@@ -142,11 +143,11 @@ def _lining_blocks(ix: dict[str, int], level: MeshLevel, inlet_length: float, ou
                    ext: tuple[tuple[int, float], ...]) -> list:
     """The five blocks (corners, cells, grading): radially n_cap cells below the bore corners' radius, graded
     to the bore, and n_gap across the end faces, refined at the wall and at the corners' radius; axially the
-    inlet / outlet counts graded towards the gel (``_axial``) and n_arc uniform cells along the bore."""
+    inlet / outlet counts graded towards the gel (``axial_cells``) and n_arc uniform cells along the bore."""
     L = level
-    g_gap = _two_sided(L.gap_grading)
-    n_in, g_in = _axial(L.n_inlet, 1.0 / L.axial_grading, inlet_length, ext[0], far_end="first")
-    n_out, g_out = _axial(L.n_outlet, L.axial_grading, outlet_length, ext[1], far_end="last")
+    g_gap = two_sided_grading(L.gap_grading)
+    n_in, g_in = axial_cells(L.n_inlet, 1.0 / L.axial_grading, inlet_length, ext[0], far_end="first")
+    n_out, g_out = axial_cells(L.n_outlet, L.axial_grading, outlet_length, ext[1], far_end="last")
     return [
         ((ix["X0"], ix["A1"], ix["C1"], ix["J0"]), (n_in, L.n_cap), [g_in, L.wall_grading]),
         ((ix["J0"], ix["C1"], ix["W1"], ix["T0"]), (n_in, L.n_gap), [g_in, g_gap]),

@@ -46,7 +46,9 @@ __all__ = [
     "SLAB_THICKNESS",
     "AXIAL_REFERENCE",
     "axial_extension",
-    "surface_angle",
+    "axial_cells",
+    "check_blocks",
+    "two_sided_grading",
 ]
 
 #: m, z extent of the slab a mesher builds in the (x, r) plane (only its z = 0 face survives the extrusion)
@@ -191,7 +193,7 @@ class BlockLayout:
     names: dict[str, int] = field(default_factory=dict)
     mesher: str = "blocks"  # the registry entry that made it (cosim.foam.meshers)
     reason: str = "fluid_mesher = 'blocks'"  # why that mesher was chosen
-    # the centre (x, r in m) and orientation of the gel's surface angle (``surface_angle``): the core centre
+    # the centre (x, r in m) and orientation of the gel's surface angle (``solid.mesh.surface_angle``): the core centre
     # and +1 for the sphere, the midpoint of the bonded corners on the wall and -1 for a lining
     pole: tuple[float, float] = (0.0, 0.0)
     facing: float = 1.0
@@ -219,17 +221,8 @@ class BlockLayout:
         return ["blockMesh > log.blockMesh 2>&1"]
 
 
-def surface_angle(x: np.ndarray, r: np.ndarray, *, pole: tuple[float, float] = (0.0, 0.0),
-                  facing: float = 1.0) -> np.ndarray:
-    """The gel's surface angle (rad) of points (x, r) in m: atan2(facing (r - pole_r), x - pole_x), pi at the
-    upstream end of an outline and 0 at its downstream end. The gel solver's angle (solid.mesh.ShellMesh.surface_angle),
-    so that loads tabulated against it reach the gel where the flow put them. A point on the pole's line
-    (r = pole_r, as a lining's bonded corners) has the angle pi or 0, never -pi."""
-    dy = np.maximum(facing * (np.asarray(r, dtype=float) - pole[1]), 0.0) + 0.0  # + 0.0: no -0.0 (-pi)
-    return np.arctan2(dy, np.asarray(x, dtype=float) - pole[0])
-
-
-def _two_sided(g: float) -> list[list[float]]:
+def two_sided_grading(g: float) -> list[list[float]]:
+    """blockMesh's grading of an edge refined at both ends: middle/end cell size ``g`` over its two halves."""
     return [[0.5, 0.5, g], [0.5, 0.5, 1.0 / g]]
 
 
@@ -256,7 +249,7 @@ def axial_extension(level: MeshLevel, *, pipe_radius: float, upstream: float, do
     return tuple(out)
 
 
-def _axial(n: int, grading: float, length: float, ext: tuple[int, float], far_end: str) -> tuple[int, object]:
+def axial_cells(n: int, grading: float, length: float, ext: tuple[int, float], far_end: str) -> tuple[int, object]:
     """Cell count and blockMesh grading of an inlet or outlet block ``length`` m long: the level's ``n`` cells
     graded ``grading`` (last/first) over the block, or, extended by ``ext`` (``axial_extension``), those cells over
     all but the extension and the extension's uniform cells at the ``far_end`` ("first" or "last")."""
@@ -338,9 +331,9 @@ def _block_layout(
     v = np.array(coords, dtype=float)
     ix = {n: i for i, n in enumerate(names)}
     L = level
-    g_gap = _two_sided(L.gap_grading)
-    n_in, g_in = _axial(L.n_inlet, 1.0 / L.axial_grading, xa1 + U, ext[0], far_end="first")
-    n_out, g_out = _axial(L.n_outlet, L.axial_grading, D - xa2, ext[1], far_end="last")
+    g_gap = two_sided_grading(L.gap_grading)
+    n_in, g_in = axial_cells(L.n_inlet, 1.0 / L.axial_grading, xa1 + U, ext[0], far_end="first")
+    n_out, g_out = axial_cells(L.n_outlet, L.axial_grading, D - xa2, ext[1], far_end="last")
     blocks = [
         (
             (ix["X0"], ix["A1"], ix["W1"], ix["T0"]),
@@ -367,13 +360,13 @@ def _block_layout(
             [(ix["X0"], ix["A1"]), (ix["A1"], ix["P1"]), (ix["P2"], ix["A2"]), (ix["A2"], ix["X3"])],
         ),
     }
-    _check_blocks(v, blocks, names)
+    check_blocks(v, blocks, names)
     # smallest distance from the gel points to the wall
     gap_min = float(R - p[:, 1].max())
     return BlockLayout(v, blocks, edges, patches, gap_min=gap_min, names=ix)
 
 
-def _check_blocks(v: np.ndarray, blocks: list, names: list[str]) -> None:
+def check_blocks(v: np.ndarray, blocks: list, names: list[str]) -> None:
     """MeshError for a block blockMesh would refuse with inward-pointing faces: its corner quadrilateral has
     a non-positive area, or one of its side faces points towards the block centre (the pyramid on that face
     has a negative volume). A gel shape the layout cannot follow, e.g. one displaced so far along the axis

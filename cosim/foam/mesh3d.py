@@ -68,7 +68,7 @@ def fluid_volume(profile: np.ndarray, *, pipe_radius: float, upstream: float, do
 
 def _grading(spec, n: int) -> tuple[str, float]:
     """gmsh's transfinite law for a blockMesh grading over ``n`` cells: an expansion ratio (last / first cell)
-    becomes a progression, the two-sided grading (cosim.foam.mesh._two_sided: middle / end ratio g) a bump."""
+    becomes a progression, the two-sided grading (cosim.foam.mesh.two_sided_grading: middle / end ratio g) a bump."""
     if isinstance(spec, list | tuple):
         g = float(spec[0][2])
         if len(spec) != 2 or not math.isclose(float(spec[1][2]), 1.0 / g):  # an extended axial block

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from solid.mesh import surface_angle
+
 from ..errors import SolverError
 from ..hydraulics import full_pipe_factor
-from .mesh import surface_angle
 from .polymesh import patch_geometry
 
 __all__ = [
@@ -242,7 +243,7 @@ class GelSurface:
     """Fluid load on the gel per patch face, sorted by increasing surface angle theta.
 
     x, r: face centres (m, r corrected from the wedge chord to the axisymmetric radius); theta: the gel's
-    surface angle (rad, in [0, pi], cosim.foam.mesh.surface_angle): the polar angle about the origin from +x for
+    surface angle (rad, in [0, pi], solid.mesh.surface_angle): the polar angle about the origin from +x for
     the sphere, about the bonded corners' midpoint on the wall (facing the axis) for a lining; pressure_pa: static
     gauge pressure (Pa); shear_pa: tangential traction of the fluid on the gel (Pa), positive from the upstream
     end of the outline towards the downstream end; area_m2: face areas of the full 360-degree surface; normal:
