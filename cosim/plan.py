@@ -198,8 +198,7 @@ def make_plan(scene: Scene) -> Plan:
     stages = []
     for i, pH in enumerate(scene.stages.pH):
         reasons: list[str] = []
-        radius, gap_mm = device.estimate(stage_stretches[i] / lambda0 if eff.swelling else 1.0)
-        radius, gap_mm = radius * 1e3, gap_mm * 1e3
+        radius, gap_mm = (1e3 * v for v in device.estimate(stage_stretches[i] / lambda0 if eff.swelling else 1.0))
         if eff.swelling:
             reasons.append(f"swelling: gel solver, pH {scene.gel.reference_pH:g} -> {pH:g}")
         else:
@@ -217,10 +216,7 @@ def make_plan(scene: Scene) -> Plan:
                                           viscosity=fl.viscosity_pa_s, regime=fl.regime)
             reasons.append(f"flow model {model}: {why}")
             reasons.extend(regime_reason(fl.regime, fl.average_tolerance))
-            reasons.append(model_error_reason(model, fl.regime, fl.inlet_turbulence_intensity)
-                           if device.kind == "coated-sphere" else
-                           f"model error: measured on the coated sphere (docs/model_reference.md), not for the "
-                           f"{device.kind}; its results carry no model band")
+            reasons.append(_model_error(device, model, fl))
             reasons.append(_mesher_reason(scene, device, radius, gap_mm))
             fsi = eff.fsi
             if eff.swelling:
@@ -228,16 +224,7 @@ def make_plan(scene: Scene) -> Plan:
                 stretch = stage_stretches[i]
                 shear_modulus = scene.gel.Nv * scene.gel.kT_over_v_pa / stretch
                 strain = dp / shear_modulus
-            if fsi == "auto":
-                if strain is None:
-                    fsi = "none"
-                    reasons.append("fsi auto -> none: the gel is rigid without swelling")
-                else:
-                    lo, hi = FSI_STRAIN_LEVELS
-                    fsi = "none" if strain < lo else ("one-way" if strain < hi else "two-way")
-                    reasons.append(f"fsi auto -> {fsi}: load/stiffness dp/G ~ {strain:.3g} (levels {lo:g}, {hi:g})")
-            else:
-                reasons.append(f"fsi {fsi} (set by the scene)")
+            fsi = _fsi_mode(fsi, strain, reasons)
             if fsi != "none":
                 reasons.append(_transfer_reason(eff.pressure_reference))
                 if scene.gel.core == "none":
@@ -272,6 +259,28 @@ def make_plan(scene: Scene) -> Plan:
             )
         )
     return Plan(scene_name=scene.name, stages=tuple(stages))
+
+
+def _fsi_mode(fsi: str, strain: float | None, reasons: list[str]) -> str:
+    """The stage's FSI mode: the scene's, or for "auto" the one the load/stiffness ratio dp/G calls for."""
+    if fsi != "auto":
+        reasons.append(f"fsi {fsi} (set by the scene)")
+        return fsi
+    if strain is None:
+        reasons.append("fsi auto -> none: the gel is rigid without swelling")
+        return "none"
+    lo, hi = FSI_STRAIN_LEVELS
+    mode = "none" if strain < lo else ("one-way" if strain < hi else "two-way")
+    reasons.append(f"fsi auto -> {mode}: load/stiffness dp/G ~ {strain:.3g} (levels {lo:g}, {hi:g})")
+    return mode
+
+
+def _model_error(device: Device, model: str, fl) -> str:
+    """The stage's model-error line: the study's band for the coated sphere, on which it was measured."""
+    if device.kind != "coated-sphere":
+        return (f"model error: measured on the coated sphere (docs/model_reference.md), not for the {device.kind}; "
+                "its results carry no model band")
+    return model_error_reason(model, fl.regime, fl.inlet_turbulence_intensity)
 
 
 def model_error_reason(model: str, regime: str, intensity: float | None = None) -> str:

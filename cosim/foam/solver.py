@@ -130,6 +130,32 @@ class FlowResult:
         return d
 
 
+def _check_arguments(*, level: str, inlet: str, model: str, mesh_motion: str, fluid_mesher: str, transient: bool,
+                     inlet_turbulence_intensity: float, inlet_viscosity_ratio: float | None,
+                     wedge_angle_deg: float) -> None:
+    """SolverError naming the first of FluidSolver's arguments it cannot take."""
+    if level not in MESH_LEVELS:
+        raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
+    for (name, choice), value in zip(_CHOICES, (inlet, model, mesh_motion), strict=True):
+        if value not in options(choice):
+            raise SolverError(f"unknown {name} {value!r}; use one of {', '.join(options(choice))}")
+    # the registry, not cosim.choices.FluidMesherName: a device's own mesher (the lining's), which a scene chooses
+    # through its device and not through mesh.fluid_mesher, is a solver's choice too
+    if fluid_mesher not in MESHERS:
+        raise SolverError(f"unknown fluid_mesher {fluid_mesher!r}; use one of {', '.join(MESHERS)}")
+    if fluid_mesher == "lining" and mesh_motion != "regenerate":
+        raise SolverError(f"fluid_mesher 'lining' runs with mesh_motion 'regenerate' only, not {mesh_motion!r}: "
+                          "the moved meshes (moveMesh, live) follow a gel outline from pole to pole on the axis")
+    if model in LES_MODELS and not transient:
+        raise SolverError(f"flow model {model!r} is LES: it needs the time-averaged regime (cosim.foam.averaged)")
+    if not 0 < inlet_turbulence_intensity < 1:
+        raise SolverError(f"inlet turbulence intensity must be in (0, 1), got {inlet_turbulence_intensity!r}")
+    if inlet_viscosity_ratio is not None and not inlet_viscosity_ratio > 0:
+        raise SolverError(f"inlet viscosity ratio must be > 0 (or None), got {inlet_viscosity_ratio!r}")
+    if not 0 < wedge_angle_deg <= 10:
+        raise SolverError(f"wedge angle must be in (0, 10] degrees, got {wedge_angle_deg!r}")
+
+
 class FluidSolver:
     """Steady incompressible flow in the pipe around the gel on an axisymmetric OpenFOAM wedge.
 
@@ -187,26 +213,9 @@ class FluidSolver:
         status: Callable[[str], None] | None = None,
         detail: Callable[[str], None] | None = None,
     ):
-        if level not in MESH_LEVELS:
-            raise SolverError(f"unknown mesh level {level!r}; use one of {', '.join(MESH_LEVELS)}")
-        for (name, choice), value in zip(_CHOICES, (inlet, model, mesh_motion), strict=True):
-            if value not in options(choice):
-                raise SolverError(f"unknown {name} {value!r}; use one of {', '.join(options(choice))}")
-        # the registry, not cosim.choices.FluidMesherName: a mesher of a device the scenes do not offer yet
-        # (the lining) is a solver's choice too
-        if fluid_mesher not in MESHERS:
-            raise SolverError(f"unknown fluid_mesher {fluid_mesher!r}; use one of {', '.join(MESHERS)}")
-        if fluid_mesher == "lining" and mesh_motion != "regenerate":
-            raise SolverError(f"fluid_mesher 'lining' runs with mesh_motion 'regenerate' only, not {mesh_motion!r}: "
-                              "the moved meshes (moveMesh, live) follow a gel outline from pole to pole on the axis")
-        if model in LES_MODELS and not self.transient:
-            raise SolverError(f"flow model {model!r} is LES: it needs the time-averaged regime (cosim.foam.averaged)")
-        if not 0 < inlet_turbulence_intensity < 1:
-            raise SolverError(f"inlet turbulence intensity must be in (0, 1), got {inlet_turbulence_intensity!r}")
-        if inlet_viscosity_ratio is not None and not inlet_viscosity_ratio > 0:
-            raise SolverError(f"inlet viscosity ratio must be > 0 (or None), got {inlet_viscosity_ratio!r}")
-        if not 0 < wedge_angle_deg <= 10:
-            raise SolverError(f"wedge angle must be in (0, 10] degrees, got {wedge_angle_deg!r}")
+        _check_arguments(level=level, inlet=inlet, model=model, mesh_motion=mesh_motion, fluid_mesher=fluid_mesher,
+                         transient=self.transient, inlet_turbulence_intensity=inlet_turbulence_intensity,
+                         inlet_viscosity_ratio=inlet_viscosity_ratio, wedge_angle_deg=wedge_angle_deg)
         self.case_dir = Path(case_dir)
         self.pipe_radius = float(pipe_radius)
         self.upstream = float(upstream)
