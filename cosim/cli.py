@@ -388,6 +388,9 @@ def _cmd_accuracy(args) -> int:
     from .casedir import write_csv
 
     if args.budget:
+        if _scene_with_overrides(args).geometry.device != "coated-sphere":
+            raise SceneError("--budget", "the committed error budget was measured on the coated sphere; for "
+                                         "another device run its accuracy study (cosim accuracy SCENE)")
         return _print_budget()
     scene = _scene_with_overrides(args)
     if not scene.effects.flow:

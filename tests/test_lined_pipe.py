@@ -166,3 +166,10 @@ def test_the_lined_pipe_runs_a_coupled_stage_with_openfoam(tmp_path):
     assert 0 < st["flow_rate_fsi_m3s"] < bound and 0 < st["flow_rate_no_fsi_m3s"] < bound
     assert abs(st["radius_fsi_mm"] - st["radius_no_fsi_mm"]) < 0.01 * st["radius_no_fsi_mm"]
     assert (out / "figures" / "effective_radius.png").is_file() and (out / "gel_stages.pvd").is_file()
+
+
+def test_the_committed_error_budget_is_not_offered_for_the_lined_pipe(capsys):
+    """The committed budget was measured on the coated sphere: asked for a lined pipe, one line naming the option."""
+    assert main(["accuracy", "lined-pipe", "--budget"]) == 2
+    err = capsys.readouterr().err
+    assert "--budget" in err and "coated sphere" in err and len(err.strip().splitlines()) == 1
