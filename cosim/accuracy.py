@@ -21,7 +21,7 @@ from typing import Any
 
 from .bridge import gel_solver
 from .budget import OUTPUTS, richardson
-from .foam.mesh import MESH_LEVELS
+from .devices import device_of
 from .ownership import claim
 from .progress import Reporter
 from .runner import run_scene
@@ -98,7 +98,7 @@ def _run_cases(base: Scene, out: Path, *, stages, levels, reference_level, toler
         dofs = gel_solver(scene, contact=False).dofs  # the case scene's gel level is sl
         row = {
             "study": study, "stage": st, "pH": pH, "fluid_level": fl, "solid_level": sl, "tolerance": tol,
-            "fluid_cells": MESH_LEVELS[fl].cells(), "gel_dofs": dofs,
+            "fluid_cells": device_of(scene).fluid_cells(fl), "gel_dofs": dofs,
             "wall_time_s": r.get("wall_time_s", wall), "coupling_iterations": r.get("coupling_iterations"),
             "fluid_iterations": r.get("fluid_iterations"), "converged": r.get("converged"),
             "error": None if outcome.error is None else str(outcome.error).splitlines()[0],
@@ -118,7 +118,7 @@ def _add_errors(rows: list[dict], levels: list[str]) -> None:
         finest = both.get(levels[-1])
         ext: dict[str, tuple[float | None, float | None]] = {}
         if len(levels) >= 3 and all(lv in both for lv in levels[-3:]):
-            h = [1.0 / math.sqrt(MESH_LEVELS[lv].cells()) for lv in levels[-3:]]
+            h = [1.0 / math.sqrt(both[lv]["fluid_cells"]) for lv in levels[-3:]]
             for k in OUTPUTS:
                 vals = [both[lv].get(k) for lv in levels[-3:]]
                 ext[k] = richardson(vals, h) if all(v is not None for v in vals) else (None, None)

@@ -68,6 +68,10 @@ class Device(Protocol):
         """The stretch the results report beside the size (the sphere's equatorial hoop stretch), or None."""
         ...
 
+    def fluid_cells(self, level: str) -> int:
+        """The fluid mesh's cell count at a mesh level (every shape of a level has the same cells)."""
+        ...
+
     def fluid_mesher(self, chosen: str) -> str:
         """The fluid mesher (cosim.foam.meshers) for the scene's ``mesh.fluid_mesher`` choice."""
         ...

@@ -125,6 +125,12 @@ class CoatedSphere:
     def gel_stretch(self, gel: GelShellSolver) -> float | None:
         return float(gel.outer_radius_hoop_stretch())
 
+    def fluid_cells(self, level: str) -> int:
+        """The fluid mesh's cell count at a mesh level (the block layout's, at the reference pipe lengths)."""
+        from ..foam.mesh import MESH_LEVELS
+
+        return MESH_LEVELS[level].cells()
+
     def fluid_mesher(self, chosen: str) -> str:
         return chosen
 

@@ -161,6 +161,16 @@ class LinedPipe:
         return GelShellSolver.lining(material, pipe_radius=self.pipe_radius, thickness=self.thickness,
                                      length=self.length, reference_pH=reference_pH, level=level)
 
+    def fluid_cells(self, level: str) -> int:
+        """The fluid mesh's cell count at a mesh level (the lining's block layout, at the reference pipe lengths:
+        every shape of a level has the same cells)."""
+        from ..foam.lining import lining_layout
+        from ..foam.mesh import AXIAL_REFERENCE, MESH_LEVELS
+
+        up, down = AXIAL_REFERENCE
+        return lining_layout(self.rigid_profile(), pipe_radius=self.pipe_radius, upstream=up, downstream=down,
+                             level=MESH_LEVELS[level]).cells()
+
     def fluid_mesher(self, chosen: str) -> str:
         return FLUID_MESHER
 
