@@ -210,16 +210,18 @@ def _cmd_swell(args) -> int:
 
 
 def _swell_lining(scene, args) -> int:
-    """``cosim swell`` of a lined pipe: its bore radius at mid-length and its narrowest bore against pH (the gel
-    solver continued through the pHs in their order, no flow)."""
+    """``cosim swell`` of a lined pipe: its bore radius at mid-length and its narrowest bore against pH, measured
+    as the stages' results measure them (the gel solver continued through the pHs in their order, no flow)."""
     from .bridge import gel_solver
+    from .devices import device_of
 
-    gel = gel_solver(scene, contact=False)
+    gel, device = gel_solver(scene, contact=False), device_of(scene)
     rows = []
     for pH in args.ph:
         gel.solve(pH)
-        rows.append({"pH": pH, "bore_radius_mm": gel.bore_radius() * 1e3,
-                     "narrowest_bore_mm": gel.narrowest_radius() * 1e3})
+        pts = gel.surface_points()
+        rows.append({"pH": pH, "bore_radius_mm": device.mid_bore(pts) * 1e3,
+                     "narrowest_bore_mm": device.size(pts) * 1e3})
     if args.json:
         print(json.dumps(rows, indent=2))
     else:

@@ -19,7 +19,7 @@ from solid import GelConvergenceError
 from . import casedir
 from .bridge import FluidFactory, gel_solver
 from .coupling import make_accelerator
-from .devices import device_of
+from .devices import device_of, figure_words
 from .errors import CosimError
 from .hydraulics import CLOSURE_GAP_FRACTION
 from .plan import make_plan
@@ -106,7 +106,7 @@ def closure_summary(scene: Scene, results: Sequence[StageResult], state: Any, re
     info["first_closed_stage_pH"] = closed[0] if closed else None
     try:
         info["pH_no_fsi"] = closure_no_fsi(scene, state, results[-1].pH)
-        words = type(device).FIGURE_WORDS
+        words = figure_words(scene.geometry.device)
         info["method_no_fsi"] = f"bisection on pH with the gel solver alone (no contact) for {words['closes']}"
         if info["pH_no_fsi"] is None:  # a stiff or salty gel may never reach the wall
             info["method_no_fsi"] += f"; {words['stays_open']} up to pH 14"

@@ -19,12 +19,12 @@ from scipy.integrate import solve_bvp
 
 from .material import GelMaterial, free_swelling_stretch
 
-__all__ = ["CoreShellSolution", "LiningSolution", "core_shell_reference", "lining_reference"]
+__all__ = ["RadialSolution", "CoreShellSolution", "LiningSolution", "core_shell_reference", "lining_reference"]
 
 
 @dataclass(frozen=True)
-class CoreShellSolution:
-    """Radial profile of the bonded shell: R, r in m, stresses in Pa, stretches from the dry state."""
+class RadialSolution:
+    """Radial profile of a bonded gel: R, r in m, stresses in Pa, stretches from the dry state."""
 
     R: NDArray
     r: NDArray
@@ -35,23 +35,66 @@ class CoreShellSolution:
     pH: float
     pressure_pa: float
 
+
+@dataclass(frozen=True)
+class CoreShellSolution(RadialSolution):
+    """The shell bonded to a core."""
+
     @property
     def outer_radius(self) -> float:
         """Current outer radius r(B) in m."""
         return float(self.r[-1])
 
 
-def _stresses(material: GelMaterial, lam0: float, pH: float, R, r, dr):
-    """sigma_r, sigma_t and the partial derivatives of sigma_r in L_r, L_t (units kT/v)."""
+@dataclass(frozen=True)
+class LiningSolution(RadialSolution):
+    """A long lining bonded to the pipe wall, far from its ends (its axial stretch held at lambda0)."""
+
+    @property
+    def bore_radius(self) -> float:
+        """Current bore radius r(A) in m."""
+        return float(self.r[0])
+
+
+def _stresses(material: GelMaterial, lam0: float, pH: float, R, r, dr, axial: float | None = None):
+    """sigma_r, sigma_t and the partial derivatives of sigma_r in L_r, L_t (units kT/v). The third stretch is the
+    hoop one again for a sphere (``axial`` None: J = L_r L_t^2), the held ``axial`` one for a long cylinder
+    (J = axial L_r L_t)."""
     nv = material.Nv
     Lr, Lt = lam0 * dr, lam0 * r / R
-    J = Lr * Lt**2
+    Lz, dLz = (Lt, 1.0) if axial is None else (axial, 0.0)
+    J = Lr * Lt * Lz
     h, dh, _ = material.osmotic(J, pH)
     s_r = nv * (Lr**2 - 1.0) / J + h
     s_t = nv * (Lt**2 - 1.0) / J + h
-    ds_dLr = 2.0 * nv * Lr / J - nv * (Lr**2 - 1.0) * Lt**2 / J**2 + dh * Lt**2
-    ds_dLt = (-nv * (Lr**2 - 1.0) / J**2 + dh) * 2.0 * Lr * Lt
+    ds_dJ = -nv * (Lr**2 - 1.0) / J**2 + dh
+    ds_dLr = 2.0 * nv * Lr / J + ds_dJ * Lt * Lz
+    ds_dLt = ds_dJ * Lr * (Lz + Lt * dLz)
     return s_r, s_t, ds_dLr, ds_dLt, Lr, Lt
+
+
+def _equilibrium(material: GelMaterial, lam0: float, pH: float, axial: float | None):
+    """The first-order system (r, r') of d sigma_r / dr + k (sigma_r - sigma_t) / r = 0 in the reference radius R,
+    k = 2 for a sphere, 1 for a cylinder (``axial`` as in ``_stresses``)."""
+    hoops = 2.0 if axial is None else 1.0
+
+    def rhs(R, y):
+        r, dr = y
+        s_r, s_t, ds_dLr, ds_dLt, _, _ = _stresses(material, lam0, pH, R, r, dr, axial)
+        d2r = (-hoops * (s_r - s_t) * dr / r - ds_dLt * lam0 * (dr / R - r / R**2)) / (ds_dLr * lam0)
+        return np.vstack([dr, d2r])
+
+    return rhs
+
+
+def _solution(cls, material: GelMaterial, lam0: float, pH: float, sol, *, length: float, pressure_pa: float,
+              axial: float | None = None):
+    """The solve_bvp solution (dimensionless, in units of ``length``) as a RadialSolution subclass ``cls``."""
+    Rn, (r, dr) = sol.x, sol.y
+    s_r, s_t, _, _, Lr, Lt = _stresses(material, lam0, pH, Rn, r, dr, axial)
+    kv = material.kT_over_v_pa
+    return cls(R=Rn * length, r=r * length, sigma_r_pa=s_r * kv, sigma_t_pa=s_t * kv, stretch_r=Lr, stretch_t=Lt,
+               pH=float(pH), pressure_pa=float(pressure_pa))
 
 
 def core_shell_reference(
@@ -71,12 +114,6 @@ def core_shell_reference(
     a = core_radius / gel_radius
     p = pressure_pa / material.kT_over_v_pa
 
-    def rhs(R, y):
-        r, dr = y
-        s_r, s_t, ds_dLr, ds_dLt, _, _ = _stresses(material, lam0, pH, R, r, dr)
-        d2r = (-2.0 * (s_r - s_t) * dr / r - ds_dLt * lam0 * (dr / R - r / R**2)) / (ds_dLr * lam0)
-        return np.vstack([dr, d2r])
-
     def bc(ya, yb):
         s_r = _stresses(material, lam0, pH, np.array([1.0]), yb[:1], yb[1:])[0]
         return np.array([ya[0] - a, s_r[0] + p])
@@ -85,55 +122,10 @@ def core_shell_reference(
     R = a + (1.0 - a) * np.linspace(0.0, 1.0, 41) ** 1.5
     r0 = np.cbrt(a**3 + k**3 * (R**3 - a**3))
     guess = np.vstack([r0, np.gradient(r0, R)])
-    sol = solve_bvp(rhs, bc, R, guess, tol=tol, bc_tol=tol, max_nodes=200000)
+    sol = solve_bvp(_equilibrium(material, lam0, pH, None), bc, R, guess, tol=tol, bc_tol=tol, max_nodes=200000)
     if not sol.success:
         raise RuntimeError(f"core-shell reference at pH {pH}: solve_bvp failed ({sol.message})")
-    Rn, (r, dr) = sol.x, sol.y
-    s_r, s_t, _, _, Lr, Lt = _stresses(material, lam0, pH, Rn, r, dr)
-    kv = material.kT_over_v_pa
-    return CoreShellSolution(
-        R=Rn * gel_radius,
-        r=r * gel_radius,
-        sigma_r_pa=s_r * kv,
-        sigma_t_pa=s_t * kv,
-        stretch_r=Lr,
-        stretch_t=Lt,
-        pH=float(pH),
-        pressure_pa=float(pressure_pa),
-    )
-
-
-@dataclass(frozen=True)
-class LiningSolution:
-    """Radial profile of a long lining bonded to the pipe wall, far from its ends: R, r in m, stresses in Pa,
-    stretches from the dry state (the axial one is lambda0: the bond holds the reference length)."""
-
-    R: NDArray
-    r: NDArray
-    sigma_r_pa: NDArray
-    sigma_t_pa: NDArray
-    stretch_r: NDArray
-    stretch_t: NDArray
-    pH: float
-    pressure_pa: float
-
-    @property
-    def bore_radius(self) -> float:
-        """Current bore radius r(A) in m."""
-        return float(self.r[0])
-
-
-def _lining_stresses(material: GelMaterial, lam0: float, pH: float, R, r, dr):
-    """sigma_r, sigma_t and the partial derivatives of sigma_r in L_r, L_t (units kT/v), axial stretch lam0."""
-    nv = material.Nv
-    Lr, Lt = lam0 * dr, lam0 * r / R
-    J = lam0 * Lr * Lt
-    h, dh, _ = material.osmotic(J, pH)
-    s_r = nv * (Lr**2 - 1.0) / J + h
-    s_t = nv * (Lt**2 - 1.0) / J + h
-    ds_dLr = 2.0 * nv * Lr / J + (-nv * (Lr**2 - 1.0) / J**2 + dh) * lam0 * Lt
-    ds_dLt = (-nv * (Lr**2 - 1.0) / J**2 + dh) * lam0 * Lr
-    return s_r, s_t, ds_dLr, ds_dLt, Lr, Lt
+    return _solution(CoreShellSolution, material, lam0, pH, sol, length=gel_radius, pressure_pa=pressure_pa)
 
 
 def lining_reference(
@@ -161,15 +153,11 @@ def lining_reference(
     a = 1.0 - thickness / pipe_radius
     p = pressure_pa / material.kT_over_v_pa
 
-    def rhs(R, y, q):
-        r, dr = y
-        s_r, s_t, ds_dLr, ds_dLt, _, _ = _lining_stresses(material, lam0, q, R, r, dr)
-        d2r = (-(s_r - s_t) * dr / r - ds_dLt * lam0 * (dr / R - r / R**2)) / (ds_dLr * lam0)
-        return np.vstack([dr, d2r])
-
-    def bc(ya, yb, q):
-        s_r = _lining_stresses(material, lam0, q, np.array([a]), ya[:1], ya[1:])[0]
-        return np.array([yb[0] - 1.0, s_r[0] + p])
+    def bc(q):
+        def residual(ya, yb):
+            s_r = _stresses(material, lam0, q, np.array([a]), ya[:1], ya[1:], lam0)[0]
+            return np.array([yb[0] - 1.0, s_r[0] + p])
+        return residual
 
     # continued in pH from the stress-free reference state (r = R), each solution the next one's guess: the
     # lining's bore narrows fast with swelling, and no closed-form guess holds at high pH
@@ -177,21 +165,9 @@ def lining_reference(
     y = np.vstack([x, np.ones_like(x)])
     steps = max(1, int(np.ceil(abs(pH - reference_pH) / 0.1)))
     for q in np.linspace(reference_pH, pH, steps + 1)[1:]:
-        sol = solve_bvp(lambda R, y_, q=q: rhs(R, y_, q), lambda ya, yb, q=q: bc(ya, yb, q), x, y, tol=tol,
-                        bc_tol=tol, max_nodes=200000)
+        sol = solve_bvp(_equilibrium(material, lam0, q, lam0), bc(q), x, y, tol=tol, bc_tol=tol, max_nodes=200000)
         if not sol.success:
             raise RuntimeError(f"lining reference at pH {q:.3f}: solve_bvp failed ({sol.message})")
         x, y = sol.x, sol.y
-    Rn, (r, dr) = sol.x, sol.y
-    s_r, s_t, _, _, Lr, Lt = _lining_stresses(material, lam0, pH, Rn, r, dr)
-    kv = material.kT_over_v_pa
-    return LiningSolution(
-        R=Rn * pipe_radius,
-        r=r * pipe_radius,
-        sigma_r_pa=s_r * kv,
-        sigma_t_pa=s_t * kv,
-        stretch_r=Lr,
-        stretch_t=Lt,
-        pH=float(pH),
-        pressure_pa=float(pressure_pa),
-    )
+    return _solution(LiningSolution, material, lam0, pH, sol, length=pipe_radius, pressure_pa=pressure_pa,
+                     axial=lam0)

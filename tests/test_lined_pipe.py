@@ -9,16 +9,15 @@ from __future__ import annotations
 
 import json
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from fake_fluids import UniformFluid
 
 from cosim.cli import main
 from cosim.devices import LinedPipe, device_of
 from cosim.devices.lined_pipe import lining_outline, surface_angle
 from cosim.errors import SceneError
-from cosim.participants import StatelessFlowDriver
 from cosim.runner import run_scene
 from cosim.scene import parse_scene
 from solid import GelMaterial
@@ -107,18 +106,10 @@ def test_a_programme_of_the_lined_pipe_is_refused_by_name(tmp_path, capsys):
     assert "geometry.device" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
-class _UniformFluid(StatelessFlowDriver):
-    """A converged flow with a uniform gauge pressure ``p`` (Pa) on the gel's wetted surface and no shear."""
+class _UniformFluid(UniformFluid):
+    """A uniform gauge pressure of 20 kPa on the gel's wetted surface, no shear, no drag."""
 
-    p = 20e3
-
-    def solve(self, profile, warm_start=True, *, tolerance=None):
-        theta = np.linspace(0.0, np.pi, 50)
-        surface = {"theta": theta, "pressure_pa": np.full(50, self.p), "shear_pa": np.zeros(50),
-                   "area_m2": np.ones(50), "x": np.zeros(50), "r": np.zeros(50)}
-        return SimpleNamespace(converged=True, flow_rate_m3s=1e-5, max_velocity_ms=2.0, drag_n=0.0, iterations=10,
-                               wall_time_s=0.0, surface=surface, log="fake", settings="default", tolerance=None,
-                               mesh="fake", attempts=[])
+    p, drag_n = 20e3, 0.0
 
 
 @pytest.mark.parametrize("transfer", ["outlet", "drained"])

@@ -9,12 +9,11 @@ acts) or squeezes it off (outlet: 2000 Pa of compression), and an open valve's s
 from __future__ import annotations
 
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from fake_fluids import UniformFluid
 
-from cosim.participants import StatelessFlowDriver
 from cosim.runner import run_scene
 from cosim.scene import parse_scene
 
@@ -25,25 +24,11 @@ def _scene(name: str, pH: list[float], **sections) -> dict:
     return {"name": name, "mesh": {"level": "coarse"}, "stages": {"pH": pH}, **sections}
 
 
-class _UniformFluid(StatelessFlowDriver):
-    """A converged fluid solve with a uniform gauge pressure ``p`` on the gel (Pa)."""
-
-    p = 0.0
-
-    def solve(self, profile, warm_start=True, *, tolerance=None):
-        theta = np.linspace(0.0, np.pi, 50)
-        surface = {"theta": theta, "pressure_pa": np.full(50, self.p), "shear_pa": np.zeros(50),
-                   "area_m2": np.ones(50), "x": np.zeros(50), "r": np.zeros(50)}
-        return SimpleNamespace(converged=True, flow_rate_m3s=1e-5, max_velocity_ms=2.0, drag_n=1e-3, iterations=10,
-                               wall_time_s=0.0, surface=surface, log="fake", settings="default", tolerance=None,
-                               mesh="fake", attempts=[])
-
-
-class _Pressing(_UniformFluid):
+class _Pressing(UniformFluid):
     p = 2000.0
 
 
-class _Sucking(_UniformFluid):
+class _Sucking(UniformFluid):
     p = -3000.0
 
 
@@ -99,7 +84,7 @@ def test_a_gel_without_equilibrium_under_the_flow_is_no_steady_state_not_an_erro
     limit point (an inflating shell). The stage ends in physics: closed (on the wall, held by the closed
     valve's load) or no steady state, never a solver error, and the evidence names the limit point."""
 
-    class _Strong(_UniformFluid):
+    class _Strong(UniformFluid):
         p = -20000.0
 
     out = tmp_path / "soft"
@@ -131,7 +116,7 @@ def test_with_a_load_free_flow_the_coupled_closure_is_the_gel_alones(tmp_path):
     """A flow that puts no load on the gel: the coupled valve closes where the unloaded gel's gap falls below
     the stages' closure gap, so the coupled search must bracket the gel-alone bisection for that gap
     (closure_no_fsi, to 1e-3), below the pH where it touches the wall."""
-    closure, probes = _closure_run(tmp_path, "null", _UniformFluid, pressure_reference="drained")
+    closure, probes = _closure_run(tmp_path, "null", UniformFluid, pressure_reference="drained")
     lo, hi = closure["pH_fsi_bracket"]
     assert hi - lo <= 0.01 + 1e-9
     assert lo - 1e-3 <= closure["pH_no_fsi_blocked"] <= hi + 1e-3
@@ -146,7 +131,7 @@ def test_suction_closes_the_coupled_valve_at_a_lower_pH_than_the_gel_alone(tmp_p
     """300 Pa of suction on the open valve's gel (the paper's transfer, a traction) inflates it towards the
     wall: the coupled valve stops being open at a lower pH than the unloaded gel's gap closes."""
 
-    class _Suction(_UniformFluid):
+    class _Suction(UniformFluid):
         p = -300.0
 
     closure, probes = _closure_run(tmp_path, "suction", _Suction, first_pH=5.6, pressure_reference="outlet")
@@ -188,7 +173,7 @@ def test_a_probe_that_fails_stops_the_search_not_the_run(tmp_path):
     the stages' results stay complete and the run has no error."""
     from cosim.errors import SolverError
 
-    class _Fragile(_UniformFluid):
+    class _Fragile(UniformFluid):
         def solve(self, profile, warm_start=True, *, tolerance=None):
             if float(np.max(profile[:, 1])) > 1.665e-3:
                 raise SolverError("test: simpleFoam crashed", log="/case/log.simpleFoam")

@@ -17,8 +17,8 @@ import numpy as np
 from solid import SurfaceLoad
 
 from ..errors import MeshError
-from ..hydraulics import CLOSURE_GAP_FRACTION, blocked_force, pressure_drop
-from ..participants import FlowLoad, reference_pressure
+from ..participants import reference_pressure
+from .in_pipe import InPipe
 
 if TYPE_CHECKING:
     from solid import GelMaterial, GelShellSolver
@@ -30,7 +30,7 @@ __all__ = ["CoatedSphere", "resample_profile", "peak_radius", "gap_of", "blocked
 
 
 @dataclass(frozen=True)
-class CoatedSphere:
+class CoatedSphere(InPipe):
     """The coated sphere's facts (m): the pipe's radius and the gel's outer radius at its reference state."""
 
     pipe_radius: float
@@ -75,10 +75,6 @@ class CoatedSphere:
         geo = scene.geometry
         return cls(pipe_radius=geo.pipe_radius_mm * 1e-3, gel_radius=geo.gel_radius_mm * 1e-3,
                    core_radius=geo.core_radius_mm * 1e-3)
-
-    @property
-    def closure_gap(self) -> float:
-        return CLOSURE_GAP_FRACTION * self.pipe_radius
 
     @property
     def length_scale(self) -> float:
@@ -137,9 +133,6 @@ class CoatedSphere:
     def gap(self, profile: np.ndarray) -> float:
         return gap_of(profile, self.pipe_radius)
 
-    def closed(self, profile: np.ndarray) -> bool:
-        return self.gap(profile) <= self.closure_gap
-
     def size(self, profile: np.ndarray) -> float:
         """The peak radius, at most the wall's (an outline pressed onto the wall by its penalty contact sits
         a little beyond it)."""
@@ -168,15 +161,6 @@ class CoatedSphere:
                             pressure_reference: str) -> tuple[SurfaceLoad, float]:
         return blocked_load(profile, inlet_pressure_pa=inlet_pressure_pa, outlet_pressure_pa=outlet_pressure_pa,
                             pressure_reference=pressure_reference)
-
-    def closed_load(self, profile: np.ndarray, *, inlet_pressure_pa: float, outlet_pressure_pa: float,
-                    pressure_reference: str) -> FlowLoad:
-        """The pressure drop on the pipe's whole cross-section, carried by the gel at its contact band."""
-        _, theta_c = self.closed_surface_load(profile, inlet_pressure_pa=inlet_pressure_pa,
-                                              outlet_pressure_pa=outlet_pressure_pa,
-                                              pressure_reference=pressure_reference)
-        dp = pressure_drop(inlet_pressure_pa, outlet_pressure_pa)
-        return FlowLoad.blocked(blocked_force(dp, self.pipe_radius), contact_theta=theta_c)
 
 
 def sphere_outline(radius: float, n: int = 121) -> np.ndarray:

@@ -18,8 +18,8 @@ import numpy as np
 
 from solid import SurfaceLoad
 
-from ..hydraulics import CLOSURE_GAP_FRACTION, blocked_force, pressure_drop
-from ..participants import FlowLoad, reference_pressure
+from ..participants import reference_pressure
+from .in_pipe import InPipe
 
 if TYPE_CHECKING:
     from solid import GelMaterial, GelShellSolver
@@ -38,7 +38,7 @@ WALL_SEAL = 1e-2
 
 
 @dataclass(frozen=True)
-class LinedPipe:
+class LinedPipe(InPipe):
     """The lined pipe's facts (m): the pipe's radius, the lining's thickness and length at the reference state."""
 
     pipe_radius: float
@@ -89,10 +89,6 @@ class LinedPipe:
                    length=geo.lining_length_mm * 1e-3)
 
     @property
-    def closure_gap(self) -> float:
-        return CLOSURE_GAP_FRACTION * self.pipe_radius
-
-    @property
     def length_scale(self) -> float:
         """The length the drivers measure displacements against: the pipe radius."""
         return self.pipe_radius
@@ -105,9 +101,6 @@ class LinedPipe:
     def gap(self, profile: np.ndarray) -> float:
         """The narrowest bore radius: the gel's distance to the axis it closes against."""
         return narrowest_radius(profile)
-
-    def closed(self, profile: np.ndarray) -> bool:
-        return self.gap(profile) <= self.closure_gap
 
     def size(self, profile: np.ndarray) -> float:
         """The narrowest bore radius (the throat, which the flow passes through; equal to the gap)."""
@@ -123,8 +116,8 @@ class LinedPipe:
         return float((1.0 - w) * p[k, 1] + w * p[k + 1, 1])
 
     def gel_gap(self, gel: GelShellSolver) -> float:
-        """The gap of the gel solver's current state: its narrowest bore radius (m)."""
-        return gel.narrowest_radius()
+        """The gap of the gel solver's current state, measured on its surface nodes as ``gap`` measures an outline."""
+        return self.gap(np.asarray(gel.surface_points(), dtype=float))
 
     def size_gap_mm(self, size_mm: float | None) -> float | None:
         """The gap (mm) a result's size (mm) stands for: the narrowest bore radius itself."""
@@ -213,15 +206,6 @@ class LinedPipe:
                            drained=pressure_reference == "drained")
         return load, theta_c
 
-    def closed_load(self, profile: np.ndarray, *, inlet_pressure_pa: float, outlet_pressure_pa: float,
-                    pressure_reference: str) -> FlowLoad:
-        """The pressure drop on the pipe's whole cross-section, carried by the lining's bond."""
-        _, theta_c = self.closed_surface_load(profile, inlet_pressure_pa=inlet_pressure_pa,
-                                              outlet_pressure_pa=outlet_pressure_pa,
-                                              pressure_reference=pressure_reference)
-        dp = pressure_drop(inlet_pressure_pa, outlet_pressure_pa)
-        return FlowLoad.blocked(blocked_force(dp, self.pipe_radius), contact_theta=theta_c)
-
 
 def lining_outline(pipe_radius: float, thickness: float, length: float, n_face: int = 9, n_bore: int = 61
                    ) -> np.ndarray:
@@ -235,11 +219,14 @@ def lining_outline(pipe_radius: float, thickness: float, length: float, n_face: 
 
 
 def surface_angle(profile: np.ndarray, pipe_radius: float) -> np.ndarray:
-    """The surface angle of outline points about the wall's mid-length point (pi upstream, 0 downstream)."""
+    """The surface angle of outline points about the wall's mid-length point (pi upstream, 0 downstream): the
+    fluid mesher's (cosim.foam.lining), which the gel solver's lining mesh measures too."""
     from solid.mesh import surface_angle as angle
 
+    from ..foam.lining import LINING_FACING, lining_pole
+
     p = np.asarray(profile, dtype=float)
-    return angle(p[:, 0], p[:, 1], pole=(0.5 * (p[0, 0] + p[-1, 0]), pipe_radius), facing=-1.0)
+    return angle(p[:, 0], p[:, 1], pole=lining_pole(p, pipe_radius), facing=LINING_FACING)
 
 
 def narrowest_radius(profile: np.ndarray) -> float:
